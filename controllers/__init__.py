@@ -1,0 +1,1 @@
+"""controllers package (see README)."""

@@ -1,0 +1,1 @@
+"""estimator package (see README)."""

@@ -1,0 +1,171 @@
+"""Terrain: a (possibly tilted) asphalt plane or a seeded field heightfield.
+
+Each terrain is both a PyBullet body (what the tyre rays and the body collisions hit) and
+an analytic height function ``height_m(x, y)`` with its gradient (what the ground truth
+uses for "roll relative to the terrain" and what the driver and plots use). For the field,
+PyBullet gets the same function sampled on a grid, so the two agree to the triangulation
+error (< 2 % of the bump amplitude for wavelengths >= 10 grid cells).
+
+Conventions: ``slope_pct`` > 0 means the ground rises towards +x (uphill when driving
+along +x); ``cross_slope_pct`` > 0 means it rises towards +y (the left side is higher).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ParameterError, check_range, surface
+
+TERRAIN_KINDS = ("plane", "field")
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Terrain description (all lengths in m, slopes in %).
+
+    ======================  =====  ==========================================================
+    field                   unit   meaning
+    ======================  =====  ==========================================================
+    kind                    -      ``"plane"`` (asphalt track, tilt table) or ``"field"``
+    surface                 -      ``asphalt``, ``natural_soil``, ``dry_grass``, ``wet_grass``
+    slope_pct               %      grade along x (rises towards +x)
+    cross_slope_pct         %      grade along y (rises towards +y)
+    bump_amplitude_m        m      field only: amplitude of the random bumps
+    bump_wavelength_m       m      field only: mean wavelength of the bumps
+    size_m                  m      field only: side of the square field, centred on origin
+    resolution_m            m      field only: grid spacing of the heightfield
+    seed                    -      field only: seed of the bump generator
+    ======================  =====  ==========================================================
+    """
+
+    kind: str = "plane"
+    surface: str = "asphalt"
+    slope_pct: float = 0.0
+    cross_slope_pct: float = 0.0
+    bump_amplitude_m: float = 0.0
+    bump_wavelength_m: float = 8.0
+    size_m: float = 200.0
+    resolution_m: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.kind not in TERRAIN_KINDS:
+            raise ParameterError(f"terrain.kind = {self.kind!r} is unknown; allowed: "
+                                 f"{list(TERRAIN_KINDS)}")
+        try:
+            surface(self.surface)
+        except ParameterError as e:
+            raise ParameterError(f"terrain.{e}") from None
+        check_range("terrain.slope_pct", self.slope_pct, -100.0, 100.0)
+        check_range("terrain.cross_slope_pct", self.cross_slope_pct, -100.0, 100.0)
+        check_range("terrain.bump_amplitude_m", self.bump_amplitude_m, 0.0, 1.0)
+        check_range("terrain.bump_wavelength_m", self.bump_wavelength_m, 1.0, 200.0)
+        check_range("terrain.size_m", self.size_m, 20.0, 1000.0)
+        check_range("terrain.resolution_m", self.resolution_m, 0.1, 2.0)
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ParameterError(f"terrain.seed = {self.seed!r} must be an integer >= 0")
+        if self.kind == "field" and self.size_m / self.resolution_m > 2000:
+            raise ParameterError("terrain.size_m / terrain.resolution_m must be <= 2000 "
+                                 f"(got {self.size_m / self.resolution_m:g})")
+        if self.kind == "plane" and self.bump_amplitude_m > 0:
+            raise ParameterError("terrain.bump_amplitude_m must be 0 for kind='plane' "
+                                 "(bumps need kind='field')")
+
+
+N_BUMP_WAVES = 12
+
+
+class Terrain:
+    """Analytic terrain z = s_x x + s_y y + bumps(x, y), and its PyBullet body."""
+
+    def __init__(self, cfg: TerrainConfig):
+        self.cfg = cfg
+        self.surface = surface(cfg.surface)
+        self.sx = cfg.slope_pct / 100.0
+        self.sy = cfg.cross_slope_pct / 100.0
+        # Bumps: a sum of plane waves with random directions, wavelengths (+/-30 %) and
+        # phases, scaled so their standard deviation equals that of one sinusoid of the
+        # given amplitude (a / sqrt 2). Seeded: same seed, same field.
+        rng = np.random.default_rng(cfg.seed)
+        k = N_BUMP_WAVES
+        ang = rng.uniform(0, 2 * math.pi, k)
+        lam = cfg.bump_wavelength_m * rng.uniform(0.7, 1.3, k)
+        self._kx = 2 * math.pi / lam * np.cos(ang)
+        self._ky = 2 * math.pi / lam * np.sin(ang)
+        self._ph = rng.uniform(0, 2 * math.pi, k)
+        self._amp = cfg.bump_amplitude_m * math.sqrt(2.0 / k) if cfg.kind == "field" else 0.0
+        self.body_id: int | None = None
+
+    # ---- analytic surface -------------------------------------------------------------
+    def height_m(self, x, y):
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        z = self.sx * x + self.sy * y
+        if self._amp:
+            arg = np.multiply.outer(x, self._kx) + np.multiply.outer(y, self._ky) + self._ph
+            z = z + self._amp * np.sin(arg).sum(-1)
+        return z
+
+    def gradient(self, x, y):
+        """(dz/dx, dz/dy) of the analytic surface."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        gx = np.full(np.shape(x), self.sx)
+        gy = np.full(np.shape(y), self.sy)
+        if self._amp:
+            arg = np.multiply.outer(x, self._kx) + np.multiply.outer(y, self._ky) + self._ph
+            c = np.cos(arg)
+            gx = gx + self._amp * (c * self._kx).sum(-1)
+            gy = gy + self._amp * (c * self._ky).sum(-1)
+        return gx, gy
+
+    def normal(self, x: float, y: float) -> np.ndarray:
+        gx, gy = self.gradient(x, y)
+        n = np.array([-float(gx), -float(gy), 1.0])
+        return n / np.linalg.norm(n)
+
+    # ---- PyBullet body ----------------------------------------------------------------
+    def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Grid coordinates and heights (rows along x, columns along y)."""
+        n = int(round(self.cfg.size_m / self.cfg.resolution_m)) + 1
+        half = 0.5 * (n - 1) * self.cfg.resolution_m
+        xs = np.linspace(-half, half, n)
+        ys = np.linspace(-half, half, n)
+        zz = self.height_m(xs[:, None], ys[None, :])
+        return xs, ys, zz
+
+    def build(self, client) -> int:
+        """Create the terrain body in a PyBullet client; returns its body id."""
+        p = client
+        if self.cfg.kind == "plane":
+            shape = p.createCollisionShape(p.GEOM_PLANE)
+            n = self.normal(0.0, 0.0)
+            # rotation taking +z onto the plane normal: axis z x n, angle acos(n_z)
+            axis = np.cross([0.0, 0.0, 1.0], n)
+            s = np.linalg.norm(axis)
+            if s < 1e-12:
+                quat = (0.0, 0.0, 0.0, 1.0)
+            else:
+                a = math.atan2(s, n[2])
+                axis = axis / s
+                quat = (*(axis * math.sin(a / 2)), math.cos(a / 2))
+            body = p.createMultiBody(0, shape, -1, (0, 0, 0), quat)
+            p.changeVisualShape(body, -1, rgbaColor=(0.45, 0.45, 0.47, 1))
+        else:
+            xs, ys, zz = self.grid()
+            n = len(xs)
+            res = self.cfg.resolution_m
+            # PyBullet's heightfield data is indexed [i + j * numRows] with i along x;
+            # the shape is centred on the mid-height (max + min) / 2.
+            data = zz.T.reshape(-1)
+            shape = p.createCollisionShape(
+                p.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0), heightfieldData=data.tolist(),
+                numHeightfieldRows=n, numHeightfieldColumns=n)
+            mid = 0.5 * (float(zz.max()) + float(zz.min()))
+            body = p.createMultiBody(0, shape, -1, (0, 0, mid), (0, 0, 0, 1))
+            p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
+        self.body_id = body
+        return body
