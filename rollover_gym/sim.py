@@ -343,6 +343,7 @@ class SprayerSim:
         self._loads = [0.0] * 4     # normal force per wheel [N], fl fr rl rr
         self._lifts = [0.0] * 4     # tyre-to-ground gap per wheel [m]
         self._contact_pts = [(0.0, 0.0, 0.0)] * 4
+        self._smooth_normals = self.config.terrain.kind == "field"
         sf = self.terrain.surface
         self._tyre_coeffs = TyreCoefficients(
             long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
@@ -538,7 +539,13 @@ class SprayerSim:
             s = st[k]
             (px, py, pz), (vx_, vy_, vz_), (wx, wy, wz) = s[0], s[6], s[7]
             xx, xy, xz, zx, zy, zz = axes[k]
-            nx, ny, nz = hit[4]
+            if self._smooth_normals:
+                # field: the analytic terrain normal at the hit point (C1), not the
+                # facet normal of the triangle hit, which jumps at every edge
+                hx_, hy_, _ = hit[3]
+                nx, ny, nz = self.terrain.normal(hx_, hy_)
+            else:
+                nx, ny, nz = hit[4]
             cosang = zx * nx + zy * ny + zz * nz
             d_perp = (hit[2] * ray_len - RAY_ABOVE_M) * (cosang if cosang > 1e-3 else 1e-3)
             comp = r_wheel - d_perp
@@ -686,7 +693,7 @@ class SprayerSim:
         tip_now = bool((up[0] and up[2]) or (up[1] and up[3]) or (up[0] and up[1])
                        or (up[2] and up[3]))
         n_t = self.terrain.normal(origin[0], origin[1])
-        tilt = math.acos(max(-1.0, min(1.0, float(R[:, 2] @ n_t))))
+        tilt = math.acos(max(-1.0, min(1.0, float(R[:, 2] @ np.asarray(n_t)))))
         body = bool(p.getContactPoints(self.robot, self.ground, -1))
         boom = any(p.getContactPoints(self.robot, self.ground, k) for k in self.boom_links)
         if tip_now and not self._tip_up:
@@ -726,7 +733,7 @@ class SprayerSim:
         vb = R.T @ v
         f = R.T @ (self.axle_acc_world - self.gravity)  # specific force (what an IMU reads)
         q = self._spring_q
-        bell = m.bellows_nominal_height_m - q[:4]
+        bell = [m.bellows_nominal_height_m - qi for qi in q[:4]]
         steer_cyl = m.steer_cylinder_length_m(self.steer_rad)
         return {
             "t_s": self.t_s, "speed_mps": float(vb[0]), "vel_lat_mps": float(vb[1]),

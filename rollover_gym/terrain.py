@@ -97,6 +97,7 @@ class Terrain:
         self._ky = 2 * math.pi / lam * np.sin(ang)
         self._ph = rng.uniform(0, 2 * math.pi, k)
         self._amp = cfg.bump_amplitude_m * math.sqrt(2.0 / k) if cfg.kind == "field" else 0.0
+        self._waves = list(zip(self._kx.tolist(), self._ky.tolist(), self._ph.tolist()))
         self.body_id: int | None = None
 
     # ---- analytic surface -------------------------------------------------------------
@@ -122,10 +123,20 @@ class Terrain:
             gy = gy + self._amp * (c * self._ky).sum(-1)
         return gx, gy
 
-    def normal(self, x: float, y: float) -> np.ndarray:
-        gx, gy = self.gradient(x, y)
-        n = np.array([-float(gx), -float(gy), 1.0])
-        return n / np.linalg.norm(n)
+    def normal(self, x: float, y: float) -> tuple[float, float, float]:
+        """Unit normal (-dz/dx, -dz/dy, 1)/norm of the analytic surface at (x, y).
+
+        Scalar Python (it runs for every wheel at every physics step on a field).
+        """
+        gx, gy = self.sx, self.sy
+        if self._amp:
+            a = self._amp
+            for kx, ky, ph in self._waves:
+                c = a * math.cos(kx * x + ky * y + ph)
+                gx += c * kx
+                gy += c * ky
+        inv = 1.0 / math.sqrt(gx * gx + gy * gy + 1.0)
+        return (-gx * inv, -gy * inv, inv)
 
     # ---- PyBullet body ----------------------------------------------------------------
     def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

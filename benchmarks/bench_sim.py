@@ -1,0 +1,51 @@
+"""Simulator throughput: physics steps/s and real-time factor (240 Hz), asphalt and field,
+sensors on and off. Run: ``python benchmarks/bench_sim.py [--seconds 20]``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import time
+
+from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
+from rollover_gym.sim import SensorConfig
+
+CASES = {
+    "asphalt": TerrainConfig(kind="plane", surface="asphalt"),
+    "field": TerrainConfig(kind="field", surface="natural_soil", cross_slope_pct=5.0,
+                           bump_amplitude_m=0.05, bump_wavelength_m=8.0, size_m=200.0, seed=0),
+}
+
+
+def bench(terrain: TerrainConfig, sensors: bool, sim_seconds: float) -> tuple[float, float]:
+    cfg = SimConfig(terrain=terrain, sensors=SensorConfig(noise=sensors), boom_height_m=1.5,
+                    x_m=-60.0 if terrain.kind == "field" else 0.0, settle_s=0.5)
+    sim = SprayerSim(cfg, seed=0)
+    n = int(sim_seconds * cfg.ctrl_hz)
+    t0 = time.perf_counter()
+    for i in range(n):
+        sim.step(Command(12 / 3.6, 0.08 * math.sin(0.02 * i), 1.5))
+        if sensors:
+            sim.read_sensors()
+    wall = time.perf_counter() - t0
+    sim.close()
+    steps = n * sim.n_sub
+    return steps / wall, sim_seconds / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per case")
+    args = ap.parse_args()
+    print(f"# bench_sim  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}"
+          f"  python {platform.python_version()}  (one core, 240 Hz physics, 20 Hz control)")
+    print(f"{'terrain':<8} {'sensors':<8} {'steps/s':>9} {'x real time':>12}")
+    for name, terr in CASES.items():
+        for sensors in (False, True):
+            sps, rtf = bench(terr, sensors, args.seconds)
+            print(f"{name:<8} {'on' if sensors else 'off':<8} {sps:9.0f} {rtf:12.1f}")
+
+
+if __name__ == "__main__":
+    main()

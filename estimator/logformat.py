@@ -1,0 +1,108 @@
+"""The sensor-log CSV format shared by the simulator (writer) and the estimator (reader).
+
+Channels after the seed's Figure 11 (DESIGN §4), SI units, one row per sample:
+
+=====================  =======  ============================================
+column                 unit     meaning
+=====================  =======  ============================================
+t_s                    s        time stamp (strictly increasing)
+speed_mps              m/s      longitudinal velocity at the rear axle (IMU)
+acc_x_mps2             m/s^2    longitudinal specific force (IMU)
+acc_y_mps2             m/s^2    lateral specific force (IMU)
+acc_z_mps2             m/s^2    vertical specific force (IMU)
+yaw_rate_radps         rad/s    yaw rate (IMU)
+roll_rad               rad      roll angle (IMU)
+pitch_rad              rad      pitch angle (IMU)
+yaw_rad                rad      yaw angle (IMU)
+steer_rad              rad      front steering angle (steering-cylinder wire sensor)
+cylinder_output_m      m        implement (boom-lift) cylinder output x
+tank_fill              -        tank level fraction 0..1
+x_m, y_m               m        RTK position (optional)
+ltr_la_true, ...       -        optional reference channels (strain gauges / simulator)
+=====================  =======  ============================================
+
+Pure numpy + csv: the estimator must run on a log with numpy alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REQUIRED_COLUMNS = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2",
+                    "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "steer_rad",
+                    "cylinder_output_m", "tank_fill")
+OPTIONAL_COLUMNS = ("x_m", "y_m", "ltr_la_true", "ltr_lo_true")
+
+
+class LogFormatError(ValueError):
+    """A log file is malformed; the message names the file, column and row."""
+
+
+def write_log(path: str | os.PathLike, columns: dict[str, np.ndarray]) -> Path:
+    """Write a log atomically (a temporary file renamed into place: never half-written)."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in columns]
+    if missing:
+        raise LogFormatError(f"{path}: missing column(s) {missing}")
+    names = list(REQUIRED_COLUMNS) + [c for c in columns if c not in REQUIRED_COLUMNS]
+    data = np.column_stack([np.asarray(columns[c], dtype=float) for c in names])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(names)
+            for row in data:
+                w.writerow([repr(float(v)) for v in row])
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read and validate a log; raises :class:`LogFormatError` naming column and row."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as e:
+        raise LogFormatError(f"{path}: cannot read ({e.strerror})") from None
+    if not rows:
+        raise LogFormatError(f"{path}: empty file (expected a header row)")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise LogFormatError(f"{path}: missing column(s) {missing}")
+    if len(rows) < 2:
+        raise LogFormatError(f"{path}: no data rows")
+    out = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise LogFormatError(f"{path}: row {i} has {len(row)} fields, header has "
+                                 f"{len(header)}")
+        for j, cell in enumerate(row):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: {cell!r} is "
+                                     "not a number") from None
+            if not math.isfinite(v):
+                raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: non-finite "
+                                     f"value {cell!r}")
+            out[i - 2, j] = v
+    cols = {h: out[:, j] for j, h in enumerate(header)}
+    t = cols["t_s"]
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if len(bad):
+        raise LogFormatError(f"{path}: column 't_s', row {bad[0] + 3}: time stamp "
+                             f"{t[bad[0] + 1]!r} is not after {t[bad[0]]!r}")
+    return cols

@@ -1,0 +1,106 @@
+"""Paths made of segments and a pure-pursuit driver (the "no preventer" human model).
+
+The driver follows the path with its speed profile and does not slow down for danger.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import MachineParams, ParameterError, check_range
+
+
+@dataclass(frozen=True)
+class Segment:
+    """``straight`` (length_m) or ``arc`` (radius_m, angle_deg > 0 left, < 0 right)."""
+
+    kind: str
+    length_m: float = 0.0
+    radius_m: float = 0.0
+    angle_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind == "straight":
+            check_range("segment.length_m", self.length_m, 0.0, 5000.0, lo_open=True)
+        elif self.kind == "arc":
+            check_range("segment.radius_m", self.radius_m, 2.0, 5000.0)
+            check_range("segment.angle_deg", self.angle_deg, -720.0, 720.0)
+            if self.angle_deg == 0:
+                raise ParameterError("segment.angle_deg must be non-zero for an arc")
+        else:
+            raise ParameterError(f"segment.kind = {self.kind!r} is unknown; allowed: "
+                                 "['straight', 'arc']")
+
+
+class Path:
+    """A polyline sampled every ``ds`` metres from segments, starting at the origin pose."""
+
+    def __init__(self, segments: list[Segment], x0: float = 0.0, y0: float = 0.0,
+                 heading0: float = 0.0, ds: float = 0.25):
+        pts = [(x0, y0)]
+        x, y, h = x0, y0, heading0
+        for seg in segments:
+            if seg.kind == "straight":
+                n = max(1, int(math.ceil(seg.length_m / ds)))
+                step = seg.length_m / n
+                for _ in range(n):
+                    x += step * math.cos(h)
+                    y += step * math.sin(h)
+                    pts.append((x, y))
+            else:
+                sweep = math.radians(seg.angle_deg)
+                length = abs(sweep) * seg.radius_m
+                n = max(1, int(math.ceil(length / ds)))
+                dh = sweep / n
+                step = length / n
+                for _ in range(n):
+                    # chord of the arc step: heading at the mid-angle
+                    x += step * math.cos(h + 0.5 * dh)
+                    y += step * math.sin(h + 0.5 * dh)
+                    h += dh
+                    pts.append((x, y))
+        self.xy = np.array(pts)
+        seglen = np.hypot(*np.diff(self.xy, axis=0).T)
+        self.s = np.r_[0.0, np.cumsum(seglen)]
+        self.length_m = float(self.s[-1])
+
+    def nearest(self, x: float, y: float, hint: int = 0, window: int = 400) -> int:
+        lo = max(0, hint - 10)
+        hi = min(len(self.xy), hint + window)
+        d = np.hypot(self.xy[lo:hi, 0] - x, self.xy[lo:hi, 1] - y)
+        return lo + int(np.argmin(d))
+
+    def point_at(self, s: float) -> np.ndarray:
+        s = min(max(s, 0.0), self.length_m)
+        return np.array([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])
+
+
+class PurePursuitDriver:
+    """Pure pursuit (Coulter 1992): delta = atan(2 L sin(alpha) / l_d), l_d = max(l_min, k v)."""
+
+    def __init__(self, machine: MachineParams, path: Path, lookahead_min_m: float = 4.0,
+                 lookahead_time_s: float = 1.2):
+        self.m = machine
+        self.path = path
+        self.l_min = lookahead_min_m
+        self.k = lookahead_time_s
+        self._idx = 0
+
+    def reset(self) -> None:
+        self._idx = 0
+
+    def steer(self, x: float, y: float, yaw: float, speed_mps: float) -> tuple[float, float]:
+        """(steering angle [rad], arc length progress [m]) for the rear-axle pose."""
+        self._idx = self.path.nearest(x, y, self._idx)
+        s = float(self.path.s[self._idx])
+        ld = max(self.l_min, self.k * abs(speed_mps))
+        tx, ty = self.path.point_at(s + ld)
+        alpha = math.atan2(ty - y, tx - x) - yaw
+        alpha = math.atan2(math.sin(alpha), math.cos(alpha))
+        d = math.hypot(tx - x, ty - y)
+        delta = math.atan2(2.0 * self.m.wheelbase_m * math.sin(alpha), max(d, 1e-3))
+        lim = self.m.steer_max_rad
+        return min(lim, max(-lim, delta)), s

@@ -1,0 +1,293 @@
+"""Physics validations of the simulator against closed forms and its own statics.
+
+Every tolerance is justified where it is asserted.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rollover_gym import Command, SimConfig, SimulationDivergedError, SprayerSim, TerrainConfig
+from rollover_gym.massprops import mass_and_cog
+from rollover_gym.params import G_MPS2, MachineParams
+from rollover_gym.sim import SensorConfig
+from rollover_gym.validation import lift_angle_deg, steady_turn, tilt_test
+
+SIX = [(fill, folded) for fill in (0.0, 0.5, 1.0) for folded in (True, False)]
+QUIET = SensorConfig(noise=False)
+
+
+def hold(sim):
+    return Command(0.0, 0.0, sim.boom_height_m)
+
+
+@pytest.mark.parametrize("fill,folded", SIX)
+@pytest.mark.parametrize("boom_h", [0.5, 3.15])
+def test_mass_and_cog_match_table(fill, folded, boom_h):
+    sim = SprayerSim(SimConfig(tank_fill=fill, boom_folded=folded, boom_height_m=boom_h,
+                               settle_s=0.0))
+    m, cog = sim.link_mass_and_cog()
+    m_ref, cog_ref = mass_and_cog(sim.mp, fill, boom_h, folded)
+    expected = {0.0: 11800.0, 0.5: 14100.0, 1.0: 17000.0}[fill]
+    assert m == pytest.approx(expected, abs=1.0)          # issue: +-1 kg
+    assert m_ref == pytest.approx(expected, abs=1.0)
+    # +-1 cm (issue). Before any step the joints sit at the design pose, so only
+    # PyBullet's float32-free link kinematics separate the two: ~1e-6 m.
+    np.testing.assert_allclose(cog, cog_ref, atol=0.01)
+    sim.close()
+
+
+def test_rest_on_flat_asphalt():
+    sim = SprayerSim(SimConfig(tank_fill=1.0, boom_height_m=1.0, settle_s=3.0))
+    m, cog = mass_and_cog(sim.mp, 1.0, 1.0, False)
+    la, lo, total = [], [], []
+    for _ in range(40):                                   # 2 s of 240 Hz steps
+        tr = sim.step(hold(sim))
+        la.extend(sim.substep_ltr_la)
+        lo.extend(sim.substep_ltr_lo)
+        total.append(tr.wheel_loads_n.sum())
+    # sum of wheel loads = m g within 0.5 % (issue); at rest only the residual suspension
+    # motion (< 1e-3 of m g after 3 s settling) separates them
+    assert np.mean(total) == pytest.approx(m * G_MPS2, rel=0.005)
+    assert abs(np.mean(la)) < 0.01                        # symmetric machine
+    # LTR_Lo = (F_Fr - F_Re)/(sum) = 2 x_G / L - 1 (moment balance about the rear axle)
+    assert np.mean(lo) == pytest.approx(2 * cog[0] / sim.mp.wheelbase_m - 1, abs=0.01)
+    assert np.std(la) < 0.005                             # the ray-cast tyres are smooth
+    sim.close()
+
+
+@pytest.mark.parametrize("fill,folded", SIX)
+def test_tilt_table_small_angle(fill, folded):
+    """ISO 16231-2 style: 5 deg lateral tilt; LTR_La vs rigid (2H/T) tan(theta)."""
+    cfg = SimConfig(tank_fill=fill, boom_folded=folded, boom_height_m=1.0, sensors=QUIET)
+    pt = tilt_test(cfg, [5.0], settle_s=15.0)[0]
+    # rigid body: the rest (<= ~10 % here) is suspension and tyre roll compliance,
+    # which moves the CoG downhill; issue tolerance 15 %
+    assert pt.ltr_la == pytest.approx(pt.ltr_rigid, rel=0.15)
+    assert abs(pt.ltr_la) >= abs(pt.ltr_rigid) * 0.98     # compliance only adds transfer
+    # exact statics on the deformed machine (CoG from the link states, contact points
+    # from the rays): 0.003 absolute covers the residual slosh after 15 s (zeta = 0.1)
+    assert pt.ltr_la == pytest.approx(pt.ltr_statics, abs=0.003)
+
+
+@pytest.mark.parametrize("fill,folded", SIX)
+def test_tilt_table_lift_angle(fill, folded):
+    """Wheel-lift angle within 3 deg of atan(T/2H), corrected for compliance."""
+    m = MachineParams()
+    angles = {}
+    for h in (1.0, 3.15):
+        cfg = SimConfig(tank_fill=fill, boom_folded=folded, boom_height_m=h, sensors=QUIET)
+        _, cog = mass_and_cog(m, fill, h, folded)
+        rigid = math.degrees(math.atan(m.track_m / (2 * cog[2])))
+        # compliance correction: the 5 deg tilt gives the effective height
+        # H_eff = H * LTR_sim / LTR_rigid; lift at tan(theta) = T / (2 H_eff)
+        pt = tilt_test(cfg, [5.0], settle_s=15.0)[0]
+        h_eff = cog[2] * pt.ltr_la / pt.ltr_rigid
+        corrected = math.degrees(math.atan(m.track_m / (2 * h_eff)))
+        lift = lift_angle_deg(cfg)
+        assert lift == pytest.approx(corrected, abs=3.0)
+        assert lift <= rigid + 0.5                        # compliance never stabilises
+        angles[h] = lift
+    assert angles[3.15] < angles[1.0]                     # boom high lifts earlier
+
+
+def test_steady_turn_asphalt_matches_closed_forms():
+    cfg = SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=1.0, sensors=QUIET)
+    res = steady_turn(cfg, speed_mps=13 / 3.6, steer_rad=math.radians(12.0))
+    # kinematics: a_y = v^2 / R within 5 % (issue); the rest is the circle fit of a
+    # slowly drifting path and the rear-axle vs CoG offset
+    assert res.lat_acc_mps2 == pytest.approx(res.v2_over_r_mps2, rel=0.05)
+    # quasi-static load transfer with roll compliance: LTR = (2 H_eff / T) a_y / g, the
+    # compliance H_eff from the 5 deg tilt test of the same configuration (a steady
+    # lateral acceleration is a tilt of atan(a_y/g) for the body); issue tolerance 15 %
+    pt = tilt_test(cfg, [5.0], settle_s=15.0)[0]
+    h_eff_ratio = pt.ltr_la / math.tan(pt.angle_rad)      # = -2 H_eff / T
+    expected = h_eff_ratio * res.lat_acc_mps2 / G_MPS2
+    assert res.ltr_la == pytest.approx(expected, rel=0.15)
+    # left turn (steer > 0): the centrifugal force points right, so F_Ri > F_Le and
+    # LTR_La < 0 in the seed's convention
+    assert res.ltr_la < -0.05
+
+
+def test_turn_sign_convention():
+    cfg = SimConfig(tank_fill=0.5, boom_folded=True, sensors=QUIET, settle_s=0.5)
+    sim = SprayerSim(cfg)
+    for _ in range(120):
+        tr = sim.step(Command(3.0, math.radians(15), sim.boom_height_m))
+    assert tr.yaw_rate_radps > 0          # steer left (+) -> yaw left (ISO 8855)
+    assert tr.ltr_la < -0.05              # load moves to the right (outer) wheels
+    sim.close()
+
+
+def test_wet_grass_slides_instead_of_tipping():
+    turn = dict(speed_mps=25 / 3.6, steer_rad=math.radians(30.0), duration_s=10.0,
+                measure_s=3.0)
+    base = dict(tank_fill=1.0, boom_folded=False, boom_height_m=3.15, sensors=QUIET)
+    asphalt = steady_turn(SimConfig(**base), **turn)
+    wet = steady_turn(SimConfig(terrain=TerrainConfig(surface="wet_grass"), **base), **turn)
+    assert asphalt.tip_up                                   # mu 0.8 > SSF: tips
+    assert not wet.tip_up                                   # mu 0.3 < SSF ~0.54: slides
+    assert abs(wet.lat_acc_mps2) <= 0.3 * G_MPS2 * 1.1      # saturated at mu g (+10 % slope
+    # of the friction ellipse and heave)
+    # kinematic radius L / tan(delta) ~ 6.2 m; a sliding machine runs much wider
+    assert wet.radius_m > 1.5 * MachineParams().wheelbase_m / math.tan(math.radians(30.0))
+
+
+def test_field_drive_has_no_ltr_spikes():
+    # a working field: 5 % cross-slope, 5 cm bumps of 8 m wavelength, boom at 1.5 m
+    terr = TerrainConfig(kind="field", surface="natural_soil", cross_slope_pct=5.0,
+                         bump_amplitude_m=0.05, bump_wavelength_m=8.0, seed=3)
+    sim = SprayerSim(SimConfig(terrain=terr, tank_fill=0.5, boom_height_m=1.5, x_m=-40.0))
+    la = []
+    for _ in range(200):                                  # 10 s at 12 km/h
+        tr = sim.step(Command(12 / 3.6, 0.05, 1.5))
+        la.extend(sim.substep_ltr_la)
+        assert not tr.wheel_lift_m.any()  # (a wheel hopping off and landing is a real
+        # impact, not a spike of the measurement: keep this field gentle enough)
+    la = np.array(la)
+    assert np.max(np.abs(np.diff(la))) < 0.05              # issue: no spikes at 240 Hz
+    assert np.ptp(la) > 0.05                               # and the bumps do show
+    sim.close()
+
+
+def test_full_lock_at_road_speed_tips_then_rolls_over():
+    # road speed means road transport: boom folded (an unfolded 36 m boom strikes the
+    # ground first and props the machine up, see test_unfolded_boom_strikes_first)
+    cfg = SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=3.15, sensors=QUIET,
+                    settle_s=0.5)
+    sim = SprayerSim(cfg)
+    v = 25 / 3.6
+    for _ in range(int(8 * cfg.ctrl_hz)):                 # get to speed
+        sim.step(Command(v, 0.0, 3.15))
+    for _ in range(int(8 * cfg.ctrl_hz)):
+        tr = sim.step(Command(v, sim.mp.steer_max_rad, 3.15))
+    for _ in range(int(3 * cfg.ctrl_hz)):                 # let it come to rest
+        tr = sim.step(Command(0.0, sim.mp.steer_max_rad, 3.15))
+    names = [e[0] for e in tr.events]
+    assert names.count("tip_up") == 1 and names.count("rollover") == 1
+    t_tip = dict(tr.events)["tip_up"]
+    assert t_tip < dict(tr.events)["rollover"]
+    assert tr.body_contact or tr.tilt_to_terrain_rad > math.radians(60)   # on its side
+    sim.close()
+
+
+def test_same_seed_same_commands_bit_identical():
+    terr = TerrainConfig(kind="field", surface="dry_grass", cross_slope_pct=5.0,
+                         bump_amplitude_m=0.05, seed=1)
+
+    def run():
+        sim = SprayerSim(SimConfig(terrain=terr, settle_s=0.2), seed=42)
+        rows = []
+        for i in range(167):                              # 2 004 physics steps
+            tr = sim.step(Command(2.0 + 0.01 * i, 0.2 * math.sin(0.05 * i), 1.0 + 0.005 * i))
+            rows.append(np.r_[tr.position_m, tr.wheel_loads_n, list(sim.read_sensors().values())])
+        sim.close()
+        return np.array(rows)
+
+    a, b = run(), run()
+    assert np.array_equal(a, b)
+
+
+def test_sensors_noise_off_is_exact_and_noise_on_is_noisy():
+    sim = SprayerSim(SimConfig(sensors=QUIET, settle_s=0.5))
+    sim.step(Command(2.0, 0.1, 1.0))
+    assert sim.read_sensors() == sim.exact_measurement()
+    tr = sim.truth()
+    meas = sim.read_sensors()
+    assert meas["yaw_rate_radps"] == tr.yaw_rate_radps
+    assert meas["boom_cylinder_m"] == pytest.approx(sim.mp.cylinder_output_m(tr.boom_height_m))
+    assert meas["steer_rad"] == pytest.approx(tr.steer_rad, abs=1e-12)
+    sim.close()
+    noisy = SprayerSim(SimConfig(settle_s=0.5), seed=0)
+    vals = []
+    for _ in range(200):
+        noisy.step(Command(0.0, 0.0, 1.0))
+        vals.append(noisy.read_sensors()["yaw_rate_radps"] - noisy.exact_measurement()["yaw_rate_radps"])
+    assert np.std(vals) == pytest.approx(noisy.config.sensors.imu_gyro.noise_std, rel=0.2)
+    noisy.close()
+
+
+def test_rtk_sample_and_hold_rate():
+    sim = SprayerSim(SimConfig(settle_s=0.0), seed=0)      # RTK at 10 Hz, control 20 Hz
+    reads = []
+    for _ in range(4):
+        sim.step(Command(3.0, 0.0, 1.0))
+        reads.append(sim.read_sensors()["rtk_x_m"])
+    assert reads[0] == reads[1] and reads[2] == reads[3] and reads[1] != reads[2]
+    sim.close()
+
+
+def test_static_accelerometer_reads_gravity():
+    sim = SprayerSim(SimConfig(sensors=QUIET, settle_s=3.0))
+    sim.step(hold(sim))
+    m = sim.read_sensors()
+    assert m["acc_z_mps2"] == pytest.approx(G_MPS2, abs=0.05)
+    assert abs(m["acc_x_mps2"]) < 0.05 and abs(m["acc_y_mps2"]) < 0.05
+    sim.close()
+
+
+def test_slosh_switch_and_consumption():
+    a = SprayerSim(SimConfig(slosh=True, settle_s=0.0))
+    b = SprayerSim(SimConfig(slosh=False, settle_s=0.0))
+    assert a.m_slosh > 1000 and b.m_slosh < 1e-2
+    a.close(), b.close()
+    sim = SprayerSim(SimConfig(spray_rate_l_per_ha=200.0, tank_fill=0.5, settle_s=0.0))
+    for _ in range(200):
+        tr = sim.step(Command(12 / 3.6, 0.0, 1.0))
+    # 200 L/ha x 36 m x ~3.3 m/s ~ 2.4 L/s over ~10 s (incl. acceleration)
+    used = sim.mp.liquid_mass_kg(0.5) - sim.mp.liquid_mass_kg(tr.tank_fill)
+    assert 15 < used < 26
+    assert tr.total_mass_kg == pytest.approx(14100 - used, abs=1.0)
+    sim.close()
+
+
+def test_standstill_on_slope_holds():
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(slope_pct=20.0), sensors=QUIET,
+                               settle_s=2.0))
+    x0 = sim.truth().position_m.copy()
+    for _ in range(100):
+        tr = sim.step(hold(sim))
+    assert np.linalg.norm(tr.position_m - x0) < 0.01      # relaxation springs hold: no creep
+    sim.close()
+
+
+# --------------------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs,needle", [
+    (dict(tank_fill=1.2), r"tank_fill = 1.2 is outside the allowed range \[0, 1\]"),
+    (dict(tank_fill=-0.1), "tank_fill"),
+    (dict(boom_height_m=4.0), r"boom_height_m = 4 is outside the allowed range \[0.5, 3.15\]"),
+    (dict(sim_hz=240, ctrl_hz=7), "sim_hz = 240 must be a multiple of ctrl_hz = 7"),
+    (dict(settle_s=-1.0), "settle_s"),
+])
+def test_bad_config_raises_value_error(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        SimConfig(**kwargs)
+
+
+def test_negative_mass_and_unknown_surface():
+    with pytest.raises(ValueError, match=r"machine.wheel_mass_kg = -1 is outside the allowed range \(0"):
+        MachineParams(wheel_mass_kg=-1.0)
+    with pytest.raises(ValueError, match="surface = 'ice' is unknown; allowed"):
+        TerrainConfig(surface="ice")
+
+
+def test_nan_command_raises_before_any_step():
+    sim = SprayerSim(SimConfig(settle_s=0.0))
+    t0, pos0 = sim.t_s, sim.truth().position_m.copy()
+    with pytest.raises(ValueError, match="command.steer_rad"):
+        sim.step(Command(1.0, float("nan"), 1.0))
+    with pytest.raises(ValueError, match="command.speed_mps"):
+        sim.step(Command(99.0, 0.0, 1.0))
+    assert sim.t_s == t0 and np.array_equal(sim.truth().position_m, pos0)
+    sim.close()
+
+
+def test_non_finite_state_raises_dedicated_error():
+    sim = SprayerSim(SimConfig(settle_s=0.0))
+    sim.client.resetBaseVelocity(sim.robot, [float("nan")] * 3, [0, 0, 0])
+    with pytest.raises(SimulationDivergedError):
+        sim.step(Command(0.0, 0.0, 1.0))
+    sim.close()
