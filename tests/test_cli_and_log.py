@@ -1,0 +1,55 @@
+"""`rollover-gym demo` end to end and the sensor-log format (writer and validating reader)."""
+
+import numpy as np
+import pytest
+
+from estimator.logformat import REQUIRED_COLUMNS, LogFormatError, read_log, write_log
+from rollover_gym.cli import main
+
+
+def test_demo_writes_png_log_and_summary(tmp_path, capsys):
+    png, log = tmp_path / "demo.png", tmp_path / "demo.csv"
+    assert main(["demo", "--out", str(png), "--log", str(log)]) == 0
+    assert png.stat().st_size > 20_000                        # a real figure, not a stub
+    line = capsys.readouterr().out.splitlines()[0]
+    assert line.startswith("demo:") and "max |LTR_La|" in line and "tip-up:" in line
+    cols = read_log(log)
+    assert set(REQUIRED_COLUMNS) <= set(cols)
+    assert len(cols["t_s"]) > 200 and np.all(np.diff(cols["t_s"]) > 0)
+    # the U-turn turns the machine round: yaw sweeps ~180 deg, |LTR| is non-trivial
+    assert np.ptp(np.unwrap(cols["yaw_rad"])) > np.radians(150)
+    assert 0.2 < np.max(np.abs(cols["ltr_la_true"])) < 1.0
+
+
+def test_demo_bad_argument_exits_2():
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--speed-kmh", "-3"])
+    assert e.value.code == 2
+
+
+def _cols(n=5):
+    c = {k: np.linspace(0, 1, n) for k in REQUIRED_COLUMNS}
+    c["t_s"] = np.arange(n) * 0.01
+    return c
+
+
+def test_log_round_trip(tmp_path):
+    c = _cols()
+    write_log(tmp_path / "a.csv", c)
+    back = read_log(tmp_path / "a.csv")
+    for k in REQUIRED_COLUMNS:
+        assert np.array_equal(back[k], c[k])                 # repr() floats: exact
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda t: t.replace("yaw_rate_radps", "yaw_rate"), r"missing column\(s\) \['yaw_rate_radps'\]"),
+    (lambda t: t.replace("\n0.02,", "\nabc,", 1), r"column 't_s', row 4: 'abc' is not a number"),
+    (lambda t: t.replace("\n0.02,", "\nnan,", 1), r"column 't_s', row 4: non-finite"),
+    (lambda t: t.replace("\n0.02,", "\n0.0,", 1), r"column 't_s', row 4: time stamp"),
+])
+def test_bad_log_names_column_and_row(tmp_path, mutate, needle):
+    p = tmp_path / "a.csv"
+    write_log(p, _cols())
+    p.write_text(mutate(p.read_text()))
+    with pytest.raises(LogFormatError, match=needle):
+        read_log(p)
