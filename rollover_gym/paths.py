@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
+_WHEEL_ASSETS = Path(__file__).resolve().parent / "assets"
 _SOURCE_ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
 
@@ -14,12 +14,8 @@ def assets_dir() -> Path:
     A wheel ships the repository's ``assets/`` as the package data ``rollover_gym.assets``;
     an editable install (or a source checkout on ``sys.path``) reads the repository folder.
     """
-    try:
-        path = Path(str(resources.files("rollover_gym.assets")))
-        if (path / "sprayer.urdf").is_file():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
+    if (_WHEEL_ASSETS / "sprayer.urdf").is_file():
+        return _WHEEL_ASSETS
     if (_SOURCE_ASSETS / "sprayer.urdf").is_file():
         return _SOURCE_ASSETS
     raise FileNotFoundError("sprayer.urdf not found in the installed package nor in the source "
