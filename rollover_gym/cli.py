@@ -8,7 +8,6 @@ one-line summary.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 

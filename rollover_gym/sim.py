@@ -360,7 +360,6 @@ class SprayerSim:
         sgn_y = np.array([1.0 if c[1] == "l" else -1.0 for c in CORNERS])
         self._corner_xy = np.array([[m.wheelbase_m if c[0] == "f" else 0.0, 0.5 * m.track_m * s]
                                     for c, s in zip(CORNERS, sgn_y)])
-        self._mass_cache: float | None = None
 
     def _place_on_terrain(self) -> None:
         """Put the machine on the terrain at (x, y, heading), aligned with the ground plane."""
@@ -623,7 +622,7 @@ class SprayerSim:
             self._read_base(finite_difference=i == self.n_sub - 1)
 
     def _read_base(self, finite_difference: bool) -> None:
-        p, m = self._client, self.mp
+        p = self._client
         com, quat = p.getBasePositionAndOrientation(self.robot)
         v_com, w = p.getBaseVelocity(self.robot)
         R = _rotmat(quat)
@@ -835,21 +834,6 @@ def _rotmat(q) -> np.ndarray:
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def _rotmat_batch(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    R = np.empty((len(q), 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - z * w)
-    R[:, 0, 2] = 2 * (x * z + y * w)
-    R[:, 1, 0] = 2 * (x * y + z * w)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - x * w)
-    R[:, 2, 0] = 2 * (x * z - y * w)
-    R[:, 2, 1] = 2 * (y * z + x * w)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 def _euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
