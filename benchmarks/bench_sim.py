@@ -37,14 +37,19 @@ def bench(terrain: TerrainConfig, sensors: bool, sim_seconds: float) -> tuple[fl
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per case")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per case (best and median)")
     args = ap.parse_args()
     print(f"# bench_sim  {time.strftime('%Y-%m-%d')}  {platform.processor() or platform.machine()}"
           f"  python {platform.python_version()}  (one core, 240 Hz physics, 20 Hz control)")
-    print(f"{'terrain':<8} {'sensors':<8} {'steps/s':>9} {'x real time':>12}")
+    print("# best and median of", args.repeats, "runs (this VM's clock varies +-30 % run to run)")
+    print(f"{'terrain':<8} {'sensors':<8} {'steps/s best':>13} {'median':>8} "
+          f"{'x real time best':>17} {'median':>8}")
     for name, terr in CASES.items():
         for sensors in (False, True):
-            sps, rtf = bench(terr, sensors, args.seconds)
-            print(f"{name:<8} {'on' if sensors else 'off':<8} {sps:9.0f} {rtf:12.1f}")
+            runs = sorted(bench(terr, sensors, args.seconds) for _ in range(args.repeats))
+            best, med = runs[-1], runs[len(runs) // 2]
+            print(f"{name:<8} {'on' if sensors else 'off':<8} {best[0]:13.0f} {med[0]:8.0f} "
+                  f"{best[1]:17.1f} {med[1]:8.1f}")
 
 
 if __name__ == "__main__":

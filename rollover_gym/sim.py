@@ -16,6 +16,7 @@ Units SI, angles in rad, frames ISO 8855 (x forward, y left, z up).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -39,6 +40,13 @@ RAY_BELOW_M = 1.0          # and ends this far below the tyre's unloaded radius
 LOW_SPEED_MPS = 1.0        # below this the tyre's standstill damping fades in
 REVERSE_SPEED_MAX_MPS = 2.5
 GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the ground
+NORMAL_UPDATE_M = 0.05             # field: analytic normal re-evaluated every 5 cm of travel
+HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, folds): 15 Hz ...
+HOLD_W2 = HOLD_OMEGA ** 2
+HOLD_2ZW = 2 * 0.7 * HOLD_OMEGA    # ... damping ratio 0.7 (explicit: omega dt = 0.39 at 240 Hz)
+FOLD_OMEGA = 2 * math.pi * 3.0     # wing folds: 3 Hz on the wing's own inertia; the coupled
+FOLD_W2 = FOLD_OMEGA ** 2          # two-section chain has faster modes, which went unstable
+FOLD_2ZW = 2 * 0.7 * FOLD_OMEGA    # at 15 Hz (explicit PD); deflection < 1 mrad under braking
 
 
 class SimulationDivergedError(RuntimeError):
@@ -265,6 +273,7 @@ class SprayerSim:
         self.mp = cfg.machine
         if self._client is None:
             self._client = BulletClient(connection_mode=pb.DIRECT)
+            self._bind_hot_calls()
         p = self._client
         p.resetSimulation()
         self.dt = 1.0 / cfg.sim_hz
@@ -283,6 +292,7 @@ class SprayerSim:
         self._place_on_terrain()
         self._configure_masses()
         self._configure_joints()
+        self._read_base(finite_difference=False)
         self._update_collision_gating()
         if cfg.settle_s > 0:
             hold = Command(0.0, 0.0, self.boom_height_m)
@@ -300,6 +310,21 @@ class SprayerSim:
         self._update_truth()
         self._sensor_hold: dict[str, tuple[float, np.ndarray]] = {}
 
+    def _bind_hot_calls(self) -> None:
+        """PyBullet functions used at every physics step, bound to this client once
+        (BulletClient builds a new partial on every attribute access, ~1 us each)."""
+        cid = self._client._client
+        self._pb_step = functools.partial(pb.stepSimulation, physicsClientId=cid)
+        self._pb_link_states = functools.partial(pb.getLinkStates, physicsClientId=cid)
+        self._pb_rays = functools.partial(pb.rayTestBatch, physicsClientId=cid)
+        self._pb_force = functools.partial(pb.applyExternalForce, physicsClientId=cid)
+        self._pb_joint_states = functools.partial(pb.getJointStates, physicsClientId=cid)
+        self._pb_joint_control = functools.partial(pb.setJointMotorControlArray,
+                                                   physicsClientId=cid)
+        self._pb_base_pose = functools.partial(pb.getBasePositionAndOrientation,
+                                               physicsClientId=cid)
+        self._pb_base_vel = functools.partial(pb.getBaseVelocity, physicsClientId=cid)
+
     # ---- model bookkeeping --------------------------------------------------------------
     def _index_model(self) -> None:
         p = self._client
@@ -314,9 +339,13 @@ class SprayerSim:
                             for c in CORNERS]
         self.boom_links = [self.link[n] for n in ("boom_centre", "wing_inner_l", "wing_outer_l",
                                                   "wing_inner_r", "wing_outer_r")]
-        self.spring_joints = list(self.susp_joints) + [self.joint["boom_roll"]]
-        if self.config.slosh:
-            self.spring_joints += [self.joint["slosh_x"], self.joint["slosh_y"]]
+        # joints driven by forces computed here (no PyBullet servo: each servo is a solver
+        # constraint and the five holding servos cost ~8 us of a ~30 us physics step):
+        # 0-3 bellows, 4 boom trapeze, 5-6 slosh, 7 liquid level, 8-11 wing folds
+        self.spring_joints = list(self.susp_joints) + [
+            self.joint[n] for n in ("boom_roll", "slosh_x", "slosh_y", "liquid_level",
+                                    "wing_inner_l", "wing_outer_l", "wing_inner_r",
+                                    "wing_outer_r")]
         # all revolute/prismatic joints: disable PyBullet's default velocity motors
         all_j = list(self.joint.values())
         p.setJointMotorControlArray(self.robot, all_j, pb.VELOCITY_CONTROL,
@@ -328,9 +357,12 @@ class SprayerSim:
         p.setCollisionFilterGroupMask(self.ground, -1, GROUND_GROUP, ROBOT_GROUP)
         for link in self.link.values():
             p.setCollisionFilterGroupMask(self.robot, link, ROBOT_GROUP, GROUND_GROUP)
-        self._collision_samples = collision_sample_points(self.mp, self.link)
-        self._gate_on = {link: True for link in self._collision_samples}
-        self._last_clearance = {link: None for link in self._collision_samples}
+        samples = collision_sample_points(self.mp, self.link)
+        self._gate_links = [-1] + [k for k in samples if k >= 0]   # chassis first
+        self._gate_samples = [samples[k] for k in self._gate_links]
+        self._gate_offsets = np.cumsum([0] + [len(x) for x in self._gate_samples[:-1]])
+        self._gate_on = {link: True for link in self._gate_links}
+        self._last_clearance = np.full(len(self._gate_links), np.inf)
 
     def _init_state(self) -> None:
         cfg, m = self.config, self.mp
@@ -338,12 +370,14 @@ class SprayerSim:
         self.rim_speed_mps = 0.0
         self.boom_height_m = cfg.boom_height_m
         self.tank_fill = cfg.tank_fill
+        self._last_servo: tuple[float, float] | None = None
         self._ex = [0.0] * 4        # longitudinal tyre deflection states [m] (T2)
         self._ey = [0.0] * 4        # lateral tyre deflection states [m] (T2)
         self._loads = [0.0] * 4     # normal force per wheel [N], fl fr rl rr
         self._lifts = [0.0] * 4     # tyre-to-ground gap per wheel [m]
         self._contact_pts = [(0.0, 0.0, 0.0)] * 4
         self._smooth_normals = self.config.terrain.kind == "field"
+        self._normal_cache = [(math.inf, math.inf, (0.0, 0.0, 1.0))] * 4
         sf = self.terrain.surface
         self._tyre_coeffs = TyreCoefficients(
             long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
@@ -404,6 +438,8 @@ class SprayerSim:
         p.changeDynamics(self.robot, self.link["slosh_mass"], mass=m_slosh,
                          localInertiaDiagonal=(1e-6, 1e-6, 1e-6))
         self.m_slosh = m_slosh
+        self.m_liquid_links = m_rigid + m_slosh + DUMMY_MASS_KG
+        self._liquid_target = m.liquid_cog_z_m(self.tank_fill)
         self.total_mass_kg = m.total_mass_kg(self.tank_fill)
 
     def _configure_joints(self) -> None:
@@ -422,14 +458,13 @@ class SprayerSim:
             init["slosh_y"] = float(g_body[1]) / self.slosh_omega_y ** 2
         for name, q in init.items():
             p.resetJointState(self.robot, self.joint[name], q, 0.0)
-        held = ["wing_inner_l", "wing_outer_l", "wing_inner_r", "wing_outer_r"]
-        if not cfg.slosh:
-            held += ["slosh_x", "slosh_y"]
-        ids = [self.joint[n] for n in held]
-        p.setJointMotorControlArray(self.robot, ids, pb.POSITION_CONTROL,
-                                    targetPositions=[init.get(n, 0.0) for n in held],
-                                    forces=[1e7] * len(ids), positionGains=[0.2] * len(ids),
-                                    velocityGains=[1.0] * len(ids))
+        # wing folds held by PD joint torques (3 Hz, zeta 0.7) on the distal inertia
+        (li, mi), (lo, mo) = wing_sections(m)
+        hinge_y = mi * li * li / 3 + mo * ((li + 0.5 * lo) ** 2 + lo * lo / 12)
+        outer_y = mo * lo * lo / 3
+        self._fold_targets = [init["wing_inner_l"], init["wing_outer_l"], init["wing_inner_r"],
+                              init["wing_outer_r"]]
+        self._fold_inertia = [hinge_y, outer_y, hinge_y, outer_y]
         # bellows preload = static sprung corner load (air bellows levelled at the start)
         front, rear = static_axle_loads_n(m, self.tank_fill, self.boom_height_m,
                                           cfg.boom_folded)
@@ -439,20 +474,20 @@ class SprayerSim:
         self._actuate_positions(force_update=True)
 
     def _actuate_positions(self, force_update: bool = False) -> None:
-        """Position servos: Ackermann steering, parallelogram boom lift, liquid level."""
-        m, p = self.mp, self._client
+        """Position servos: Ackermann steering and the parallelogram boom lift."""
+        state = (self.steer_rad, self.boom_height_m)
+        if not force_update and state == self._last_servo:
+            return
+        self._last_servo = state
+        m = self.mp
         dl, dr = m.ackermann_angles_rad(self.steer_rad)
         th = m.boom_arm_angle_rad(self.boom_height_m)
-        target = (dl, dr, th, -th, m.liquid_cog_z_m(self.tank_fill))
-        if not force_update and target == getattr(self, "_last_servo", None):
-            return
-        self._last_servo = target
+        target = (dl, dr, th, -th)
         ids = [self.joint["steer_fl"], self.joint["steer_fr"], self.joint["boom_lift"],
-               self.joint["boom_level"], self.joint["liquid_level"]]
-        p.setJointMotorControlArray(self.robot, ids, pb.POSITION_CONTROL,
-                                    targetPositions=list(target),
-                                    forces=[2e5, 2e5, 5e5, 5e5, 5e6],
-                                    positionGains=[0.3] * 5, velocityGains=[1.0] * 5)
+               self.joint["boom_level"]]
+        self._pb_joint_control(self.robot, ids, pb.POSITION_CONTROL,
+                                    targetPositions=list(target), forces=[2e5, 2e5, 5e5, 5e5],
+                                    positionGains=[0.3] * 4, velocityGains=[1.0] * 4)
 
     # ---- commands -----------------------------------------------------------------------
     def check_command(self, cmd: Command) -> None:
@@ -494,7 +529,7 @@ class SprayerSim:
         self._actuators(cmd)
         self._apply_tyre_forces()
         self._spring_forces()
-        self._client.stepSimulation()
+        self._pb_step()
         self._after_substep()
 
     # ---- tyres --------------------------------------------------------------------------
@@ -508,8 +543,8 @@ class SprayerSim:
         perpendicular; its velocity v + w x (p_c - p) gives the slip velocities (T2).
         The force F_z n + F_x h + F_y l is applied there.
         """
-        p, m, dt = self._client, self.mp, self.dt
-        st = p.getLinkStates(self.robot, self.wheel_links, computeLinkVelocity=1)
+        m, dt = self.mp, self.dt
+        st = self._pb_link_states(self.robot, self.wheel_links, computeLinkVelocity=1)
         r_wheel = m.wheel_radius_m
         starts, ends, axes = [], [], []
         for s in st:
@@ -524,12 +559,12 @@ class SprayerSim:
             a, b = RAY_ABOVE_M, r_wheel + RAY_BELOW_M
             starts.append((px + a * zx, py + a * zy, pz + a * zz))
             ends.append((px - b * zx, py - b * zy, pz - b * zz))
-        hits = p.rayTestBatch(starts, ends, collisionFilterMask=GROUND_GROUP)
+        hits = self._pb_rays(starts, ends, collisionFilterMask=GROUND_GROUP)
         ray_len = RAY_ABOVE_M + r_wheel + RAY_BELOW_M
         tc, rim = self._tyre_coeffs, self.rim_speed_mps
         kt, ct = m.tyre_stiffness_npm, m.tyre_damping_nspm
         loads, lifts, ex_l, ey_l = self._loads, self._lifts, self._ex, self._ey
-        apply = p.applyExternalForce
+        apply = self._pb_force
         for k in range(4):
             hit = hits[k]
             if hit[0] < 0:
@@ -539,10 +574,16 @@ class SprayerSim:
             (px, py, pz), (vx_, vy_, vz_), (wx, wy, wz) = s[0], s[6], s[7]
             xx, xy, xz, zx, zy, zz = axes[k]
             if self._smooth_normals:
-                # field: the analytic terrain normal at the hit point (C1), not the
-                # facet normal of the triangle hit, which jumps at every edge
+                # field: the analytic terrain normal (C1), not the facet normal of the
+                # triangle hit, which jumps at every edge (2.6x the 240 Hz LTR jitter);
+                # re-evaluated when the contact has moved NORMAL_UPDATE_M (the held
+                # normal then moves the load by < 1e-3 of LTR per update)
                 hx_, hy_, _ = hit[3]
-                nx, ny, nz = self.terrain.normal(hx_, hy_)
+                cx, cy, cn = self._normal_cache[k]
+                if (hx_ - cx) ** 2 + (hy_ - cy) ** 2 > NORMAL_UPDATE_M ** 2:
+                    cn = self.terrain.normal(hx_, hy_)
+                    self._normal_cache[k] = (hx_, hy_, cn)
+                nx, ny, nz = cn
             else:
                 nx, ny, nz = hit[4]
             cosang = zx * nx + zy * ny + zz * nz
@@ -585,7 +626,7 @@ class SprayerSim:
         """Air bellows (with bump stops), boom trapeze and slosh spring-dampers as joint
         forces: F = F0 + k q + c dq/dt on each bellows (q > 0: compression, hub up)."""
         m = self.mp
-        js = self._client.getJointStates(self.robot, self.spring_joints)
+        js = self._pb_joint_states(self.robot, self.spring_joints)
         q = [s[0] for s in js]
         qd = [s[1] for s in js]
         self._spring_q = q
@@ -603,13 +644,24 @@ class SprayerSim:
                 f += m.bump_stop_stiffness_npm * over * (1.0 if q[i] > 0 else -1.0)
             tau.append(-f)      # force on the hub along -z: the bellows push hub and body apart
         tau.append(-m.boom_roll_stiffness_nm_per_rad * q[4] - m.boom_roll_damping_nms_per_rad * qd[4])
+        ms = self.m_slosh
         if self.config.slosh:
             # equivalent spring-mass of the first sloshing mode: k = m1 w^2, c = 2 zeta m1 w
-            ms, zeta = self.m_slosh, m.slosh_damping_ratio
+            zeta = m.slosh_damping_ratio
             for i, om in ((5, self.slosh_omega_x), (6, self.slosh_omega_y)):
                 tau.append(-ms * om * om * q[i] - 2.0 * zeta * ms * om * qd[i])
-        self._client.setJointMotorControlArray(self.robot, self.spring_joints, pb.TORQUE_CONTROL,
-                                               forces=tau)
+        else:   # slosh off: the (placeholder) slosh mass is held at the centre
+            for i in (5, 6):
+                tau.append(-ms * HOLD_W2 * q[i] - ms * HOLD_2ZW * qd[i])
+        # liquid level: stiff PD on the liquid CoG height plus its weight as feed-forward
+        ml = self.m_liquid_links
+        tau.append(ml * (G_MPS2 - HOLD_W2 * (q[7] - self._liquid_target)
+                         - HOLD_2ZW * qd[7]))
+        for j in range(4):
+            inertia = self._fold_inertia[j]
+            tau.append(-inertia * (FOLD_W2 * (q[8 + j] - self._fold_targets[j])
+                                   + FOLD_2ZW * qd[8 + j]))
+        self._pb_joint_control(self.robot, self.spring_joints, pb.TORQUE_CONTROL, forces=tau)
 
     def _after_substep(self) -> None:
         """Per physics step: the 240 Hz LTR trace; rear-axle kinematics (IMU) at the end
@@ -622,9 +674,8 @@ class SprayerSim:
             self._read_base(finite_difference=i == self.n_sub - 1)
 
     def _read_base(self, finite_difference: bool) -> None:
-        p = self._client
-        com, quat = p.getBasePositionAndOrientation(self.robot)
-        v_com, w = p.getBaseVelocity(self.robot)
+        com, quat = self._pb_base_pose(self.robot)
+        v_com, w = self._pb_base_vel(self.robot)
         R = _rotmat(quat)
         r = R @ self._chassis_com_local
         origin = np.asarray(com) - r
@@ -647,26 +698,21 @@ class SprayerSim:
         i.e. well before the body can reach the ground in one control period.
         """
         p = self._client
-        links = list(self._collision_samples)
-        others = [l for l in links if l >= 0]
-        states = dict(zip(others, p.getLinkStates(self.robot, others, computeForwardKinematics=1)))
-        for link in links:
-            if link < 0:
-                pos, quat = p.getBasePositionAndOrientation(self.robot)
-                R = _rotmat(quat)
-                origin = np.asarray(pos) - R @ self._chassis_com_local
-            else:
-                st = states[link]
-                origin, R = np.asarray(st[4]), _rotmat(st[5])
-            pts = self._collision_samples[link] @ R.T + origin
-            clearance = float(np.min(pts[:, 2] - self.terrain.height_m(pts[:, 0], pts[:, 1])))
-            last = self._last_clearance[link]
-            rate = 0.0 if last is None else abs(clearance - last)
-            self._last_clearance[link] = clearance
-            on = clearance < 0.25 + 4.0 * rate
-            if on != self._gate_on[link]:
-                p.setCollisionFilterPair(self.robot, self.ground, link, -1, int(on))
-                self._gate_on[link] = on
+        origin, R, _, _ = self._base
+        frames = [(origin, R)]
+        for st in p.getLinkStates(self.robot, self._gate_links[1:], computeForwardKinematics=1):
+            frames.append((np.asarray(st[4]), _rotmat(st[5])))
+        pts = np.vstack([S @ Rk.T + ok for S, (ok, Rk) in zip(self._gate_samples, frames)])
+        gap = pts[:, 2] - self.terrain.height_fast_m(pts[:, 0], pts[:, 1])
+        clearance = np.minimum.reduceat(gap, self._gate_offsets)
+        last = self._last_clearance
+        rate = np.where(np.isfinite(last), np.abs(clearance - last), 0.0)
+        self._last_clearance = clearance
+        on = clearance < 0.25 + 4.0 * rate
+        for k, link in enumerate(self._gate_links):
+            if bool(on[k]) != self._gate_on[link]:
+                p.setCollisionFilterPair(self.robot, self.ground, link, -1, int(on[k]))
+                self._gate_on[link] = bool(on[k])
 
     def _consume_liquid(self) -> None:
         """Optional consumption while spraying: dV/dt = rate [L/ha] * width * speed."""
@@ -693,8 +739,10 @@ class SprayerSim:
                        or (up[2] and up[3]))
         n_t = self.terrain.normal(origin[0], origin[1])
         tilt = math.acos(max(-1.0, min(1.0, float(R[:, 2] @ np.asarray(n_t)))))
-        body = bool(p.getContactPoints(self.robot, self.ground, -1))
-        boom = any(p.getContactPoints(self.robot, self.ground, k) for k in self.boom_links)
+        # a pair whose collision is gated off cannot be in contact (see the gating)
+        body = self._gate_on[-1] and bool(p.getContactPoints(self.robot, self.ground, -1))
+        boom = any(self._gate_on[k] and p.getContactPoints(self.robot, self.ground, k)
+                   for k in self.boom_links)
         if tip_now and not self._tip_up:
             self._tip_up = True
             self.events.append(("tip_up", self.t_s))

@@ -97,8 +97,10 @@ class Terrain:
         self._ky = 2 * math.pi / lam * np.sin(ang)
         self._ph = rng.uniform(0, 2 * math.pi, k)
         self._amp = cfg.bump_amplitude_m * math.sqrt(2.0 / k) if cfg.kind == "field" else 0.0
+        self._k = np.vstack([self._kx, self._ky])         # (2, K) wave vectors
         self._waves = list(zip(self._kx.tolist(), self._ky.tolist(), self._ph.tolist()))
         self.body_id: int | None = None
+        self._grid: tuple | None = None   # (origin, spacing, n, heights) once built
 
     # ---- analytic surface -------------------------------------------------------------
     def height_m(self, x, y):
@@ -138,6 +140,34 @@ class Terrain:
         inv = 1.0 / math.sqrt(gx * gx + gy * gy + 1.0)
         return (-gx * inv, -gy * inv, inv)
 
+    def height_fast_m(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Height by bilinear interpolation of the heightfield grid (field) or exactly (plane).
+
+        Cheaper than :meth:`height_m` for many points; agrees with it at the grid vertices
+        and within the triangulation error between them. Outside the grid: clamped edge.
+        """
+        if self._grid is None:
+            return self.sx * x + self.sy * y
+        x0, res, n, zz = self._grid
+        fx = np.clip((x - x0) / res, 0.0, n - 1.000001)
+        fy = np.clip((y - x0) / res, 0.0, n - 1.000001)
+        i, j = fx.astype(int), fy.astype(int)
+        u, v = fx - i, fy - j
+        return ((1 - u) * (1 - v) * zz[i, j] + u * (1 - v) * zz[i + 1, j]
+                + (1 - u) * v * zz[i, j + 1] + u * v * zz[i + 1, j + 1])
+
+    def normals(self, points) -> list[tuple[float, float, float]]:
+        """:meth:`normal` at several (x, y, ...) points in one numpy evaluation."""
+        xy = np.asarray(points, dtype=float)[:, :2]
+        gx = np.full(len(xy), self.sx)
+        gy = np.full(len(xy), self.sy)
+        if self._amp:
+            c = self._amp * np.cos(xy @ self._k + self._ph)
+            gx = gx + c @ self._kx
+            gy = gy + c @ self._ky
+        inv = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
+        return list(zip((-gx * inv).tolist(), (-gy * inv).tolist(), inv.tolist()))
+
     # ---- PyBullet body ----------------------------------------------------------------
     def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Grid coordinates and heights (rows along x, columns along y)."""
@@ -176,6 +206,7 @@ class Terrain:
                 p.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0), heightfieldData=data.tolist(),
                 numHeightfieldRows=n, numHeightfieldColumns=n)
             mid = 0.5 * (float(zz.max()) + float(zz.min()))
+            self._grid = (float(xs[0]), res, n, zz)
             body = p.createMultiBody(0, shape, -1, (0, 0, mid), (0, 0, 0, 1))
             p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
         self.body_id = body

@@ -291,3 +291,23 @@ def test_non_finite_state_raises_dedicated_error():
     with pytest.raises(SimulationDivergedError):
         sim.step(Command(0.0, 0.0, 1.0))
     sim.close()
+
+
+def test_terrain_fast_paths_agree_with_the_analytic_surface():
+    from rollover_gym.terrain import Terrain
+    terr = Terrain(TerrainConfig(kind="field", cross_slope_pct=7.0, slope_pct=-3.0,
+                                 bump_amplitude_m=0.06, bump_wavelength_m=8.0, size_m=60.0))
+    sim = SprayerSim(SimConfig(terrain=terr.cfg, settle_s=0.0))
+    t = sim.terrain
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-25, 25, 200), rng.uniform(-25, 25, 200)
+    # bilinear on the 0.5 m grid vs the analytic function: error <= a (k h)^2 / 8 with
+    # k = 2 pi / (0.7 lambda) -> ~4 mm for 6 cm bumps; 1 cm tolerance
+    np.testing.assert_allclose(t.height_fast_m(x, y), t.height_m(x, y), atol=0.01)
+    batch = np.array(t.normals(np.c_[x, y]))
+    single = np.array([t.normal(a, b) for a, b in zip(x, y)])
+    np.testing.assert_allclose(batch, single, atol=1e-12)
+    # and the PyBullet heightfield is where the analytic surface says (ray at the origin)
+    hit = sim.client.rayTest((3.0, 2.0, 10.0), (3.0, 2.0, -10.0))[0]
+    assert hit[3][2] == pytest.approx(float(t.height_m(3.0, 2.0)), abs=0.01)
+    sim.close()
