@@ -49,7 +49,7 @@ def run_demo(speed_kmh: float = 12.0, seed: int = 0) -> dict[str, np.ndarray]:
                    "acc_y_mps2": meas["acc_y_mps2"], "acc_z_mps2": meas["acc_z_mps2"],
                    "yaw_rate_radps": meas["yaw_rate_radps"], "roll_rad": meas["roll_rad"],
                    "pitch_rad": meas["pitch_rad"], "yaw_rad": meas["yaw_rad"],
-                   "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["boom_cylinder_m"],
+                   "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["cylinder_output_m"],
                    "tank_fill": meas["tank_fill"], "x_m": meas["rtk_x_m"], "y_m": meas["rtk_y_m"],
                    "ltr_la_true": tr.ltr_la, "ltr_lo_true": tr.ltr_lo,
                    "tip_up": float(tr.tip_up), "rollover": float(tr.rollover)}
@@ -113,6 +113,38 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import fit_maps, plot_figure10, run_campaign, write_maps
+    points = run_campaign(workers=args.workers)
+    data, report = fit_maps(points)
+    for line in report:
+        print(line)
+    path = write_maps(data, Path(args.out))
+    print(f"wrote {path}")
+    if args.plot:
+        plot_figure10(data, Path(args.plot))
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from estimator.logformat import LogFormatError
+    from estimator.offline import estimate_log, plot_estimate, write_estimate
+    from estimator.params import ParamMaps, ParameterFileError
+    try:
+        maps = ParamMaps.load(args.params)
+        result = estimate_log(args.log, maps, boom_folded=args.boom_folded, variant=args.variant)
+    except (LogFormatError, ParameterFileError) as e:
+        print(f"rollover-gym estimate: error: {e}", file=sys.stderr)
+        return 2
+    write_estimate(args.out, result)
+    print(f"wrote {args.out} ({len(result['t_s'])} rows)")
+    if args.plot:
+        plot_estimate(result, Path(args.plot))
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -121,12 +153,26 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--log", default=None, help="also write the sensor log (CSV, estimator format)")
     d.add_argument("--speed-kmh", type=float, default=12.0, help="driving speed [km/h]")
     d.set_defaults(func=cmd_demo)
+    c = sub.add_parser("calibrate", help="virtual static tests -> the estimator's parameter maps")
+    from estimator.params import DEFAULT_MAPS
+    c.add_argument("--out", default=str(DEFAULT_MAPS), help="parameter file to write (JSON)")
+    c.add_argument("--plot", default=None, help="also draw the Figure-10 plot (PNG)")
+    c.add_argument("--workers", type=int, default=2, help="processes")
+    c.set_defaults(func=cmd_calibrate)
+    e = sub.add_parser("estimate", help="run the LTR estimator on a log (CSV)")
+    e.add_argument("log", help="input log (the estimator's CSV format)")
+    e.add_argument("--out", required=True, help="output CSV with the LTR series")
+    e.add_argument("--plot", default=None, help="also plot the estimate (PNG)")
+    e.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
+    e.add_argument("--boom-folded", action="store_true", help="use the folded-boom maps")
+    e.add_argument("--variant", default="corrected", choices=["corrected", "seed"])
+    e.set_defaults(func=cmd_estimate)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "speed_kmh", 12.0) is not None and not (0 < args.speed_kmh <= 25):
+    if args.command == "demo" and not (0 < args.speed_kmh <= 25):
         build_parser().error("--speed-kmh must be in (0, 25]")
     return args.func(args)
 

@@ -40,6 +40,7 @@ RAY_BELOW_M = 1.0          # and ends this far below the tyre's unloaded radius
 LOW_SPEED_MPS = 1.0        # below this the tyre's standstill damping fades in
 REVERSE_SPEED_MAX_MPS = 2.5
 GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the ground
+DRIVE_KP, DRIVE_KI = 3.0, 2.0      # hydrostatic speed loop gains [1/s], [1/s^2] (assumption)
 NORMAL_UPDATE_M = 0.05             # field: analytic normal re-evaluated every 5 cm of travel
 HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, folds): 15 Hz ...
 HOLD_W2 = HOLD_OMEGA ** 2
@@ -221,7 +222,7 @@ class Truth:
 MEASUREMENT_CHANNELS = (
     "t_s", "speed_mps", "vel_lat_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2",
     "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "rtk_x_m", "rtk_y_m", "rtk_z_m",
-    "steer_cylinder_m", "steer_rad", "boom_cylinder_m", "bellows_fl_m", "bellows_fr_m",
+    "steer_cylinder_m", "steer_rad", "cylinder_output_m", "bellows_fl_m", "bellows_fr_m",
     "bellows_rl_m", "bellows_rr_m", "tank_fill",
 )
 
@@ -280,6 +281,7 @@ class SprayerSim:
         self.n_sub = cfg.sim_hz // cfg.ctrl_hz
         p.setTimeStep(self.dt)
         self.gravity = np.array([0.0, 0.0, -G_MPS2])
+        self._platform_R = np.eye(3)
         p.setGravity(*self.gravity)
         p.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations,
                                     deterministicOverlappingPairs=1)
@@ -367,7 +369,9 @@ class SprayerSim:
     def _init_state(self) -> None:
         cfg, m = self.config, self.mp
         self.steer_rad = 0.0
-        self.rim_speed_mps = 0.0
+        self.drive_ref_mps = 0.0       # the drive's lagged speed command [m/s]
+        self._wheel_speed_mps = 0.0
+        self._drive_int = 0.0
         self.boom_height_m = cfg.boom_height_m
         self.tank_fill = cfg.tank_fill
         self._last_servo: tuple[float, float] | None = None
@@ -383,8 +387,7 @@ class SprayerSim:
             long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
             mu=sf.mu_peak, sigma_x_m=m.longitudinal_relaxation_m,
             sigma_y_m=m.lateral_relaxation_m, low_damping_s_per_m=m.low_speed_damping_s_per_m,
-            low_speed_mps=LOW_SPEED_MPS, drive_limit_n=m.drive_force_max_n / 4,
-            brake_limit_n=m.brake_force_max_n / 4)
+            low_speed_mps=LOW_SPEED_MPS)
         self._prev_axle_vel = None
         self.axle_acc_world = np.zeros(3)
         self._chassis_com_local = np.array([m.chassis_cog_x_m, 0.0, m.chassis_cog_z_m])
@@ -518,11 +521,13 @@ class SprayerSim:
         db = m.boom_lift_rate_mps * dt
         self.boom_height_m += min(db, max(-db, cmd.boom_height_m - self.boom_height_m))
         # hydrostatic drive: dv/dt = (v_cmd - v)/tau, limited by the acceleration limits
-        acc = (cmd.speed_mps - self.rim_speed_mps) / m.drive_time_constant_s
-        speeding_up = self.rim_speed_mps * acc >= 0.0
+        acc = (cmd.speed_mps - self.drive_ref_mps) / m.drive_time_constant_s
+        speeding_up = self.drive_ref_mps * acc >= 0.0
         lim = m.drive_accel_max_mps2 if speeding_up else m.brake_decel_max_mps2
         acc = min(lim, max(-lim, acc))
-        self.rim_speed_mps += acc * dt
+        self.drive_ref_mps += acc * dt
+        if abs(self.drive_ref_mps - cmd.speed_mps) < 1e-3:
+            self.drive_ref_mps = cmd.speed_mps     # reached: exactly (0 engages parking)
         self._actuate_positions()
 
     def _substep(self, cmd: Command) -> None:
@@ -531,6 +536,25 @@ class SprayerSim:
         self._spring_forces()
         self._pb_step()
         self._after_substep()
+
+    def _drive_force_per_wheel(self) -> float | None:
+        """Hydrostatic drive: a PI speed loop on the mean wheel speed towards the lagged
+        command, F = m (k_p e + k_i int e), within the traction / braking limits, shared
+        equally by the four wheel motors (parallel motors: equal pressure, equal torque).
+        ``None`` (rims held) when parked: command 0 and below 0.3 m/s."""
+        m = self.mp
+        v = self._wheel_speed_mps
+        if self.drive_ref_mps == 0.0 and abs(v) < 0.3:
+            self._drive_int = 0.0
+            return None
+        e = self.drive_ref_mps - v
+        mass = self.total_mass_kg
+        f = mass * (DRIVE_KP * e + DRIVE_KI * self._drive_int)
+        lim_hi = m.drive_force_max_n if v >= 0 else m.brake_force_max_n
+        lim_lo = -m.brake_force_max_n if v >= 0 else -m.drive_force_max_n
+        if lim_lo < f < lim_hi:
+            self._drive_int += e * self.dt            # anti-windup: integrate only unsaturated
+        return min(lim_hi, max(lim_lo, f)) / 4.0
 
     # ---- tyres --------------------------------------------------------------------------
     def _apply_tyre_forces(self) -> None:
@@ -561,7 +585,10 @@ class SprayerSim:
             ends.append((px - b * zx, py - b * zy, pz - b * zz))
         hits = self._pb_rays(starts, ends, collisionFilterMask=GROUND_GROUP)
         ray_len = RAY_ABOVE_M + r_wheel + RAY_BELOW_M
-        tc, rim = self._tyre_coeffs, self.rim_speed_mps
+        tc = self._tyre_coeffs
+        fx_demand = self._drive_force_per_wheel()
+        v_sum = 0.0
+        n_contact = 0
         kt, ct = m.tyre_stiffness_npm, m.tyre_damping_nspm
         loads, lifts, ex_l, ey_l = self._loads, self._lifts, self._ex, self._ey
         apply = self._pb_force
@@ -611,7 +638,9 @@ class SprayerSim:
             lx, ly, lz = ny * hz - nz * hy, nz * hx - nx * hz, nx * hy - ny * hx
             v_long = cvx * hx + cvy * hy + cvz * hz
             v_lat = cvx * lx + cvy * ly + cvz * lz
-            fx, fy, ex_l[k], ey_l[k] = horizontal_forces(tc, fz, v_long, v_lat, rim,
+            v_sum += v_long
+            n_contact += 1
+            fx, fy, ex_l[k], ey_l[k] = horizontal_forces(tc, fz, v_long, v_lat, fx_demand,
                                                          ex_l[k], ey_l[k], dt)
             force = (fz * nx + fx * hx + fy * lx, fz * ny + fx * hy + fy * ly,
                      fz * nz + fx * hz + fy * lz)
@@ -621,6 +650,8 @@ class SprayerSim:
             pc = (px + rx, py + ry, pz + rz)
             self._contact_pts[k] = pc
             apply(self.robot, self.wheel_links[k], force, pc, pb.WORLD_FRAME)
+        if n_contact:
+            self._wheel_speed_mps = v_sum / n_contact     # what the drive's speed loop sees
 
     def _spring_forces(self) -> None:
         """Air bellows (with bump stops), boom trapeze and slosh spring-dampers as joint
@@ -665,13 +696,13 @@ class SprayerSim:
 
     def _after_substep(self) -> None:
         """Per physics step: the 240 Hz LTR trace; rear-axle kinematics (IMU) at the end
-        of the control period (the last two physics steps give the acceleration)."""
+        of the control period."""
         fz = self._loads
         i = self._sub_i
         self.substep_ltr_la[i] = _ltr(fz[0] + fz[2], fz[1] + fz[3])
         self.substep_ltr_lo[i] = _ltr(fz[0] + fz[1], fz[2] + fz[3])
-        if i >= self.n_sub - 2:
-            self._read_base(finite_difference=i == self.n_sub - 1)
+        if i == self.n_sub - 1:
+            self._read_base(finite_difference=True)
 
     def _read_base(self, finite_difference: bool) -> None:
         com, quat = self._pb_base_pose(self.robot)
@@ -683,7 +714,10 @@ class SprayerSim:
         if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(v_axle))):
             raise SimulationDivergedError(f"non-finite chassis state at t = {self.t_s:.3f} s")
         if finite_difference and self._prev_axle_vel is not None:
-            self.axle_acc_world = (v_axle - self._prev_axle_vel) / self.dt
+            # the IMU's acceleration: the mean over its sample interval (one control
+            # period), as its anti-aliasing filter gives; a one-physics-step difference
+            # aliases the servos' per-step corrections into offsets of ~1 m/s^2
+            self.axle_acc_world = (v_axle - self._prev_axle_vel) / (self.n_sub * self.dt)
         self._prev_axle_vel = v_axle
         self._base = (origin, R, v_axle, np.asarray(w))
 
@@ -752,7 +786,7 @@ class SprayerSim:
         if boom and not self._boom_strike:
             self._boom_strike = True
             self.events.append(("boom_strike", self.t_s))
-        roll, pitch, yaw = _euler_zyx(R)
+        roll, pitch, yaw = _euler_zyx(self._platform_R @ R)   # attitude to gravity
         vb = R.T @ v
         ab = R.T @ self.axle_acc_world
         self._truth = Truth(
@@ -776,7 +810,7 @@ class SprayerSim:
         """Noise-free sensor readings (the state the sensors measure)."""
         m = self.mp
         origin, R, v, w = self._base
-        roll, pitch, yaw = _euler_zyx(R)
+        roll, pitch, yaw = _euler_zyx(self._platform_R @ R)   # attitude to gravity
         vb = R.T @ v
         f = R.T @ (self.axle_acc_world - self.gravity)  # specific force (what an IMU reads)
         q = self._spring_q
@@ -789,7 +823,7 @@ class SprayerSim:
             "yaw_rad": yaw, "rtk_x_m": float(origin[0]), "rtk_y_m": float(origin[1]),
             "rtk_z_m": float(origin[2]), "steer_cylinder_m": steer_cyl,
             "steer_rad": m.steer_from_cylinder_rad(steer_cyl),
-            "boom_cylinder_m": m.cylinder_output_m(self.boom_height_m),
+            "cylinder_output_m": m.cylinder_output_m(self.boom_height_m),
             "bellows_fl_m": float(bell[0]), "bellows_fr_m": float(bell[1]),
             "bellows_rl_m": float(bell[2]), "bellows_rr_m": float(bell[3]),
             "tank_fill": self.tank_fill,
@@ -802,7 +836,7 @@ class SprayerSim:
         "imu_angle": ("roll_rad", "pitch_rad", "yaw_rad"),
         "rtk_position": ("rtk_x_m", "rtk_y_m", "rtk_z_m"),
         "steer_cylinder": ("steer_cylinder_m",),
-        "boom_cylinder": ("boom_cylinder_m",),
+        "boom_cylinder": ("cylinder_output_m",),
         "bellows": ("bellows_fl_m", "bellows_fr_m", "bellows_rl_m", "bellows_rr_m"),
     }
 
@@ -856,6 +890,11 @@ class SprayerSim:
         cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
         g0 = np.array([0.0, -sr * G_MPS2, -cr * G_MPS2])          # R_x(roll)^T (0,0,-g)
         self.gravity = np.array([cp * g0[0] - sp * g0[2], g0[1], sp * g0[0] + cp * g0[2]])
+        # the platform's attitude: rotating the world by it makes gravity vertical again,
+        # so attitudes (IMU angles, truth roll/pitch) stay relative to gravity
+        Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        self._platform_R = Rx @ Ry
         self._client.setGravity(*self.gravity)
 
     def contact_points(self) -> np.ndarray:

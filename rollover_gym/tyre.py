@@ -13,7 +13,9 @@ Per wheel, in the contact frame (heading h along the ground, lateral l = n x h):
 * forces             F_x = -C_x F_z e_x / sigma_x,  F_y = -C_a F_z e_y / sigma_y        (T3)
   with C_a = cornering coefficient [1/rad] (cornering stiffness proportional to load),
   plus a standstill damping -d F_z v_slip (1 - |v_x|/v_low)+ that fades out by v_low
-* drive/brake limit  |F_x| <= F_drive/4 (traction) or F_brake/4 (braking)              (T4)
+* drive              hydrostatic motors in parallel: equal torque, so each wheel gets the
+  same demanded F_x (an open differential: no scrubbing in turns); parked (speed
+  command 0 at a standstill) the rims are held and F_x comes from the deflection e_x  (T4)
 * friction ellipse   |(F_x, F_y)| <= mu F_z; the deflections are scaled with the forces
   so they do not wind up while the tyre slides                                           (T5)
 """
@@ -35,8 +37,6 @@ class TyreCoefficients:
     sigma_y_m: float           # lateral relaxation length [m]
     low_damping_s_per_m: float  # standstill damping per unit load [s/m]
     low_speed_mps: float       # speed at which the standstill damping has faded out [m/s]
-    drive_limit_n: float       # per-wheel traction limit [N]
-    brake_limit_n: float       # per-wheel braking limit [N]
 
 
 def radial_force(k_npm: float, c_nspm: float, compression_m: float, rate_mps: float) -> float:
@@ -47,30 +47,27 @@ def radial_force(k_npm: float, c_nspm: float, compression_m: float, rate_mps: fl
     return f if f > 0.0 else 0.0
 
 
-def horizontal_forces(tc: TyreCoefficients, fz: float, vx: float, vy: float, rim_mps: float,
-                      ex: float, ey: float, dt: float) -> tuple[float, float, float, float]:
+def horizontal_forces(tc: TyreCoefficients, fz: float, vx: float, vy: float,
+                      fx_demand: float | None, ex: float, ey: float,
+                      dt: float) -> tuple[float, float, float, float]:
     """(T2)-(T5): longitudinal and lateral force and the updated deflections.
 
     ``vx``, ``vy``: contact-point velocity along the heading and laterally [m/s];
-    ``rim_mps``: rim speed imposed by the hydrostatic drive. Returns (F_x, F_y, e_x, e_y).
+    ``fx_demand``: the drive's force on this wheel [N], or ``None`` when parked (rims
+    held: the longitudinal deflection spring holds the machine). Returns (F_x, F_y, e_x, e_y).
     """
     if fz <= 0.0:
         return 0.0, 0.0, 0.0, 0.0
     avx = vx if vx >= 0.0 else -vx
-    vsx = vx - rim_mps
-    ex = (ex + vsx * dt) / (1.0 + avx * dt / tc.sigma_x_m)          # (T2)
-    ey = (ey + vy * dt) / (1.0 + avx * dt / tc.sigma_y_m)
+    ey = (ey + vy * dt) / (1.0 + avx * dt / tc.sigma_y_m)           # (T2)
     low = 1.0 - avx / tc.low_speed_mps
     low = low * tc.low_damping_s_per_m if low > 0.0 else 0.0
-    fx = -fz * (tc.long_coeff * ex / tc.sigma_x_m + low * vsx)       # (T3)
-    fy = -fz * (tc.corner_coeff * ey / tc.sigma_y_m + low * vy)
-    traction = fx * rim_mps > 0.0
-    lim = tc.drive_limit_n if traction else tc.brake_limit_n        # (T4)
-    afx = fx if fx >= 0.0 else -fx
-    if afx > lim:
-        s = lim / afx
-        fx *= s
-        ex *= s
+    fy = -fz * (tc.corner_coeff * ey / tc.sigma_y_m + low * vy)     # (T3)
+    if fx_demand is None:                                           # (T4) parked
+        ex = (ex + vx * dt) / (1.0 + avx * dt / tc.sigma_x_m)
+        fx = -fz * (tc.long_coeff * ex / tc.sigma_x_m + low * vx)
+    else:
+        fx, ex = fx_demand, 0.0
     fmax = tc.mu * fz                                                # (T5)
     ftot = math.sqrt(fx * fx + fy * fy)
     if ftot > fmax:

@@ -196,7 +196,7 @@ def test_sensors_noise_off_is_exact_and_noise_on_is_noisy():
     tr = sim.truth()
     meas = sim.read_sensors()
     assert meas["yaw_rate_radps"] == tr.yaw_rate_radps
-    assert meas["boom_cylinder_m"] == pytest.approx(sim.mp.cylinder_output_m(tr.boom_height_m))
+    assert meas["cylinder_output_m"] == pytest.approx(sim.mp.cylinder_output_m(tr.boom_height_m))
     assert meas["steer_rad"] == pytest.approx(tr.steer_rad, abs=1e-12)
     sim.close()
     noisy = SprayerSim(SimConfig(settle_s=0.5), seed=0)

@@ -1,0 +1,115 @@
+"""Run the estimator on a recorded log (numpy only) and score it against a reference."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .logformat import read_log, write_log
+from .ltr import LTREstimator
+from .params import ParamMaps
+
+OUTPUT_COLUMNS = ("t_s", "ltr_la", "ltr_lo", "roll_phi", "beta", "lateral_force",
+                  "cornering_stiffness", "ltr_pred_max", "time_to_limit_s")
+
+
+def estimate_log(path, maps: ParamMaps | None = None, boom_folded: bool = False,
+                 variant: str = "corrected") -> dict[str, np.ndarray]:
+    """Estimate LTR over a whole log (validated first: nothing runs on a malformed file)."""
+    cols = read_log(path)
+    return estimate_columns(cols, maps, boom_folded, variant)
+
+
+def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
+                     boom_folded: bool = False, variant: str = "corrected",
+                     estimator: LTREstimator | None = None) -> dict[str, np.ndarray]:
+    est = estimator or LTREstimator(maps if maps is not None else ParamMaps.load(),
+                                    boom_folded=boom_folded, variant=variant)
+    names = list(cols)
+    n = len(cols["t_s"])
+    out = {k: np.empty(n) for k in OUTPUT_COLUMNS}
+    for i in range(n):
+        e = est.update({k: cols[k][i] for k in names})
+        for k in OUTPUT_COLUMNS:
+            out[k][i] = getattr(e, k)
+    for k in ("ltr_la_true", "ltr_lo_true"):
+        if k in cols:
+            out[k] = cols[k]
+    return out
+
+
+def write_estimate(path, result: dict[str, np.ndarray]) -> Path:
+    """Write the LTR series as CSV (atomically); infinite time-to-limit is written as -1."""
+    import csv
+    import os
+    import tempfile
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(result)
+    data = np.column_stack([np.where(np.isinf(result[k]), -1.0, result[k]) for k in names])
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(names)
+            for row in data:
+                w.writerow([repr(float(v)) for v in row])
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def score(est: np.ndarray, true: np.ndarray, dt: float, max_lag_s: float = 1.0) -> dict[str, float]:
+    """RMSE, mean offset (est - true), correlation, and the lag [s] maximising it."""
+    est, true = np.asarray(est, float), np.asarray(true, float)
+    err = est - true
+    rmse = float(np.sqrt(np.mean(err ** 2)))
+    off = float(np.mean(err))
+    corr = _corr(est, true)
+    best, lag = corr, 0
+    for k in range(1, int(max_lag_s / dt) + 1):
+        c = _corr(est[k:], true[:-k])       # estimate lagging the truth by k samples
+        if c > best:
+            best, lag = c, k
+    return {"rmse": rmse, "offset": off, "corr": corr, "lag_s": lag * dt}
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    sa, sb = np.std(a), np.std(b)
+    if sa < 1e-12 or sb < 1e-12:
+        return math.nan
+    return float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+
+
+def plot_estimate(result: dict[str, np.ndarray], out_png: Path, title: str = "") -> None:
+    """Estimated (blue) against true (red) LTR, like the seed's Figure 12."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    t = result["t_s"]
+    for ax, key, name in ((axes[0], "ltr_la", "LTR_La"), (axes[1], "ltr_lo", "LTR_Lo")):
+        ax.plot(t, result[key], "b", lw=1.2, label=f"{name} estimated")
+        if f"{key}_true" in result:
+            ax.plot(t, result[f"{key}_true"], "r", lw=1.0, label=f"{name} true (strain gauges)")
+        ax.set_ylabel(name)
+        ax.set_ylim(-1.05, 1.05)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower left", fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+__all__ = ["estimate_log", "estimate_columns", "write_estimate", "score", "plot_estimate",
+           "write_log"]

@@ -1,0 +1,155 @@
+"""Vehicle parameters of the estimator and their maps over the implement position.
+
+Seed §2.2 / §3.1: the CoG height ``H`` and the rear half-wheelbase ``L_r`` are functions of
+the implement-cylinder output x, one map per load level, for the boom folded and unfolded
+(six sets). Inertias come from the "CAD model" (the URDF, exported by the calibration),
+restoring stiffness from the tilt tests, damping from "expert feedback" (a damping ratio).
+
+The default maps are ``estimator/data/calibration.json``, written by
+``rollover-gym calibrate`` (the virtual static campaign of seed §2.4.1). numpy only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_MAPS = Path(__file__).resolve().parent / "data" / "calibration.json"
+TANK_LEVELS = (0.0, 0.5, 1.0)
+
+
+class ParameterFileError(ValueError):
+    """A calibration file is missing, malformed or incomplete (message names file, field)."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Parameters of the seed's yaw, roll and pitch models (SI units)."""
+
+    m: float      # mass incl. implement and liquid [kg]
+    H: float      # CoG height above the roll / pitch centre (ground) [m]
+    L_f: float    # CoG to front axle [m]
+    L_r: float    # CoG to rear axle [m]
+    T_l: float    # CoG to left wheels [m]
+    T_r: float    # CoG to right wheels [m]
+    I_x: float    # roll inertia about the CoG [kg m^2]
+    I_y: float    # pitch inertia [kg m^2]
+    I_z: float    # yaw inertia [kg m^2]
+    k_r: float    # roll restoring stiffness [N m/rad]
+    b_r: float    # roll restoring damping [N m s/rad]
+    k_p: float    # pitch restoring stiffness [N m/rad]
+    b_p: float    # pitch restoring damping [N m s/rad]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"VehicleParams.{f.name} = {v!r} must be a finite number > 0")
+
+    @classmethod
+    def _trusted(cls, values: dict[str, float]) -> "VehicleParams":
+        """Build without re-validating (values from a validated map, on the hot path);
+        still refuses non-finite or non-positive values cheaply."""
+        if not all(v > 0 and v < math.inf for v in values.values()):
+            return cls(**values)           # let the validating constructor name the field
+        obj = cls.__new__(cls)
+        for k, v in values.items():
+            object.__setattr__(obj, k, v)
+        return obj
+
+    def scaled(self, **factors: float) -> "VehicleParams":
+        """A copy with some fields multiplied (sensitivity studies): scaled(H=1.1)."""
+        return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+_CONFIG_KEYS = ("tank_fill", "boom_folded", "m", "T_l", "T_r", "wheelbase_m", "x_range",
+                "H_poly", "L_r_poly", "I_x_poly", "I_y_poly", "I_z_poly", "k_r_poly",
+                "k_p_poly", "damping_ratio")
+
+
+class ParamMaps:
+    """The six calibrated configurations; evaluates :class:`VehicleParams` at (fill, x)."""
+
+    def __init__(self, data: dict, source: str = "<dict>"):
+        self.source = source
+        try:
+            configs = data["configurations"]
+        except (KeyError, TypeError):
+            raise ParameterFileError(f"{source}: missing field 'configurations'") from None
+        self._by_fold: dict[bool, list[dict]] = {True: [], False: []}
+        for i, c in enumerate(configs):
+            for k in _CONFIG_KEYS:
+                if k not in c:
+                    raise ParameterFileError(f"{source}: configurations[{i}] lacks field {k!r}")
+            self._by_fold[bool(c["boom_folded"])].append(c)
+        for folded, lst in self._by_fold.items():
+            fills = sorted(c["tank_fill"] for c in lst)
+            if fills != list(TANK_LEVELS):
+                raise ParameterFileError(
+                    f"{source}: boom_folded={folded} needs tank_fill levels {list(TANK_LEVELS)},"
+                    f" found {fills}")
+            lst.sort(key=lambda c: c["tank_fill"])
+        self.data = data
+        self._last_key: tuple | None = None
+        self._last_params: VehicleParams | None = None
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "ParamMaps":
+        path = Path(path) if path is not None else DEFAULT_MAPS
+        try:
+            data = json.loads(path.read_text())
+        except OSError as e:
+            raise ParameterFileError(f"{path}: cannot read ({e.strerror})") from None
+        except json.JSONDecodeError as e:
+            raise ParameterFileError(f"{path}: not valid JSON ({e.msg}, line {e.lineno})") from None
+        return cls(data, str(path))
+
+    def _eval(self, c: dict, x: float) -> dict[str, float]:
+        lo, hi = c["x_range"]
+        xc = min(max(x, lo), hi)            # outside the calibrated range: hold the edge
+        ev = {k[:-5]: _horner(c[k], xc) for k in c if k.endswith("_poly")}
+        H, L_r = ev["H"], ev["L_r"]
+        k_r, k_p = ev["k_r"], ev["k_p"]
+        zeta, m = c["damping_ratio"], c["m"]
+        # damping from a damping ratio of the roll / pitch pendulum: b = 2 zeta H sqrt(k m)
+        return dict(m=m, H=H, L_r=L_r, L_f=c["wheelbase_m"] - L_r, T_l=c["T_l"], T_r=c["T_r"],
+                    I_x=ev["I_x"], I_y=ev["I_y"], I_z=ev["I_z"], k_r=k_r, k_p=k_p,
+                    b_r=2 * zeta * H * math.sqrt(k_r * m), b_p=2 * zeta * H * math.sqrt(k_p * m))
+
+    def at(self, tank_fill: float, boom_folded: bool, cylinder_x_m: float) -> VehicleParams:
+        """Parameters at a tank level (linear between the three levels) and cylinder output."""
+        key = (tank_fill, bool(boom_folded), cylinder_x_m)
+        if key == self._last_key:
+            return self._last_params
+        self._last_params = self._at(tank_fill, boom_folded, cylinder_x_m)
+        self._last_key = key
+        return self._last_params
+
+    def _at(self, tank_fill: float, boom_folded: bool, cylinder_x_m: float) -> VehicleParams:
+        if not (0.0 <= tank_fill <= 1.0):
+            raise ValueError(f"tank_fill = {tank_fill!r} is outside the allowed range [0, 1]")
+        lst = self._by_fold[bool(boom_folded)]
+        j = 0 if tank_fill <= 0.5 else 1
+        f0, f1 = lst[j]["tank_fill"], lst[j + 1]["tank_fill"]
+        w = (tank_fill - f0) / (f1 - f0)
+        a, b = self._eval(lst[j], cylinder_x_m), self._eval(lst[j + 1], cylinder_x_m)
+        return VehicleParams._trusted({k: (1 - w) * a[k] + w * b[k] for k in a})
+
+    def x_range(self, boom_folded: bool) -> tuple[float, float]:
+        lo, hi = self._by_fold[bool(boom_folded)][0]["x_range"]
+        return float(lo), float(hi)
+
+
+def _horner(coef, x: float) -> float:
+    """Polynomial (highest power first, numpy.polyfit order) at x, in plain floats."""
+    y = 0.0
+    for c in coef:
+        y = y * x + c
+    return float(y)

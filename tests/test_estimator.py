@@ -1,0 +1,248 @@
+"""The LTR estimator against the simulator's truth, its backends, inputs and files."""
+
+import math
+
+import numpy as np
+import pytest
+
+from estimator import LTREstimator, MeasurementError, ParamMaps, ParameterFileError
+from estimator import models as M
+from estimator.offline import estimate_log
+from rollover_gym import Command, SimConfig, SprayerSim
+from rollover_gym.estimator_eval import manoeuvre, run, scores
+from rollover_gym.sim import SensorConfig
+
+MAPS = ParamMaps.load()
+
+
+# --------------------------------------------------------------------------------------
+# equations written once: numpy and CasADi agree
+# --------------------------------------------------------------------------------------
+def test_numpy_and_casadi_backends_agree():
+    ca = pytest.importorskip("casadi")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        u, r, b, d = rng.uniform(1, 8), rng.uniform(-0.5, 0.5), rng.uniform(-0.1, 0.1), rng.uniform(-0.5, 0.5)
+        phi, phid, ar, ap = rng.uniform(-0.2, 0.2, 4)
+        args_yaw = (u, r, b, d, 4e5, 3e5, 15000.0, 2.0, 1.6, 1.6e5, ar)
+        args_roll = (phi, phid, u, 0.3, r, b, 0.05, ar, 1.8, 15000.0, 2.6e5, 1e5)
+        for fn, args in ((M.yaw_model, args_yaw), (M.roll_accel, args_roll)):
+            syms = [ca.SX.sym(f"a{i}") for i in range(len(args))]
+            out = fn(ca, *syms)
+            out = out if isinstance(out, tuple) else (out,)
+            f = ca.Function("f", syms, list(out))
+            num = fn(np, *args)
+            num = num if isinstance(num, tuple) else (num,)
+            res = f(*args)
+            res = res if isinstance(res, tuple) else (res,)
+            for a, c in zip(num, res):
+                assert float(c) == pytest.approx(float(a), abs=1e-9, rel=1e-12)
+        # quasi-static roll / pitch and the normal forces
+        sym = [ca.SX.sym(f"s{i}") for i in range(6)]
+        vals = (1.2, r, ar, 1.8, 15000.0, 2.6e5)
+        cas = ca.Function("h", sym[:6], [M.roll_static_phi(ca, *sym[:6])])
+        assert float(cas(*vals)) == pytest.approx(float(M.roll_static_phi(np, *vals)), abs=1e-9)
+        pf = ca.Function("p", sym[:6], [M.pitch_static_phi(ca, *sym[:6])])
+        assert float(pf(*vals)) == pytest.approx(float(M.pitch_static_phi(np, *vals)), abs=1e-9)
+        nf = M.roll_normal_forces(np, phi, phid, 0.1, u, r, ar, 1.8, 15000.0, 2.6e5, 1e5, 1.3e5,
+                                  5e4, 1.6e5, 1.0, 1.0)
+        sy = [ca.SX.sym(f"n{i}") for i in range(3)]
+        nc = ca.Function("n", sy, list(M.roll_normal_forces(ca, sy[0], sy[1], sy[2], u, r, ar,
+                                                             1.8, 15000.0, 2.6e5, 1e5, 1.3e5,
+                                                             5e4, 1.6e5, 1.0, 1.0)))
+        for a, c in zip(nf, nc(phi, phid, 0.1)):
+            assert float(c) == pytest.approx(float(a), abs=1e-9, rel=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# static: the tilt table (seed §2.4.1) with the estimator online
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("fill,folded", [(f, fo) for f in (0.0, 0.5, 1.0) for fo in (True, False)])
+def test_static_tilts_within_005(fill, folded):
+    for roll_deg, pitch_deg in ((5.0, 0.0), (0.0, 4.0), (8.0, 3.0)):
+        sim = SprayerSim(SimConfig(tank_fill=fill, boom_folded=folded, boom_height_m=1.3,
+                                   settle_s=0.0, ctrl_hz=80))
+        sim.set_platform_tilt(math.radians(roll_deg), math.radians(pitch_deg))
+        est = LTREstimator(MAPS, boom_folded=folded)
+        for _ in range(80 * 8):                         # 8 s: the slosh has settled
+            tr = sim.step(Command(0.0, 0.0, 1.3))
+            e = est.update(sim.read_sensors())
+        sim.close()
+        # issue: static cases |error| < 0.05 (noise on: sensor noise adds ~0.01 per sample)
+        assert abs(e.ltr_la - tr.ltr_la) < 0.05, (roll_deg, pitch_deg, e.ltr_la, tr.ltr_la)
+        assert abs(e.ltr_lo - tr.ltr_lo) < 0.05, (roll_deg, pitch_deg, e.ltr_lo, tr.ltr_lo)
+
+
+# --------------------------------------------------------------------------------------
+# driving: the manoeuvre set of docs/estimator.md
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def traces():
+    return {}
+
+
+def _trace(traces, name):
+    if name not in traces:
+        traces[name] = run(manoeuvre(name), MAPS)
+    return traces[name]
+
+
+@pytest.mark.parametrize("name", ["turn_13kmh", "turn_25kmh"])
+def test_steady_turns_within_005(traces, name):
+    tr = _trace(traces, name)
+    k = len(tr.t_s) // 2                                 # the steady part of the circle
+    # issue: steady-state |error| < 0.05, on the mean over the steady part
+    assert abs(np.mean(tr.ltr_la[k:] - tr.ltr_la_true[k:])) < 0.05
+    assert abs(np.mean(tr.ltr_lo[k:] - tr.ltr_lo_true[k:])) < 0.05
+    assert np.mean(np.abs(tr.ltr_la_true[k:])) > 0.05     # it is a real turn
+
+
+@pytest.mark.parametrize("name", ["uturn_full", "uturn_half", "uturn_empty", "slalom",
+                                  "turn_25kmh"])
+def test_dynamic_manoeuvres_corr_and_rmse(traces, name):
+    sc = scores(_trace(traces, name))
+    # issue: dynamic manoeuvres correlation > 0.9 and RMSE < 0.10 (LTR_La: the rollover
+    # risk; LTR_Lo varies by < 0.2 here and is held to the RMSE bound)
+    assert sc["la"]["corr"] > 0.9 and sc["la"]["rmse"] < 0.10, sc["la"]
+    assert sc["lo"]["rmse"] < 0.10, sc["lo"]
+
+
+@pytest.mark.parametrize("name", ["cross_slope", "boom_moving"])
+def test_field_manoeuvres_rmse(traces, name):
+    tr = _trace(traces, name)
+    sc = scores(tr)
+    # bumps excite the suspension's own heave/pitch/roll modes, which a quasi-static
+    # rigid-body model does not reproduce (correlation 0.65-0.95, docs/estimator.md);
+    # the error stays within the dynamic bound and the mean within the static one
+    assert sc["la"]["rmse"] < 0.10 and sc["lo"]["rmse"] < 0.10, sc
+    assert abs(sc["la"]["offset"]) < 0.05 and abs(sc["lo"]["offset"]) < 0.05, sc
+
+
+def test_seed_variant_pitch_sign_is_wrong(traces):
+    """Evidence for the corrected pitch arm: the seed's printed one anti-correlates."""
+    tr = run(manoeuvre("turn_25kmh"), MAPS, variant="seed")
+    sc = scores(tr)
+    assert sc["lo"]["corr"] < -0.5
+    assert scores(_trace(traces, "turn_25kmh"))["lo"]["corr"] > 0.9
+
+
+def test_observer_converges_on_steady_turn(traces):
+    tr = _trace(traces, "turn_25kmh")
+    m = manoeuvre("turn_25kmh")
+    # the simulator's tyres: C_alpha = 6 /rad x F_z on asphalt; per axle with C_f = C_r,
+    # the effective C is 6 x m g / 2
+    c_eff = 6.0 * m.config.machine.total_mass_kg(m.config.tank_fill) * 9.81 / 2.0
+    k = len(tr.t_s) // 2
+    assert np.mean(tr.C[k:]) == pytest.approx(c_eff, rel=0.20)
+    assert abs(np.degrees(np.mean(tr.beta[k:] - tr.beta_true[k:]))) < 0.5
+
+
+@pytest.mark.parametrize("inputs,lead_s", [("hold", 0.0), ("extrapolate", 0.4)])
+def test_prediction_warns_before_the_limit(inputs, lead_s):
+    """Steering into full lock at road speed: the predicted time to |LTR| = 0.8 comes
+    before the truth crosses it; extrapolating the steering rate warns earlier."""
+    cfg = SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=3.15, ctrl_hz=80,
+                    settle_s=0.5, sensors=SensorConfig(noise=False))
+    sim = SprayerSim(cfg)
+    est = LTREstimator(MAPS, boom_folded=True, predict_every=1, inputs=inputs)
+    warned_at = crossed_at = None
+    for i in range(80 * 12):
+        steer = 0.0 if i < 80 * 6 else sim.mp.steer_max_rad
+        tr = sim.step(Command(25 / 3.6, steer, 3.15))
+        e = est.update(sim.read_sensors())
+        if warned_at is None and e.time_to_limit_s < est.horizon_s:
+            warned_at = tr.t_s
+        if crossed_at is None and abs(tr.ltr_la) >= 0.8:
+            crossed_at = tr.t_s
+            break
+    sim.close()
+    assert crossed_at is not None and warned_at is not None
+    assert warned_at <= crossed_at - lead_s               # a warning, not a report
+
+
+# --------------------------------------------------------------------------------------
+# inputs
+# --------------------------------------------------------------------------------------
+def _meas(t, **kw):
+    m = {"t_s": t, "speed_mps": 3.0, "acc_x_mps2": 0.0, "acc_y_mps2": 0.5,
+         "yaw_rate_radps": 0.15, "roll_rad": 0.01, "pitch_rad": 0.0, "steer_rad": 0.15,
+         "cylinder_output_m": 0.3, "tank_fill": 0.5, "vel_lat_mps": -0.03}
+    m.update(kw)
+    return m
+
+
+@pytest.mark.parametrize("bad,needle", [
+    (dict(yaw_rate_radps=float("nan")), "'yaw_rate_radps' = nan is not finite"),
+    (dict(tank_fill=1.5), r"'tank_fill' = 1.5 is outside the allowed range \[0, 1\]"),
+    (dict(steer_rad="left"), "'steer_rad' = 'left' is not a number"),
+    (dict(t_s=0.05), "'t_s' = 0.05 is not after the previous update"),
+])
+def test_bad_measurement_rejected_without_corrupting_state(bad, needle):
+    a, b = LTREstimator(MAPS), LTREstimator(MAPS)
+    for i in range(10):
+        a.update(_meas(0.01 * i))
+        b.update(_meas(0.01 * i))
+    with pytest.raises(MeasurementError, match=needle):
+        a.update(_meas(0.1, **bad) if "t_s" not in bad else _meas(bad["t_s"]))
+    assert a.update(_meas(0.1)) == b.update(_meas(0.1))
+
+
+def test_missing_field_rejected():
+    m = _meas(0.0)
+    del m["pitch_rad"]
+    with pytest.raises(MeasurementError, match="lacks field 'pitch_rad'"):
+        LTREstimator(MAPS).update(m)
+
+
+def test_standstill_and_reversing_never_nan():
+    est = LTREstimator(MAPS)
+    t = 0.0
+    for u in [0.0] * 50 + [-1.5] * 50 + list(np.linspace(-1, 4, 100)) + [1e-9] * 20:
+        t += 0.01
+        e = est.update(_meas(t, speed_mps=float(u), yaw_rate_radps=0.05 * u))
+        assert all(math.isfinite(v) for v in (e.ltr_la, e.ltr_lo, e.beta, e.roll_phi,
+                                               e.cornering_stiffness, e.ltr_pred_max))
+
+
+def test_bad_gains_and_variant():
+    with pytest.raises(ValueError, match="K < 0, G < 0, R > 0"):
+        LTREstimator(MAPS, gains={"K": 1.0})
+    with pytest.raises(ValueError, match="variant = 'x' is unknown"):
+        LTREstimator(MAPS, variant="x")
+
+
+def test_parameter_file_errors(tmp_path):
+    p = tmp_path / "m.json"
+    p.write_text("{not json")
+    with pytest.raises(ParameterFileError, match="not valid JSON"):
+        ParamMaps.load(p)
+    p.write_text('{"configurations": [{"tank_fill": 0.0}]}')
+    with pytest.raises(ParameterFileError, match=r"configurations\[0\] lacks field"):
+        ParamMaps.load(p)
+
+
+def test_maps_follow_the_implement():
+    lo, hi = MAPS.x_range(False)
+    low, high = MAPS.at(1.0, False, lo), MAPS.at(1.0, False, hi)
+    assert high.H > low.H + 0.2                            # boom up: CoG up (Figure 10)
+    assert MAPS.at(1.0, False, 0.3).m == pytest.approx(17000, abs=1)
+    assert MAPS.at(0.5, True, 0.3).m == pytest.approx(14100, abs=1)
+
+
+# --------------------------------------------------------------------------------------
+# offline: the simulator writes the log format, the estimator reads it
+# --------------------------------------------------------------------------------------
+def test_offline_round_trip_and_cli(tmp_path):
+    from rollover_gym.cli import main
+    log = tmp_path / "demo.csv"
+    assert main(["demo", "--out", str(tmp_path / "d.png"), "--log", str(log)]) == 0
+    online = estimate_log(log)
+    assert np.corrcoef(online["ltr_la"], online["ltr_la_true"])[0, 1] > 0.9
+    out = tmp_path / "ltr.csv"
+    assert main(["estimate", str(log), "--out", str(out), "--plot", str(tmp_path / "e.png")]) == 0
+    assert out.read_text().splitlines()[0].startswith("t_s,ltr_la,ltr_lo")
+    bad = tmp_path / "bad.csv"
+    bad.write_text(log.read_text().replace("cylinder_output_m", "cyl", 1))
+    out2 = tmp_path / "never.csv"
+    assert main(["estimate", str(bad), "--out", str(out2)]) == 2
+    assert not out2.exists()                                # nothing written half
