@@ -18,6 +18,10 @@ steer_rad              rad      front steering angle (steering-cylinder wire sen
 cylinder_output_m      m        implement (boom-lift) cylinder output x
 tank_fill              -        tank level fraction 0..1
 x_m, y_m               m        RTK position (optional)
+vel_lat_mps            m/s      lateral velocity at the rear axle (IMU/INS, optional;
+                                the corrected estimator uses it)
+bellows_{fl,fr,rl,rr}_m m       air-bellows heights (optional; the corrected estimator
+                                removes the body's own roll and pitch with them)
 ltr_la_true, ...       -        optional reference channels (strain gauges / simulator)
 =====================  =======  ============================================
 
@@ -37,7 +41,8 @@ import numpy as np
 REQUIRED_COLUMNS = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2",
                     "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "steer_rad",
                     "cylinder_output_m", "tank_fill")
-OPTIONAL_COLUMNS = ("x_m", "y_m", "ltr_la_true", "ltr_lo_true")
+OPTIONAL_COLUMNS = ("x_m", "y_m", "vel_lat_mps", "bellows_fl_m", "bellows_fr_m",
+                    "bellows_rl_m", "bellows_rr_m", "ltr_la_true", "ltr_lo_true")
 
 
 class LogFormatError(ValueError):

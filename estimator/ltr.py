@@ -105,7 +105,7 @@ class LTREstimator:
         self.ltr_limit = ltr_limit
         self.predict_every = predict_every
         self.c0_per_newton = c0_per_newton
-        self.gains = {"K": -4.0, "K_beta": -4.0, "G": -2.0, "R": 2.0, "tau_u_s": 0.1,
+        self.gains = {"K": -4.0, "K_beta": -4.0, "G": -2.0, "R": 1.0, "tau_u_s": 0.1,
                       "tau_f_s": 0.1}
         if gains:
             unknown = set(gains) - set(self.gains)
@@ -147,6 +147,7 @@ class LTREstimator:
         self._pred = (0.0, math.inf)
         self._steer_prev = None
         self._steer_d = 0.0
+        self._vy = None
         self.last: Estimate | None = None
 
     def vehicle_params(self, tank_fill: float, cylinder_x_m: float) -> VehicleParams:

@@ -51,6 +51,8 @@ def run_demo(speed_kmh: float = 12.0, seed: int = 0) -> dict[str, np.ndarray]:
                    "pitch_rad": meas["pitch_rad"], "yaw_rad": meas["yaw_rad"],
                    "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["cylinder_output_m"],
                    "tank_fill": meas["tank_fill"], "x_m": meas["rtk_x_m"], "y_m": meas["rtk_y_m"],
+                   "vel_lat_mps": meas["vel_lat_mps"],
+                   **{f"bellows_{c}_m": meas[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")},
                    "ltr_la_true": tr.ltr_la, "ltr_lo_true": tr.ltr_lo,
                    "tip_up": float(tr.tip_up), "rollover": float(tr.rollover)}
             for k, val in row.items():
