@@ -31,7 +31,7 @@ from .params import G_MPS2, MachineParams, ParameterError, check_range
 from .terrain import Terrain, TerrainConfig
 from .tyre import TyreCoefficients, horizontal_forces, radial_force
 from .urdf import (BOOM_SECTION_M, CORNERS, DUMMY_MASS_KG, box_inertia, chassis_collision_box,
-                   wing_sections)
+                   wheel_inertia, wing_sections)
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
 ROLLOVER_TILT_RAD = math.radians(45.0)   # rollover: tilt relative to the terrain > 45 deg
@@ -41,6 +41,7 @@ LOW_SPEED_MPS = 1.0        # below this the tyre's standstill damping fades in
 REVERSE_SPEED_MAX_MPS = 2.5
 GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the ground
 DRIVE_KP, DRIVE_KI = 3.0, 2.0      # hydrostatic speed loop gains [1/s], [1/s^2] (assumption)
+GATE_PERIOD_S = 0.1                # collision-gating check period (>= one control period)
 NORMAL_UPDATE_M = 0.05             # field: analytic normal re-evaluated every 5 cm of travel
 HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, folds): 15 Hz ...
 HOLD_W2 = HOLD_OMEGA ** 2
@@ -48,6 +49,9 @@ HOLD_2ZW = 2 * 0.7 * HOLD_OMEGA    # ... damping ratio 0.7 (explicit: omega dt =
 FOLD_OMEGA = 2 * math.pi * 3.0     # wing folds: 3 Hz on the wing's own inertia; the coupled
 FOLD_W2 = FOLD_OMEGA ** 2          # two-section chain has faster modes, which went unstable
 FOLD_2ZW = 2 * 0.7 * FOLD_OMEGA    # at 15 Hz (explicit PD); deflection < 1 mrad under braking
+STEER_OMEGA = 2 * math.pi * 8.0    # steering PD: 8 Hz, zeta 0.7 on the wheel's kingpin inertia
+STEER_W2 = STEER_OMEGA ** 2        # (omega dt = 0.21); the tyre forces act below the kingpin,
+STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
 
 
 class SimulationDivergedError(RuntimeError):
@@ -343,11 +347,12 @@ class SprayerSim:
                                                   "wing_inner_r", "wing_outer_r")]
         # joints driven by forces computed here (no PyBullet servo: each servo is a solver
         # constraint and the five holding servos cost ~8 us of a ~30 us physics step):
-        # 0-3 bellows, 4 boom trapeze, 5-6 slosh, 7 liquid level, 8-11 wing folds
+        # 0-3 bellows, 4 boom trapeze, 5-6 slosh, 7 liquid level, 8-11 wing folds,
+        # 12-13 steering (PD on the Ackermann targets)
         self.spring_joints = list(self.susp_joints) + [
             self.joint[n] for n in ("boom_roll", "slosh_x", "slosh_y", "liquid_level",
                                     "wing_inner_l", "wing_outer_l", "wing_inner_r",
-                                    "wing_outer_r")]
+                                    "wing_outer_r", "steer_fl", "steer_fr")]
         # all revolute/prismatic joints: disable PyBullet's default velocity motors
         all_j = list(self.joint.values())
         p.setJointMotorControlArray(self.robot, all_j, pb.VELOCITY_CONTROL,
@@ -364,6 +369,9 @@ class SprayerSim:
         self._gate_samples = [samples[k] for k in self._gate_links]
         self._gate_offsets = np.cumsum([0] + [len(x) for x in self._gate_samples[:-1]])
         self._gate_on = {link: True for link in self._gate_links}
+        # gating check every GATE_PERIOD_S (at least every control step)
+        self._gate_every = max(1, int(round(GATE_PERIOD_S * self.config.ctrl_hz)))
+        self._gate_count = 0
         self._last_clearance = np.full(len(self._gate_links), np.inf)
 
     def _init_state(self) -> None:
@@ -374,7 +382,11 @@ class SprayerSim:
         self._drive_int = 0.0
         self.boom_height_m = cfg.boom_height_m
         self.tank_fill = cfg.tank_fill
-        self._last_servo: tuple[float, float] | None = None
+        self._last_steer = self._last_boom = None
+        self._steer_targets = (0.0, 0.0)
+        # steering PD on the steered wheel's inertia about the kingpin (URDF wheel)
+        wm = m.wheel_mass_kg - m.knuckle_mass_kg
+        self._steer_inertia = wheel_inertia(wm, m.wheel_radius_m, m.wheel_width_m)[2]
         self._ex = [0.0] * 4        # longitudinal tyre deflection states [m] (T2)
         self._ey = [0.0] * 4        # lateral tyre deflection states [m] (T2)
         self._loads = [0.0] * 4     # normal force per wheel [N], fl fr rl rr
@@ -478,19 +490,18 @@ class SprayerSim:
 
     def _actuate_positions(self, force_update: bool = False) -> None:
         """Position servos: Ackermann steering and the parallelogram boom lift."""
-        state = (self.steer_rad, self.boom_height_m)
-        if not force_update and state == self._last_servo:
-            return
-        self._last_servo = state
         m = self.mp
-        dl, dr = m.ackermann_angles_rad(self.steer_rad)
-        th = m.boom_arm_angle_rad(self.boom_height_m)
-        target = (dl, dr, th, -th)
-        ids = [self.joint["steer_fl"], self.joint["steer_fr"], self.joint["boom_lift"],
-               self.joint["boom_level"]]
-        self._pb_joint_control(self.robot, ids, pb.POSITION_CONTROL,
-                                    targetPositions=list(target), forces=[2e5, 2e5, 5e5, 5e5],
-                                    positionGains=[0.3] * 4, velocityGains=[1.0] * 4)
+        if force_update or self.steer_rad != self._last_steer:
+            # steering: Ackermann targets for the PD joint torques of _spring_forces
+            self._last_steer = self.steer_rad
+            self._steer_targets = m.ackermann_angles_rad(self.steer_rad)
+        if force_update or self.boom_height_m != self._last_boom:
+            self._last_boom = self.boom_height_m
+            th = m.boom_arm_angle_rad(self.boom_height_m)
+            ids = [self.joint["boom_lift"], self.joint["boom_level"]]
+            self._pb_joint_control(self.robot, ids, pb.POSITION_CONTROL,
+                                   targetPositions=[th, -th], forces=[5e5, 5e5],
+                                   positionGains=[0.3, 0.3], velocityGains=[1.0, 1.0])
 
     # ---- commands -----------------------------------------------------------------------
     def check_command(self, cmd: Command) -> None:
@@ -509,7 +520,10 @@ class SprayerSim:
             self._substep(cmd)
             self.t_s += self.dt
         self._consume_liquid()
-        self._update_collision_gating()
+        self._gate_count += 1
+        if self._gate_count >= self._gate_every:
+            self._gate_count = 0
+            self._update_collision_gating()
         self._update_truth()
         return self._truth
 
@@ -692,6 +706,9 @@ class SprayerSim:
             inertia = self._fold_inertia[j]
             tau.append(-inertia * (FOLD_W2 * (q[8 + j] - self._fold_targets[j])
                                    + FOLD_2ZW * qd[8 + j]))
+        steer_i, (tl, tr) = self._steer_inertia, self._steer_targets
+        tau.append(-steer_i * (STEER_W2 * (q[12] - tl) + STEER_2ZW * qd[12]))
+        tau.append(-steer_i * (STEER_W2 * (q[13] - tr) + STEER_2ZW * qd[13]))
         self._pb_joint_control(self.robot, self.spring_joints, pb.TORQUE_CONTROL, forces=tau)
 
     def _after_substep(self) -> None:
@@ -728,8 +745,8 @@ class SprayerSim:
         large plane or heightfield costs ~3x the rest of the physics step even with no
         contact. Each collision body's sample points (box corners and long edges every
         <= 1 m) are compared with the analytic terrain; the pair is enabled when the
-        smallest clearance is below 0.25 m + 4 x its change since the last control step,
-        i.e. well before the body can reach the ground in one control period.
+        smallest clearance is below 0.25 m + 4 x its change since the last check (every
+        ``GATE_PERIOD_S``), i.e. well before the body can reach the ground in one period.
         """
         p = self._client
         origin, R, _, _ = self._base
