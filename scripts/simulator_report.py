@@ -40,6 +40,9 @@ def main() -> None:
         cfg = SimConfig(terrain=TerrainConfig(surface=surf), tank_fill=1.0, boom_folded=True,
                         boom_height_m=1.0, sensors=QUIET)
         r = steady_turn(cfg, v / 3.6, math.radians(d), duration_s=20.0, measure_s=5.0)
+        if r.tip_up and r.radius_m < 1.0:     # rolled over: no circle left to measure
+            print(f"| {surf} | {v} | {d} | rolled over | | | | yes |")
+            continue
         print(f"| {surf} | {v} | {d} | {r.radius_m:.1f} | {r.lat_acc_mps2:.2f} | "
               f"{r.v2_over_r_mps2:.2f} | {r.ltr_la:.3f} | {'yes' if r.tip_up else 'no'} |")
 
