@@ -309,7 +309,9 @@ class LTREstimator:
                 C = min(max(C, c_lo), c_hi)
             self._r_hat += h * (psi_dd + g["K"] * eps)
             self._beta += h * beta_d_obs
-            self._beta_d = beta_d
+            # beta_d feeds the roll forcing (u beta_d): low-passed like the accelerations,
+            # since the model's beta_d amplifies the INS noise by (C_f + C_r)/(m u)
+            self._beta_d += h / (g["tau_f_s"] + h) * (beta_d - self._beta_d)
         self._C = C
 
     # ---- roll model ---------------------------------------------------------------------
