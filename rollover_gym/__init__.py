@@ -9,3 +9,8 @@ from .terrain import TerrainConfig  # noqa: E402
 
 __all__ = ["Command", "MachineParams", "ParameterError", "SimConfig", "SimulationDivergedError",
            "SprayerSim", "TerrainConfig", "__version__"]
+
+import gymnasium as _gym  # noqa: E402
+
+if "SprayerRollover-v0" not in _gym.registry:
+    _gym.register(id="SprayerRollover-v0", entry_point="rollover_gym.env:SprayerRolloverEnv")

@@ -147,6 +147,54 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from .scenarios import ScenarioError, list_scenarios, load
+    try:
+        if args.action == "list":
+            for name in list_scenarios(args.suite):
+                print(name)
+            return 0
+        sc = load(args.name)
+    except ScenarioError as e:
+        print(f"rollover-gym scenarios: error: {e}", file=sys.stderr)
+        return 2
+    import yaml
+    print(yaml.safe_dump(sc.raw, sort_keys=False), end="")
+    if args.png:
+        plot_scenario(sc, Path(args.png))
+        print(f"wrote {args.png}")
+    return 0
+
+
+def plot_scenario(sc, out_png: Path) -> None:
+    """The path over the terrain's height map."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .terrain import Terrain
+    xy = sc.route().xy
+    pad = 15.0
+    x0, x1 = xy[:, 0].min() - pad, xy[:, 0].max() + pad
+    y0, y1 = xy[:, 1].min() - pad, xy[:, 1].max() + pad
+    X, Y = np.meshgrid(np.linspace(x0, x1, 120), np.linspace(y0, y1, 120))
+    Z = Terrain(sc.terrain).height_m(X, Y)
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    cs = ax.contourf(X, Y, Z, levels=20, cmap="terrain")
+    fig.colorbar(cs, ax=ax, label="terrain height [m]")
+    ax.plot(xy[:, 0], xy[:, 1], "k-", lw=2, label="path")
+    ax.plot(xy[0, 0], xy[0, 1], "go", label="start")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{sc.name} ({sc.suite})\n{sc.description}", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -169,6 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--boom-folded", action="store_true", help="use the folded-boom maps")
     e.add_argument("--variant", default="corrected", choices=["corrected", "seed"])
     e.set_defaults(func=cmd_estimate)
+    s = sub.add_parser("scenarios", help="list or show the shipped scenarios")
+    ssub = s.add_subparsers(dest="action", required=True)
+    sl = ssub.add_parser("list", help="scenario names")
+    sl.add_argument("--suite", default=None, choices=["static", "campaign", "accident", "smoke"])
+    ss = ssub.add_parser("show", help="print a scenario (and draw it)")
+    ss.add_argument("name", help="scenario name or YAML path")
+    ss.add_argument("--png", default=None, help="draw the path on the terrain (PNG)")
+    s.set_defaults(func=cmd_scenarios)
     return ap
 
 

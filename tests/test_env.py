@@ -1,0 +1,256 @@
+"""SprayerRollover-v0: API, determinism, reward/cost bookkeeping, scenarios, suites."""
+
+import multiprocessing as mp
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import rollover_gym  # noqa: F401  (registers the env)
+from rollover_gym.config import load_config
+from rollover_gym.env import COST_TERMS, REWARD_TERMS
+from rollover_gym.params import ParameterError
+from rollover_gym.scenarios import ScenarioError, list_scenarios, load
+
+ENV_ID = "rollover_gym:SprayerRollover-v0"
+INFO_KEYS = ("ltr_la", "ltr_lo", "ltr_la_true", "ltr_lo_true", "ltr_abs_max", "cost", "tip_up",
+             "rollover", "boom_strike", "is_success", "speed_mps", "boom_height_m", "tank_fill",
+             "t_s", "driver_action", "x_m", "y_m", "yaw_rad", "yaw_rate_radps", "lat_acc_mps2",
+             "roll_rad", "pitch_rad", "steer_rad")
+
+
+def make(**kw):
+    kw.setdefault("scenario", "smoke_uturn")
+    return gym.make(ENV_ID, **kw)
+
+
+@pytest.mark.parametrize("obs_mode", ["estimator", "no_estimator", "privileged"])
+@pytest.mark.parametrize("action_mode", ["absolute", "residual"])
+def test_gymnasium_check_env(obs_mode, action_mode):
+    from gymnasium.utils.env_checker import check_env
+    env = make(obs_mode=obs_mode, action_mode=action_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")      # no warning passes silently
+        check_env(env.unwrapped, skip_render_check=True)
+    assert len(env.unwrapped.obs_names) == env.observation_space.shape[0]
+    env.close()
+
+
+def test_sb3_check_env():
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3.check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def _rollout(env, actions, seed=7):
+    obs, info = env.reset(seed=seed)
+    out = [(obs, 0.0, {k: info[k] for k in INFO_KEYS if k != "driver_action"})]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs, r, {k: info[k] for k in INFO_KEYS if k != "driver_action"}))
+        if term or trunc:
+            break
+    return out
+
+
+def test_same_seed_same_episode():
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.3, (200, 3)).astype(np.float32)
+    a = _rollout(make(scenario="smoke_field", action_mode="residual"), actions)
+    b = _rollout(make(scenario="smoke_field", action_mode="residual"), actions)
+    assert len(a) == len(b) > 150
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+        assert np.array_equal(oa, ob) and ra == rb and ia == ib
+
+
+def test_async_vector_env_spawn_is_deterministic():
+    ctx = "spawn"
+    fns = [lambda: gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")] * 2
+    actions = np.zeros((60, 2, 3), np.float32)
+    actions[:, :, 0] = 0.1
+    venv = gym.vector.AsyncVectorEnv(fns, context=ctx)
+    obs_a, _ = venv.reset(seed=[3, 4])
+    trace_a = [obs_a]
+    for a in actions:
+        trace_a.append(venv.step(a)[0])
+    venv.close()
+    sync = gym.vector.SyncVectorEnv(fns)
+    obs_b, _ = sync.reset(seed=[3, 4])
+    trace_b = [obs_b]
+    for a in actions:
+        trace_b.append(sync.step(a)[0])
+    sync.close()
+    assert all(np.array_equal(x, y) for x, y in zip(trace_a, trace_b))
+    assert mp.get_start_method(allow_none=True) in (None, "fork", "spawn", "forkserver")
+
+
+def test_reward_and_cost_are_exact_sums_and_cost_zero_at_reset():
+    env = make(scenario="acc_road_90deg_25kmh_full", action_mode="residual")
+    obs, info = env.reset(seed=0)
+    assert info["cost"] == 0.0 and all(info[f"cost_{k}"] == 0.0 for k in COST_TERMS)
+    assert set(INFO_KEYS) <= set(info)
+    saw_cost = False
+    while True:
+        obs, r, term, trunc, info = env.step(np.zeros(3, np.float32))
+        assert set(INFO_KEYS) <= set(info)
+        assert r == sum(info[f"reward_{k}"] for k in REWARD_TERMS)
+        assert info["cost"] == sum(info[f"cost_{k}"] for k in COST_TERMS)
+        assert env.observation_space.contains(obs)
+        saw_cost |= info["cost"] > 0
+        if term or trunc:
+            break
+    assert saw_cost                                      # this one does exceed the limit
+
+
+@pytest.mark.parametrize("name", list_scenarios("smoke"))
+def test_smoke_scenarios_survive_random_actions(name):
+    env = make(scenario=name)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    for _ in range(1000):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and np.isfinite(r)
+        if term or trunc:
+            env.reset()
+    env.close()
+
+
+def test_forced_rollover_terminates_and_time_limit_truncates():
+    env = make(scenario="acc_road_uturn_25kmh_full_high", action_mode="residual")
+    env.reset(seed=0)
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
+        if term or trunc:
+            break
+    assert term and not trunc and info["rollover"] and not info["is_success"]
+    env = make(scenario="smoke_static")
+    env.reset(seed=0)
+    n = 0
+    while True:
+        _, _, term, trunc, info = env.step(np.array([-1.0, 0.0, -0.6], np.float32))
+        n += 1
+        if term or trunc:
+            break
+    assert trunc and not term and n == 100                  # 5 s at 20 Hz
+
+
+def test_bad_actions_and_unknown_scenario():
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0.0, np.nan, 0.0], np.float32))
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.step(np.zeros(2, np.float32))
+    with pytest.raises(ScenarioError, match="unknown scenario 'nowhere'; available: .*smoke_uturn"):
+        make(scenario="nowhere")
+
+
+def test_render_rgb_array_shows_the_machine():
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    # the white tank and the blue boom are in the picture (the ground is grey/green)
+    white = np.all(frame > 180, axis=-1).sum()
+    blue = ((frame[..., 2] > 120) & (frame[..., 0] < 80)).sum()
+    assert white > 100 and blue > 50
+    env.close()
+
+
+def test_record_video_writes_mp4(tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+    env = RecordVideo(make(render_mode="rgb_array", scenario="smoke_static"), str(tmp_path / "videos"),
+                      episode_trigger=lambda i: True, disable_logger=True)
+    env.reset(seed=0)
+    for _ in range(30):
+        env.step(np.zeros(3, np.float32))
+    env.close()
+    files = list((tmp_path / "videos").glob("*.mp4"))
+    assert files and files[0].stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------------------
+# config
+# --------------------------------------------------------------------------------------
+def test_config_dict_yaml_and_errors(tmp_path):
+    c = load_config({"reward": {"w_tracking": 2.0}, "cost": {"ltr_limit": 0.7}})
+    assert c.reward.w_tracking == 2.0 and c.reward.w_progress == 1.0   # deep merge
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump({"sensors": {"imu_gyro": {"noise_std": 0.01}}}))
+    assert load_config(p).sensors.imu_gyro.noise_std == 0.01
+    with pytest.raises(ParameterError, match=r"config.reward: unknown key\(s\) \['w_speed'\]"):
+        load_config({"reward": {"w_speed": 1.0}})
+    with pytest.raises(ParameterError, match=r"cost.ltr_limit = 1.5 is outside the allowed range"):
+        load_config({"cost": {"ltr_limit": 1.5}})
+    with pytest.raises(ParameterError, match=r"config.machine.track_m"):
+        load_config({"machine": {"track_m": -2.0}})
+
+
+def test_reset_options_change_config_and_scenario():
+    env = make()
+    env.reset(seed=0, options={"config": {"cost": {"ltr_limit": 0.5}}, "scenario": "smoke_field"})
+    assert env.unwrapped.cfg.cost.ltr_limit == 0.5
+    assert env.unwrapped.scenario.name == "smoke_field"
+    with pytest.raises(ParameterError, match="horizon_s cannot change"):
+        env.reset(options={"config": {"estimator": {"horizon_s": 3.0}}})
+    with pytest.raises(ValueError, match="unknown key"):
+        env.reset(options={"scnario": "smoke_uturn"})
+
+
+# --------------------------------------------------------------------------------------
+# scenarios and suites
+# --------------------------------------------------------------------------------------
+def test_suites_sizes():
+    assert len(list_scenarios("campaign")) >= 40
+    assert len(list_scenarios("accident")) >= 8
+    assert len(list_scenarios("static")) == 6
+    for name in list_scenarios("accident"):
+        sc = load(name)
+        assert sc.danger and sc.mechanism
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda d: d.update(colour="red"), r"unknown key\(s\) \['colour'\]"),
+    (lambda d: d["configuration"].update(tank_fill="full"), "configuration.tank_fill"),
+    (lambda d: d["path"].append({"arc": {"radius_m": 3.0, "angle_deg": 90}}),
+     "below the machine's turning radius"),
+    (lambda d: d["terrain"].update(surface="ice"), "terrain"),
+    (lambda d: d.update(speed_kmh=80), "speed_kmh"),
+])
+def test_malformed_scenario_names_file_and_field(tmp_path, mutate, needle):
+    data = yaml.safe_load(open(load("smoke_uturn").source))
+    mutate(data)
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError, match=needle) as e:
+        load(p)
+    assert str(p) in str(e.value)
+
+
+def _drive(name):
+    env = make(scenario=name, action_mode="residual")
+    env.reset(seed=0)
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
+        if term or trunc:
+            env.close()
+            return info
+
+
+@pytest.mark.parametrize("name", list_scenarios("accident"))
+def test_driver_alone_tips_on_every_accident(name):
+    info = _drive(name)
+    assert info["tip_up"] or info["rollover"]
+
+
+@pytest.mark.parametrize("name", list_scenarios("campaign"))
+def test_driver_alone_completes_every_campaign_scenario(name):
+    info = _drive(name)
+    assert not info["tip_up"] and not info["rollover"]
+    assert info["is_success"]                                # reached the end of the path
