@@ -55,10 +55,21 @@ def main() -> None:
     print(f"AsyncVectorEnv x 2:    {v:7.0f} env steps/s  (x{v / s:.2f} over one env)")
     env = gym.make(ID, scenario=SCENARIO)
     t0 = time.perf_counter()
+    env.reset(seed=0)
+    t1 = time.perf_counter()
     for i in range(3):
-        env.reset(seed=i)
-    print(f"reset (new world, 240 m heightfield, 1 s settling): "
-          f"{(time.perf_counter() - t0) / 3 * 1e3:.0f} ms")
+        env.reset(seed=i + 1)
+    t2 = time.perf_counter()
+    print(f"reset: first {1e3 * (t1 - t0):.0f} ms (builds the 240 m heightfield), then "
+          f"{1e3 * (t2 - t1) / 3:.0f} ms (same terrain kept; 1 s settling)")
+    sync = gym.vector.SyncVectorEnv(
+        [lambda: gym.make(ID, scenario=SCENARIO, action_mode="residual")] * 2)
+    sync.reset(seed=[0, 1])
+    t0 = time.perf_counter()
+    for _ in range(args.steps // 4):
+        sync.step(np.zeros((2, 3), np.float32))
+    print(f"SyncVectorEnv x 2 (one process): {(args.steps // 4) * 2 / (time.perf_counter() - t0):.0f}"
+          " env steps/s (the vector wrapper's info merging of ~45 keys)")
     print(f"benchmark_step (random actions, 5 s): {benchmark_step(env, target_duration=5):.0f} "
           "steps/s")
     env.close()

@@ -254,6 +254,7 @@ class SprayerSim:
 
     # ---- lifecycle ----------------------------------------------------------------------
     def close(self) -> None:
+        self._terrain_cfg = None
         if self._client is not None:
             try:
                 self._client.disconnect()
@@ -280,7 +281,14 @@ class SprayerSim:
             self._client = BulletClient(connection_mode=pb.DIRECT)
             self._bind_hot_calls()
         p = self._client
-        p.resetSimulation()
+        # same terrain as the last episode: keep its body (building a 240 m heightfield
+        # takes ~0.8 s) and replace only the machine; otherwise a fresh world
+        reuse = (getattr(self, "_terrain_cfg", None) == cfg.terrain
+                 and getattr(self, "ground", None) is not None)
+        if reuse:
+            p.removeBody(self.robot)
+        else:
+            p.resetSimulation()
         self.dt = 1.0 / cfg.sim_hz
         self.n_sub = cfg.sim_hz // cfg.ctrl_hz
         p.setTimeStep(self.dt)
@@ -289,8 +297,10 @@ class SprayerSim:
         p.setGravity(*self.gravity)
         p.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations,
                                     deterministicOverlappingPairs=1)
-        self.terrain = Terrain(cfg.terrain)
-        self.ground = self.terrain.build(p)
+        if not reuse:
+            self.terrain = Terrain(cfg.terrain)
+            self.ground = self.terrain.build(p)
+            self._terrain_cfg = cfg.terrain
         self.robot = p.loadURDF(str(urdf_path()), (0, 0, 3), (0, 0, 0, 1),
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
         self._index_model()

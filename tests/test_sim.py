@@ -311,3 +311,27 @@ def test_terrain_fast_paths_agree_with_the_analytic_surface():
     hit = sim.client.rayTest((3.0, 2.0, 10.0), (3.0, 2.0, -10.0))[0]
     assert hit[3][2] == pytest.approx(float(t.height_m(3.0, 2.0)), abs=0.01)
     sim.close()
+
+
+def test_reset_reuses_the_terrain_and_stays_bit_identical():
+    """A reset on the same terrain keeps the heightfield body (fast) and replays exactly
+    the episode a fresh world gives."""
+    terr = TerrainConfig(kind="field", cross_slope_pct=6.0, bump_amplitude_m=0.04, seed=2,
+                         size_m=80.0)
+    cfg = SimConfig(terrain=terr, settle_s=0.3)
+
+    def episode(sim, seed):
+        sim.reset(cfg, seed=seed)
+        return np.array([np.r_[sim.step(Command(3.0, 0.2 * math.sin(0.05 * i), 1.2)).wheel_loads_n,
+                               list(sim.read_sensors().values())] for i in range(120)])
+
+    fresh = SprayerSim(cfg)
+    a = episode(fresh, 9)
+    fresh.close()
+    reused = SprayerSim(cfg)
+    episode(reused, 1)
+    ground = reused.ground
+    b = episode(reused, 9)
+    assert reused.ground == ground                       # the terrain body was kept
+    assert np.array_equal(a, b)
+    reused.close()
