@@ -1,0 +1,88 @@
+"""INRAE-style active device: cap the speed to the maximal admissible one.
+
+("Vehicle rollover prevention by speed limitation", notes.md.) From the estimator's
+quasi-static roll model (the same equations, ``estimator.models``), the steady-state
+load transfer at speed u on curvature kappa and bank alpha_r is
+
+    forcing = u^2 kappa cos(alpha_r) + g sin(alpha_r),  phi = roll_static_phi(forcing, ...),
+    LTR_La(u) = (F_Le - F_Ri)/(F_Le + F_Ri) from roll_normal_forces(phi, ...);
+
+the admissible speed is the largest u <= the driver's with |LTR_La(u)| <= target
+(bisection), for the worst curvature ahead (the path preview and the current steering).
+Steering and boom stay the driver's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estimator import models as M
+
+from .base import TimedController
+
+
+class SpeedLimiter(TimedController):
+    """Speed cap from the predicted LTR; ``margin`` below the cost's LTR limit."""
+
+    def __init__(self, env, margin: float = 0.12, iterations: int = 18):
+        super().__init__(env)
+        u = env.unwrapped
+        self.limit = u.cfg.cost.ltr_limit - margin
+        if not 0.05 < self.limit < 1.0:
+            raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "
+                             f"{u.cfg.cost.ltr_limit}")
+        self.iterations = iterations
+        self._idx = {n: i for i, n in enumerate(u.obs_names)}
+        self.last_v_adm = math.inf
+        self.min_v_adm = math.inf
+
+    def reset(self, *, seed=None, env_info=None) -> None:
+        super().reset(seed=seed, env_info=env_info)
+        self.last_v_adm = self.min_v_adm = math.inf
+
+    def _ltr(self, p, u, kappa, alpha):
+        r = u * kappa
+        forcing = u * r * math.cos(alpha) + M.G * math.sin(alpha)
+        phi = M.roll_static_phi(math, forcing, r, alpha, p.H, p.m, p.k_r)
+        total, diff = M.roll_normal_forces(math, phi, 0.0, 0.0, u, r, alpha, p.H, p.m, p.k_r,
+                                           p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
+        return abs(diff / total)
+
+    def admissible_speed(self, p, v_max: float, kappa: float, alpha: float) -> float:
+        if self._ltr(p, v_max, kappa, alpha) <= self.limit:
+            return v_max
+        lo, hi = 0.0, v_max
+        if self._ltr(p, 0.0, kappa, alpha) > self.limit:
+            return 0.0                       # the slope alone is beyond the target: stop
+        for _ in range(self.iterations):
+            mid = 0.5 * (lo + hi)
+            if self._ltr(p, mid, kappa, alpha) <= self.limit:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def _act(self, obs, info):
+        env = self.env.unwrapped
+        ix = self._idx
+        driver = np.asarray(info["driver_action"], dtype=np.float64)
+        v_max = env.cfg.speed_max_kmh / 3.6
+        v_drv = (driver[0] + 1.0) * 0.5 * v_max
+        m = env.sim.mp
+        steer_kappa = math.tan(obs[ix["steer_rad"]]) / m.wheelbase_m
+        kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
+                  obs[ix["curvature_far_1pm"]], steer_kappa]
+        kappa = max(kappas, key=abs)
+        alpha = float(obs[ix["roll_rad"]])
+        p = env.estimator.vehicle_params(float(obs[ix["tank_fill"]]),
+                                         float(obs[ix["cylinder_output_m"]]))
+        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha)
+        self.last_v_adm = v_adm
+        self.min_v_adm = min(self.min_v_adm, v_adm)
+        a = driver.copy()
+        a[0] = 2.0 * min(v_drv, v_adm) / v_max - 1.0
+        if env.action_mode == "residual":
+            return a - driver
+        return a
