@@ -55,7 +55,13 @@ def write_log(path: str | os.PathLike, columns: dict[str, np.ndarray]) -> Path:
     if missing:
         raise LogFormatError(f"{path}: missing column(s) {missing}")
     names = list(REQUIRED_COLUMNS) + [c for c in columns if c not in REQUIRED_COLUMNS]
-    data = np.column_stack([np.asarray(columns[c], dtype=float) for c in names])
+    return write_csv_atomic(path, names, [columns[c] for c in names])
+
+
+def write_csv_atomic(path: str | os.PathLike, names: list[str], columns) -> Path:
+    """A numeric CSV written to a temporary file and renamed into place (never half
+    written); floats as ``repr`` so that reading them back is exact."""
+    data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .logformat import read_log, write_log
+from .logformat import read_log, write_csv_atomic, write_log
 from .ltr import LTREstimator
 from .params import ParamMaps
 
@@ -42,26 +42,9 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
 
 def write_estimate(path, result: dict[str, np.ndarray]) -> Path:
     """Write the LTR series as CSV (atomically); infinite time-to-limit is written as -1."""
-    import csv
-    import os
-    import tempfile
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result)
-    data = np.column_stack([np.where(np.isinf(result[k]), -1.0, result[k]) for k in names])
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(names)
-            for row in data:
-                w.writerow([repr(float(v)) for v in row])
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_csv_atomic(path, names, [np.where(np.isinf(result[k]), -1.0, result[k])
+                                          for k in names])
 
 
 def score(est: np.ndarray, true: np.ndarray, dt: float, max_lag_s: float = 1.0) -> dict[str, float]:

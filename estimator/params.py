@@ -16,7 +16,6 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-import numpy as np
 
 DEFAULT_MAPS = Path(__file__).resolve().parent / "data" / "calibration.json"
 TANK_LEVELS = (0.0, 0.5, 1.0)

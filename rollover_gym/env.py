@@ -304,7 +304,7 @@ class SprayerRolloverEnv(gym.Env):
         return float(2.0 * cross / den) if den > 1e-9 else 0.0
 
     def _observation(self) -> np.ndarray:
-        m, meas, sc = self.sim.mp, self._meas, self.scenario
+        meas, sc = self._meas, self.scenario
         e_lat, e_head = self._path_errors()
         la = self.cfg.lookahead_m
         vals = [meas["speed_mps"], meas["acc_x_mps2"], meas["acc_y_mps2"],

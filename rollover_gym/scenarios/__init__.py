@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
+
 from pathlib import Path
 from typing import Any
 
