@@ -8,8 +8,10 @@ load transfer at speed u on curvature kappa and bank alpha_r is
     LTR_La(u) = (F_Le - F_Ri)/(F_Le + F_Ri) from roll_normal_forces(phi, ...);
 
 the admissible speed is the largest u <= the driver's with |LTR_La(u)| <= target
-(bisection), for the worst curvature ahead (the path preview and the current steering).
-Steering and boom stay the driver's.
+(bisection), for the worst curvature ahead (the path preview and the current steering),
+further capped by the estimator's predicted LTR (``ltr_pred_max``): when it exceeds the
+target, u_adm = u sqrt((target - LTR_bank)/(LTR_pred - LTR_bank)) (the turn's share of
+the load transfer grows with u^2). Steering and boom stay the driver's.
 """
 
 from __future__ import annotations
@@ -79,6 +81,14 @@ class SpeedLimiter(TimedController):
         p = env.estimator.vehicle_params(float(obs[ix["tank_fill"]]),
                                          float(obs[ix["cylinder_output_m"]]))
         v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha)
+        # feedback from the estimator's own prediction: the turn's share of the LTR scales
+        # with u^2, so u_adm = u sqrt((target - LTR_bank) / (LTR_pred - LTR_bank))
+        if "ltr_pred_max" in ix:
+            pred = float(obs[ix["ltr_pred_max"]])
+            bank = self._ltr(p, 0.0, 0.0, alpha)
+            u_now = max(float(obs[ix["speed_mps"]]), 0.0)
+            if pred > self.limit and pred > bank + 1e-3 and self.limit > bank:
+                v_adm = min(v_adm, u_now * math.sqrt((self.limit - bank) / (pred - bank)))
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
         a = driver.copy()

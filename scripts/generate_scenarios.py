@@ -190,8 +190,9 @@ def accident():
                   {"straight": 15.0}],
                  [{"s_m": 0.0, "speed_kmh": 24.0}, {"s_m": 32.0, "speed_kmh": 8.0}], 20.0,
                  start={"x_m": -40.0, "y_m": 30.0, "heading_deg": 0.0},
-                 danger="braking downhill loads the front axle while the bend loads the outer "
-                        "wheels: the outer front wheel carries both",
+                 danger="braking downhill loads the front axle, then the bend turns the "
+                        "machine off the fall line so that the 25 % slope becomes a side "
+                        "slope on the outer side of the turn",
                  mechanism=["longitudinal", "lateral", "slope"]),
         scenario("acc_field_uturn_transport_speed", "accident",
                  "headland U-turn R 8 m at transport speed 23 km/h on natural soil, full tank, "

@@ -35,8 +35,9 @@ speed_kmh:
 noise: true
 duration_s: 20.0
 seed: 0
-danger: 'braking downhill loads the front axle while the bend loads the outer wheels:
-  the outer front wheel carries both'
+danger: braking downhill loads the front axle, then the bend turns the machine off
+  the fall line so that the 25 % slope becomes a side slope on the outer side of the
+  turn
 mechanism:
 - longitudinal
 - lateral
