@@ -5,6 +5,7 @@ Every preventer implements :class:`Controller`: ``reset(*, seed, env_info)``,
 """
 
 from .base import Controller, DriverOnly, run_episode
+from .mpc import MPCController
 from .speed_limiter import SpeedLimiter
 
-__all__ = ["Controller", "DriverOnly", "SpeedLimiter", "run_episode"]
+__all__ = ["Controller", "DriverOnly", "MPCController", "SpeedLimiter", "run_episode"]

@@ -51,3 +51,64 @@ def test_speed_limiter_is_deterministic():
     a = [t["x_m"] for t in run_episode(env, SpeedLimiter(env), seed=3)]
     b = [t["x_m"] for t in run_episode(env, SpeedLimiter(env), seed=3)]
     assert a == b
+
+
+def test_mpc_keeps_the_road_uturn_below_the_limit():
+    from controllers import MPCController
+    env = gym.make(ID, scenario="acc_road_uturn_25kmh_full_high")
+    mpc = MPCController(env)
+    trace = run_episode(env, mpc, seed=0)
+    assert not trace[-1]["tip_up"] and not trace[-1]["rollover"]
+    # soft constraint at limit - 0.1 in the model; the truth stays within limit + 0.05
+    assert max(t["ltr_abs_max"] for t in trace) <= env.unwrapped.cfg.cost.ltr_limit + 0.05
+    assert trace[-1]["is_success"]
+    st = mpc.stats()
+    assert st["fallbacks"] == 0 and st["steps"] == len(trace) - 1
+    env.close()
+
+
+def test_mpc_solver_failure_is_caught_counted_and_safe():
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_uturn")
+    mpc = MPCController(env)
+    obs, info = env.reset(seed=0)
+    mpc.reset(seed=0, env_info=info)
+    a_ok = mpc.act(obs, info)
+    mpc._solver = None                     # any exception inside the solve
+    a = mpc.act(obs, info)                 # shifted previous plan
+    assert mpc.stats()["fallbacks"] == 1 and np.all(np.isfinite(a)) and a.shape == (3,)
+    mpc.reset(seed=0, env_info=info)
+    mpc._solver = None
+    a = mpc.act(obs, info)                 # no previous plan: a safe stop
+    assert a[0] == -1.0 and env.action_space.contains(a)
+    assert np.all(np.isfinite(a_ok))
+
+
+def test_mpc_infeasible_start_still_acts():
+    """Starting beyond the LTR limit (a 40 % side slope at rest): the slack keeps the
+    problem feasible and the action valid."""
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_static")
+    obs, info = env.reset(seed=0)
+    mpc = MPCController(env, margin=0.75)   # limit 0.05: already exceeded at rest
+    mpc.reset(seed=0, env_info=info)
+    a = mpc.act(obs, info)
+    assert env.action_space.contains(a) and mpc.stats()["fallbacks"] == 0
+    assert mpc.last_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def test_mpc_same_seed_same_actions():
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_field")
+    runs = []
+    for _ in range(2):
+        mpc = MPCController(env)
+        obs, info = env.reset(seed=5)
+        mpc.reset(seed=5, env_info=info)
+        acts = []
+        for _ in range(40):
+            a = mpc.act(obs, info)
+            acts.append(a)
+            obs, _, term, trunc, info = env.step(a)
+        runs.append(np.array(acts))
+    assert np.array_equal(runs[0], runs[1])
