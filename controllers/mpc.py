@@ -21,7 +21,6 @@ This is the first version (issue 5): no safety-filter mode, no tune-mpc, no benc
 
 from __future__ import annotations
 
-import math
 
 import casadi as ca
 import numpy as np
@@ -30,7 +29,6 @@ from estimator import models as M
 
 from .base import TimedController
 
-NX, NU = 4, 3          # state (psi is not needed for LTR): v, delta, h, psi_d proxy; inputs
 
 
 class MPCController(TimedController):
