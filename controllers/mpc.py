@@ -11,12 +11,13 @@ backend-agnostic equations (``estimator.models`` with ``casadi``):
   ``pitch_normal_forces`` (corrected arm); H follows the boom height linearly around the
   current point (dH/dh from the calibrated maps).
 
-Objective: follow the driver's intent (speed, steering, boom, held over the horizon),
-penalise input rates; soft constraints |LTR| <= limit - s with s >= 0 penalised (do-mpc
-style), so the problem is always feasible. Solver: ipopt, warm-started from the shifted
+Objective: change the reference commands (the driver's; in safety-filter mode,
+``wrap=controller``, that controller's action) as little as possible, penalise input
+rates; soft constraints |LTR| <= limit - s with s >= 0 penalised (do-mpc style), so the
+problem is always feasible. With the constraints inactive the optimum is the reference. Solver: ipopt, warm-started from the shifted
 previous solution. On failure: the shifted previous plan, then a safe stop; counted.
 
-This is the first version (issue 5): no safety-filter mode, no tune-mpc, no bench yet.
+First version (issue 5): no path-following objective, no tune-mpc yet.
 """
 
 from __future__ import annotations
@@ -36,8 +37,10 @@ class MPCController(TimedController):
 
     def __init__(self, env, horizon_s: float = 2.0, dt_s: float = 0.1, margin: float = 0.1,
                  w_speed: float = 1.0, w_steer: float = 20.0, w_boom: float = 0.5,
-                 w_rate: float = 0.5, w_slack: float = 1e4, max_iter: int = 200):
+                 w_rate: float = 0.5, w_slack: float = 1e4, max_iter: int = 200,
+                 wrap=None):
         super().__init__(env)
+        self.wrap = wrap         # safety-filter mode: filter this controller's action
         u = env.unwrapped
         m = u.sim.mp if u.sim is not None else u.cfg.machine
         self.mp = m
@@ -49,6 +52,7 @@ class MPCController(TimedController):
         self._build(max_iter)
         self._warm = None
         self.last_status = ""
+        self._iters: list[int] = []
 
     # ---- the optimisation problem, built once ---------------------------------------------
     def _build(self, max_iter: int) -> None:
@@ -102,8 +106,10 @@ class MPCController(TimedController):
             lbg += [-ca.inf] * 4
             ubg += [self.limit] * 4
             w = self.w
-            J += (w["speed"] * (vv - v_ref) ** 2 + w["steer"] * (dd - d_ref) ** 2
-                  + w["boom"] * (hh - h_ref) ** 2 + w["slack"] * (s[k] ** 2 + s[k]))
+            # minimal change of the reference commands (the driver's, or the wrapped
+            # controller's): with the constraints inactive the optimum is the reference
+            J += (w["speed"] * (vc[k] - v_ref) ** 2 + w["steer"] * (dc[k] - d_ref) ** 2
+                  + w["boom"] * (hc[k] - h_ref) ** 2 + w["slack"] * (s[k] ** 2 + s[k]))
             if k > 0:
                 J += w["rate"] * ((vc[k] - vc[k - 1]) ** 2 + 10 * (dc[k] - dc[k - 1]) ** 2
                                   + (hc[k] - hc[k - 1]) ** 2)
@@ -128,13 +134,27 @@ class MPCController(TimedController):
     # ---- per step -------------------------------------------------------------------------
     def reset(self, *, seed=None, env_info=None) -> None:
         super().reset(seed=seed, env_info=env_info)
+        if self.wrap is not None:
+            self.wrap.reset(seed=seed, env_info=env_info)
+        self._iters = []
         self._warm = None
         self.last_status = ""
+
+    def _reference(self, obs, info) -> np.ndarray:
+        """The command to follow, absolute and normalised: the driver's, or in safety-filter
+        mode the wrapped controller's (converted from residual if needed)."""
+        driver = np.asarray(info["driver_action"], dtype=float)
+        if self.wrap is None:
+            return driver
+        a = np.asarray(self.wrap.act(obs, info), dtype=float)
+        if self.env.unwrapped.action_mode == "residual":
+            a = a + driver
+        return np.clip(a, -1.0, 1.0)
 
     def _params(self, obs, info):
         env = self.env.unwrapped
         ix, m = self._idx, self.mp
-        driver = np.asarray(info["driver_action"], dtype=float)
+        driver = self._reference(obs, info)
         v_max = env.cfg.speed_max_kmh / 3.6
         v_ref = (driver[0] + 1) * 0.5 * v_max
         d_ref = driver[1] * m.steer_max_rad
@@ -171,6 +191,7 @@ class MPCController(TimedController):
                                ubg=self._ubg, **lam)
             stats = self._solver.stats()
             self.last_status = stats.get("return_status", "")
+            self._iters.append(int(stats.get("iter_count", 0)))
             ok = stats.get("success", False) or self.last_status in (
                 "Solve_Succeeded", "Solved_To_Acceptable_Level")
             z = np.asarray(sol["x"]).ravel()
@@ -196,6 +217,12 @@ class MPCController(TimedController):
         if env.action_mode == "residual":
             return a - np.asarray(info["driver_action"], dtype=float)
         return a
+
+    def stats(self) -> dict:
+        out = super().stats()
+        it = np.asarray(self._iters) if self._iters else np.zeros(1)
+        out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()))
+        return out
 
     def _shift(self, z: np.ndarray) -> np.ndarray:
         N = self.N

@@ -1,0 +1,41 @@
+"""MPC solve time over the accident suite at the default horizon (2 s, N = 20):
+p50 / p95 / max per step, ipopt iterations, fallbacks. Run: python benchmarks/bench_mpc.py"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import rollover_gym  # noqa: F401
+from controllers import MPCController, run_episode
+from rollover_gym.scenarios import list_scenarios
+
+
+def main() -> None:
+    print(f"# bench_mpc  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
+          f"{platform.python_version()}  ipopt, N = 20 x 0.1 s, warm start")
+    all_ms, fallbacks, iters = [], 0, []
+    print(f"{'scenario':36s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'iter p50':>8s} "
+          f"{'fallbacks':>9s}")
+    for name in list_scenarios("accident"):
+        env = gym.make("rollover_gym:SprayerRollover-v0", scenario=name)
+        mpc = MPCController(env)
+        run_episode(env, mpc, seed=0)
+        st = mpc.stats()
+        all_ms += mpc._times
+        iters += mpc._iters
+        fallbacks += st["fallbacks"]
+        print(f"{name:36s} {st['step_ms_p50']:7.2f} {st['step_ms_p95']:7.2f} "
+              f"{st['step_ms_max']:7.1f} {st['iter_p50']:8.0f} {st['fallbacks']:9d}")
+        env.close()
+    t = np.asarray(all_ms)
+    print(f"{'all':36s} {np.percentile(t, 50):7.2f} {np.percentile(t, 95):7.2f} {t.max():7.1f} "
+          f"{np.median(iters):8.0f} {fallbacks:9d}   ({len(t)} steps; "
+          f"{(t > 50).sum()} over 50 ms)")
+
+
+if __name__ == "__main__":
+    main()
