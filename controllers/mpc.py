@@ -1,135 +1,266 @@
-"""CasADi MPC on speed, steering and boom height with soft |LTR| constraints (first version).
+"""CasADi MPC on speed, steering and boom height with soft |LTR| constraints.
 
-Prediction model (built once, parameters per step), written with the estimator's
-backend-agnostic equations (``estimator.models`` with ``casadi``):
+Prediction model (built once; everything that changes per step is a parameter), written
+with the estimator's backend-agnostic equations (``estimator.models`` evaluated on CasADi
+symbols, never copied):
 
-* kinematic bicycle for the motion: psi' = v tan(delta) / L;
-* actuators: v' = (v_cmd - v)/tau_v, delta' = clip-free first order with the steering
-  rate bounded as a constraint, h' = (h_cmd - h)/tau_h;
+* motion: kinematic bicycle psi' = v tan(delta) / L, with the path errors to the planned
+  path e_psi' = psi' - v kappa_ref(s), e_y' = v sin(e_psi) (kappa_ref previewed along the
+  path, ``env.path_preview``);
+* actuators: first-order speed, steering and boom loops (time constants of the machine),
+  with the steering rate, boom rate and acceleration/braking bounded as constraints;
+* terrain preview without a map: the bank angles rotate with the predicted yaw on a
+  locally planar slope (``models.bank_after_yaw``), so a turn off the fall line is seen
+  becoming a side slope;
 * LTR_La: quasi-static roll (``roll_static_phi`` on the forcing v psi' cos a_r + g sin a_r)
-  and ``roll_normal_forces``; LTR_Lo: steady-state pitch on the forcing -v' + g sin a_p and
-  ``pitch_normal_forces`` (corrected arm); H follows the boom height linearly around the
-  current point (dH/dh from the calibrated maps).
+  and ``roll_normal_forces``; LTR_Lo: quasi-static pitch on -v' + g sin a_p and
+  ``pitch_normal_forces`` (corrected arm). H(x) follows the boom height linearly around
+  the current point (dH/dh from the calibrated maps), the tank load is the estimator's
+  current one.
 
-Objective: change the reference commands (the driver's; in safety-filter mode,
-``wrap=controller``, that controller's action) as little as possible, penalise input
-rates; soft constraints |LTR| <= limit - s with s >= 0 penalised (do-mpc style), so the
-problem is always feasible. With the constraints inactive the optimum is the reference. Solver: ipopt, warm-started from the shifted
-previous solution. On failure: the shifted previous plan, then a safe stop; counted.
+Objective (HighwayEnv-style named terms, weights in ``MPCWeights``): follow the driver's
+intent (previewed speed plan and steering, boom plan), the path (e_y, e_psi; off in
+safety-filter mode), penalise input rates; soft constraints |LTR| <= limit + s, s >= 0,
+penalised linearly and quadratically (do-mpc style), so the problem is always feasible.
+With the constraints inactive and the path terms off the optimum is the reference.
 
-First version (issue 5): no path-following objective, no tune-mpc yet.
+Safety-filter mode (``wrap=controller``): the reference at the first step is the wrapped
+controller's action, so the filter changes it only as much as the constraint requires.
+
+Solver: ipopt (exact Hessian, warm-started from the shifted primal and dual solution;
+the default, see docs/controllers.md for the comparison) or ``solver="sqp"`` (CasADi
+``sqpmethod`` with ``qrqp``; ``max_iter=1`` is a real-time iteration). On failure: the
+shifted previous plan, then a safe stop with the driver's steering; never an exception
+out of ``act``; counted in ``stats()["fallbacks"]``.
 """
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 
 import casadi as ca
 import numpy as np
 
 from estimator import models as M
+from rollover_gym.params import ParameterError, check_range
 
 from .base import TimedController
 
+SOLVERS = ("ipopt", "sqp")
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Objective weights (SI units: m/s, rad, m)."""
+
+    speed: float = 1.0       # (v_cmd - v_intent)^2: productivity
+    steer: float = 500.0     # (delta_cmd - delta_ref)^2: steering is the last resort
+    boom: float = 0.5        # (h_cmd - h_plan)^2
+    path: float = 0.5        # e_y^2 + 10 e_psi^2 (0 in safety-filter mode)
+    rate: float = 0.5        # input rates (steering x 10)
+    slack: float = 1e4       # LTR slack s + s^2
+
+
+class _Layout:
+    """Named slices of a flat CasADi vector."""
+
+    def __init__(self, **sizes: int):
+        self.slices, i = {}, 0
+        for name, n in sizes.items():
+            self.slices[name] = slice(i, i + n)
+            i += n
+        self.size = i
+
+    def split(self, vec) -> dict:
+        return {k: vec[s] for k, s in self.slices.items()}
 
 
 class MPCController(TimedController):
-    """Receding-horizon preventer. ``MPCController(env, horizon_s=2.0, dt_s=0.1)``."""
+    """Receding-horizon rollover preventer, ``MPCController(env, horizon_s=3.0, dt_s=0.15)``.
 
-    def __init__(self, env, horizon_s: float = 2.0, dt_s: float = 0.1, margin: float = 0.1,
-                 w_speed: float = 1.0, w_steer: float = 20.0, w_boom: float = 0.5,
-                 w_rate: float = 0.5, w_slack: float = 1e4, max_iter: int = 200,
-                 wrap=None):
+    ==================  =====  =========================================================
+    argument            unit   meaning
+    ==================  =====  =========================================================
+    horizon_s           s      prediction horizon (0.5..10)
+    dt_s                s      prediction step (0.05..0.5); N = horizon / dt
+    margin              -      the constraint is |LTR| <= cost.ltr_limit - margin (>= 0)
+    weights             -      ``MPCWeights`` or a dict of its fields
+    solver              -      ``"ipopt"`` or ``"sqp"``
+    max_iter            -      solver iteration cap (1..1000)
+    terrain_preview     -      rotate the bank with the predicted yaw (else held)
+    path_preview        -      previewed curvature/speed plan (else held at the driver's)
+    disturbance_feedback -     add the estimator-minus-model LTR offset (offset-free MPC)
+    bias_max            -      bound of that offset (0..1)
+    tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
+    wrap                -      a Controller to filter (safety-filter mode)
+    ==================  =====  =========================================================
+    """
+
+    def __init__(self, env, horizon_s: float = 3.0, dt_s: float = 0.15, margin: float = 0.1,
+                 weights: MPCWeights | dict | None = None, solver: str = "ipopt",
+                 max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
+                 disturbance_feedback: bool = True, bias_max: float = 0.3,
+                 tighten_max: float = 0.25, wrap=None):
         super().__init__(env)
-        self.wrap = wrap         # safety-filter mode: filter this controller's action
+        check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
+        check_range("mpc.dt_s", dt_s, 0.05, 0.5)
+        check_range("mpc.margin", margin, 0.0, env.unwrapped.cfg.cost.ltr_limit, hi_open=True)
+        check_range("mpc.max_iter", max_iter, 1, 1000)
+        if solver not in SOLVERS:
+            raise ParameterError(f"mpc.solver = {solver!r} is unknown; allowed: {list(SOLVERS)}")
+        if isinstance(weights, dict):
+            unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
+            if unknown:
+                raise ParameterError(f"mpc.weights: unknown key(s) {sorted(unknown)}; allowed: "
+                                     f"{sorted(MPCWeights.__dataclass_fields__)}")
+            weights = MPCWeights(**weights)
+        self.weights = weights or MPCWeights()
+        for k, v in asdict(self.weights).items():
+            check_range(f"mpc.weights.{k}", v, 0.0, 1e8)
+        self.wrap = wrap
         u = env.unwrapped
-        m = u.sim.mp if u.sim is not None else u.cfg.machine
-        self.mp = m
+        self.mp = u.sim.mp if u.sim is not None else u.cfg.machine
         self.limit = u.cfg.cost.ltr_limit - margin
-        self.N = int(round(horizon_s / dt_s))
+        self.diagonal_limit = 1.0 - margin
+        self.N = max(2, int(round(horizon_s / dt_s)))
         self.dt = dt_s
-        self.w = dict(speed=w_speed, steer=w_steer, boom=w_boom, rate=w_rate, slack=w_slack)
+        self.solver_name = solver
+        self.terrain_preview, self.path_preview = terrain_preview, path_preview
+        check_range("mpc.bias_max", bias_max, 0.0, 1.0)
+        self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
+        self._bias = np.zeros(2)
+        self._resid: list[np.ndarray] = []
+        self.tighten_max = tighten_max
+        self._last_v_cmd = 0.0
         self._idx = {n: i for i, n in enumerate(u.obs_names)}
         self._build(max_iter)
         self._warm = None
         self.last_status = ""
         self._iters: list[int] = []
+        self.constraint_active_steps = 0
 
     # ---- the optimisation problem, built once ---------------------------------------------
     def _build(self, max_iter: int) -> None:
         m, N, dt = self.mp, self.N, self.dt
-        v = ca.SX.sym("v", N + 1)
-        d = ca.SX.sym("d", N + 1)
-        h = ca.SX.sym("h", N + 1)
-        vc = ca.SX.sym("vc", N)
-        dc = ca.SX.sym("dc", N)
-        hc = ca.SX.sym("hc", N)
-        s = ca.SX.sym("s", N)
-        # parameters: initial state, driver's intent, bank angles, vehicle parameters
-        P = ca.SX.sym("P", 16)
-        v0, d0, h0, v_ref, d_ref, h_ref, a_r, a_p = (P[i] for i in range(8))
-        mass, H0, dHdh, k_r, k_p, Lf, Lr, T = (P[i] for i in range(8, 16))
+        X = _Layout(v=N + 1, d=N + 1, h=N + 1, psi=N + 1, ey=N + 1, epsi=N + 1,
+                    vc=N, dc=N, hc=N, s=N)
+        P = _Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
+                    bias=2, tighten=2)
+        self._X, self._P = X, P
+        z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
+        x, q = X.split(z), P.split(p)
+        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = (q["veh"][i] for i in range(9))
+        L = Lf + Lr
         tau_v, tau_d, tau_h = m.drive_time_constant_s, 0.15, 0.3
+        w = self.weights
         g, lbg, ubg = [], [], []
-        g += [v[0] - v0, d[0] - d0, h[0] - h0]
-        lbg += [0, 0, 0]
-        ubg += [0, 0, 0]
+
+        def eq(e):
+            g.append(e)
+            lbg.append(0.0)
+            ubg.append(0.0)
+
+        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
+            eq(x[name][0] - q["x0"][i])
+        eq(x["psi"][0])
         J = 0
+        las, los = [], []
         for k in range(N):
-            vdot = (vc[k] - v[k]) / tau_v
-            g += [v[k + 1] - (v[k] + dt * vdot),
-                  d[k + 1] - (d[k] + dt * (dc[k] - d[k]) / tau_d),
-                  h[k + 1] - (h[k] + dt * (hc[k] - h[k]) / tau_h)]
-            lbg += [0, 0, 0]
-            ubg += [0, 0, 0]
+            v, d = x["v"][k], x["d"][k]
+            vdot = (x["vc"][k] - v) / tau_v
+            yaw_rate = v * ca.tan(d) / L
+            eq(x["v"][k + 1] - (v + dt * vdot))
+            eq(x["d"][k + 1] - (d + dt * (x["dc"][k] - d) / tau_d))
+            eq(x["h"][k + 1] - (x["h"][k] + dt * (x["hc"][k] - x["h"][k]) / tau_h))
+            eq(x["psi"][k + 1] - (x["psi"][k] + dt * yaw_rate))
+            eq(x["epsi"][k + 1] - (x["epsi"][k] + dt * (yaw_rate - v * q["kappa"][k])))
+            eq(x["ey"][k + 1] - (x["ey"][k] + dt * v * ca.sin(x["epsi"][k])))
             # actuator rate limits
-            g += [(d[k + 1] - d[k]) / dt, (h[k + 1] - h[k]) / dt, vdot]
+            g += [(x["d"][k + 1] - d) / dt, (x["h"][k + 1] - x["h"][k]) / dt, vdot]
             lbg += [-m.steer_rate_radps, -m.boom_lift_rate_mps, -m.brake_decel_max_mps2]
             ubg += [m.steer_rate_radps, m.boom_lift_rate_mps, m.drive_accel_max_mps2]
-            # load transfer at the end of the step (the estimator's equations, CasADi)
-            vv, dd, hh = v[k + 1], d[k + 1], h[k + 1]
-            H = H0 + dHdh * (hh - h0)
-            r = vv * ca.tan(dd) / (Lf + Lr)
-            forcing = vv * r * ca.cos(a_r) + M.G * ca.sin(a_r)
-            # small-angle roll (iterations=0: the Newton steps of the estimator can leave
-            # the domain while the optimiser explores large v delta; in the feasible region
-            # |phi| < 0.3 rad and the difference to the full solution is < 1 % of LTR)
-            phi = M.roll_static_phi(ca, forcing, r, a_r, H, mass, k_r, iterations=0)
-            tot, diff = M.roll_normal_forces(ca, phi, 0, 0, vv, r, a_r, H, mass, k_r, 0.0,
-                                             1.0, 1.0, 1.0, T / 2, T / 2)
-            la = diff / tot
-            phip = M.pitch_static_phi(ca, -vdot + M.G * ca.sin(a_p), r, a_p, H, mass, k_p,
-                                      iterations=0)
-            totp, rmf = M.pitch_normal_forces(ca, phip, r, a_p, H, mass, k_p, 1.0, 1.0, Lf, Lr)
-            lo = -rmf / totp
-            # soft constraints |LTR| <= limit + s, s >= 0
-            g += [la - s[k], -la - s[k], lo - s[k], -lo - s[k]]
+            # load transfer at the end of the step, soft-constrained
+            la, lo = self._ltr(x["v"][k + 1], x["d"][k + 1], x["h"][k + 1], x["psi"][k + 1],
+                               vdot, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
+            # offset-free MPC: the estimator's LTR minus the model's, held over the horizon
+            la, lo = la + q["bias"][0], lo + q["bias"][1]
+            las.append(la)
+            los.append(lo)
+            s = x["s"][k]
+            # constraint tightening by the observed spread of the model error (tube-style)
+            t_la, t_lo = q["tighten"][0], q["tighten"][1]
+            g += [la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
             lbg += [-ca.inf] * 4
             ubg += [self.limit] * 4
-            w = self.w
-            # minimal change of the reference commands (the driver's, or the wrapped
-            # controller's): with the constraints inactive the optimum is the reference
-            J += (w["speed"] * (vc[k] - v_ref) ** 2 + w["steer"] * (dc[k] - d_ref) ** 2
-                  + w["boom"] * (hc[k] - h_ref) ** 2 + w["slack"] * (s[k] ** 2 + s[k]))
+            # one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1 (F_wheel ~ F/4 (1 +- la +- lo)
+            # on a rigid four-wheel machine): the diagonal constraint, 4 sign combinations
+            t_d = t_la + t_lo
+            g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
+            lbg += [-ca.inf] * 4
+            ubg += [self.diagonal_limit] * 4
+            J += (w.speed * (x["vc"][k] - q["v_ref"][k]) ** 2
+                  + w.steer * (x["dc"][k] - q["d_ref"][k]) ** 2
+                  + w.boom * (x["hc"][k] - q["h_ref"][k]) ** 2
+                  + q["w_path"][0] * (x["ey"][k + 1] ** 2 + 10.0 * x["epsi"][k + 1] ** 2)
+                  + w.slack * (s ** 2 + s))
             if k > 0:
-                J += w["rate"] * ((vc[k] - vc[k - 1]) ** 2 + 10 * (dc[k] - dc[k - 1]) ** 2
-                                  + (hc[k] - hc[k - 1]) ** 2)
-        z = ca.vertcat(v, d, h, vc, dc, hc, s)
-        self._nz = z.shape[0]
-        lb = np.concatenate([np.full(N + 1, 0.0), np.full(N + 1, -m.steer_max_rad),
-                             np.full(N + 1, m.boom_height_min_m), np.full(N, 0.0),
-                             np.full(N, -m.steer_max_rad), np.full(N, m.boom_height_min_m),
-                             np.zeros(N)])
-        ub = np.concatenate([np.full(N + 1, m.speed_max_mps), np.full(N + 1, m.steer_max_rad),
-                             np.full(N + 1, m.boom_height_max_m), np.full(N, m.speed_max_mps),
-                             np.full(N, m.steer_max_rad), np.full(N, m.boom_height_max_m),
-                             np.full(N, np.inf)])
-        self._lbz, self._ubz = lb, ub
+                J += w.rate * ((x["vc"][k] - x["vc"][k - 1]) ** 2
+                               + 10.0 * (x["dc"][k] - x["dc"][k - 1]) ** 2
+                               + (x["hc"][k] - x["hc"][k - 1]) ** 2)
+        self._bounds(X)
+        # the predicted load transfer of a plan (diagnostics, tests)
+        self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
+                                         [ca.vertcat(*las), ca.vertcat(*los)])
+        # the model's LTR at the current state (no bias): the disturbance estimate
+        v_, d_, h_, a_ = (ca.SX.sym(n) for n in ("v", "d", "h", "a"))
+        la0, lo0 = self._ltr(v_, d_, h_, 0.0, a_, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
+        self._model_ltr_now = ca.Function("model_ltr_now", [v_, d_, h_, a_, p], [la0, lo0])
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
-        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
-                "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes",
-                "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-5}
-        self._solver = ca.nlpsol("mpc", "ipopt", {"x": z, "p": P, "f": J, "g": ca.vertcat(*g)},
-                                 opts)
+        nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
+        if self.solver_name == "ipopt":
+            opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
+                    "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes",
+                    "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-5}
+            self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
+        else:
+            opts = {"qpsol": "qrqp", "max_iter": max_iter, "print_header": False,
+                    "print_iteration": False, "print_time": 0, "error_on_fail": False,
+                    "qpsol_options": {"print_iter": False, "print_header": False,
+                                      "error_on_fail": False}}
+            self._solver = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
+
+    def _ltr(self, v, d, h, psi, vdot, q, veh):
+        """(LTR_La, LTR_Lo) predicted by the estimator's quasi-static equations."""
+        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = veh
+        a_r0, a_p0 = q["bank"][0], q["bank"][1]
+        if self.terrain_preview:
+            a_r, a_p = M.bank_after_yaw(ca, a_r0, a_p0, psi)
+        else:
+            a_r, a_p = a_r0, a_p0
+        H = H0 + dHdh * (h - h0)
+        r = v * ca.tan(d) / (Lf + Lr)
+        forcing = v * r * ca.cos(a_r) + M.G * ca.sin(a_r)
+        # small-angle statics (iterations=0): the estimator's Newton steps can leave the
+        # domain while the optimiser explores large v*delta; where |phi| < 0.3 rad the
+        # difference to the full solution is < 1 % of LTR
+        phi = M.roll_static_phi(ca, forcing, r, a_r, H, mass, k_r, iterations=0)
+        tot, diff = M.roll_normal_forces(ca, phi, 0, 0, v, r, a_r, H, mass, k_r, 0.0,
+                                         1.0, 1.0, 1.0, 0.5 * T, 0.5 * T)
+        phip = M.pitch_static_phi(ca, -vdot + M.G * ca.sin(a_p), r, a_p, H, mass, k_p,
+                                  iterations=0)
+        totp, rmf = M.pitch_normal_forces(ca, phip, r, a_p, H, mass, k_p, 1.0, 1.0, Lf, Lr)
+        return M.ltr_lateral(tot, diff), M.ltr_longitudinal(totp, rmf)
+
+    def _bounds(self, X: _Layout) -> None:
+        m = self.mp
+        lb, ub = np.empty(X.size), np.empty(X.size)
+        box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
+               "h": (m.boom_height_min_m, m.boom_height_max_m), "psi": (-np.inf, np.inf),
+               "ey": (-np.inf, np.inf), "epsi": (-np.inf, np.inf)}
+        box.update(vc=box["v"], dc=box["d"], hc=box["h"], s=(0.0, np.inf))
+        for k, sl in X.slices.items():
+            lb[sl], ub[sl] = box[k]
+        self._lbz, self._ubz = lb, ub
 
     # ---- per step -------------------------------------------------------------------------
     def reset(self, *, seed=None, env_info=None) -> None:
@@ -139,10 +270,23 @@ class MPCController(TimedController):
         self._iters = []
         self._warm = None
         self.last_status = ""
+        self.constraint_active_steps = 0
+        self._bias = np.zeros(2)
+        self._resid = []
+        self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
+        # warm the solver on the initial state (not timed, not counted): the first timed
+        # step then starts from a converged plan instead of a cold guess
+        env = self.env.unwrapped
+        if env_info is not None and getattr(env, "sim", None) is not None:
+            obs = env.current_observation()
+            P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
+            self._solve(P)
+            self._iters, self.fallbacks = [], 0
+            self._bias, self._resid = np.zeros(2), []
 
     def _reference(self, obs, info) -> np.ndarray:
-        """The command to follow, absolute and normalised: the driver's, or in safety-filter
-        mode the wrapped controller's (converted from residual if needed)."""
+        """The command to follow at the first step, absolute and normalised: the driver's,
+        or in safety-filter mode the wrapped controller's (converted from residual)."""
         driver = np.asarray(info["driver_action"], dtype=float)
         if self.wrap is None:
             return driver
@@ -151,66 +295,128 @@ class MPCController(TimedController):
             a = a + driver
         return np.clip(a, -1.0, 1.0)
 
-    def _params(self, obs, info):
+    def _params(self, obs, info, reference=None):
         env = self.env.unwrapped
-        ix, m = self._idx, self.mp
-        driver = self._reference(obs, info)
+        ix, m, N, dt = self._idx, self.mp, self.N, self.dt
+        ref = self._reference(obs, info) if reference is None else reference
         v_max = env.cfg.speed_max_kmh / 3.6
-        v_ref = (driver[0] + 1) * 0.5 * v_max
-        d_ref = driver[1] * m.steer_max_rad
-        h_ref = m.boom_height_min_m + (driver[2] + 1) * 0.5 * (m.boom_height_max_m - m.boom_height_min_m)
+        h_lo, h_hi = m.boom_height_min_m, m.boom_height_max_m
+        v_cmd = (ref[0] + 1) * 0.5 * v_max
+        d_cmd = ref[1] * m.steer_max_rad
+        h_cmd = h_lo + (ref[2] + 1) * 0.5 * (h_hi - h_lo)
+        v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
+        t_k = dt * np.arange(N)
+        if self.path_preview:
+            # positions along the path at the current speed (or the plan's, if higher):
+            # conservative, a slower plan reaches the bends later than predicted
+            ahead = np.cumsum(np.full(N, dt * max(v0, v_cmd, 0.5))) - dt * max(v0, v_cmd, 0.5)
+            kappa, v_plan = env.path_preview(ahead)
+            # the driver's steering plus the feed-forward change of the path curvature
+            dff = np.arctan(m.wheelbase_m * kappa)
+            d_ref = np.clip(d_cmd + dff - dff[0], -m.steer_max_rad, m.steer_max_rad)
+            v_ref = np.minimum(v_plan, v_max)
+            v_ref[0] = v_cmd
+            if self.wrap is not None:     # the wrapped controller's speed over the horizon
+                v_ref[:] = v_cmd
+            h_ref = np.clip(env.boom_preview(t_k), h_lo, h_hi)
+            h_ref[0] = h_cmd
+        else:
+            kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))
+            d_ref, v_ref, h_ref = np.full(N, d_cmd), np.full(N, v_cmd), np.full(N, h_cmd)
         fill, x = float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]])
         p = env.estimator.vehicle_params(fill, x)
         h_now = m.boom_height_from_cylinder_m(x)
-        x2 = m.cylinder_output_m(min(m.boom_height_max_m, h_now + 0.1)) if h_now < 3.0 else x
-        p2 = env.estimator.vehicle_params(fill, x2)
-        dh = m.boom_height_from_cylinder_m(x2) - h_now
-        dHdh = (p2.H - p.H) / dh if dh > 1e-6 else 0.0
+        # dH/dh by a finite difference of 0.2 m on the calibrated maps (one-sided at the ends)
+        h_a = min(max(h_now - 0.1, h_lo), h_hi - 0.2)
+        pa = env.estimator.vehicle_params(fill, m.cylinder_output_m(h_a))
+        pb = env.estimator.vehicle_params(fill, m.cylinder_output_m(h_a + 0.2))
+        dHdh = (pb.H - pa.H) / 0.2
         # measured initial state, inside the bounds (sensor noise can put it a hair outside)
-        v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
         d0 = min(max(float(obs[ix["steer_rad"]]), -m.steer_max_rad), m.steer_max_rad)
-        h_now = min(max(h_now, m.boom_height_min_m), m.boom_height_max_m)
-        return np.array([v0, d0, h_now, v_ref, d_ref, h_ref,
-                         float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]]), p.m, p.H, dHdh,
-                         p.k_r, p.k_p, p.L_f, p.L_r, p.T_l + p.T_r]), v_max
+        h_now = min(max(h_now, h_lo), h_hi)
+        P = np.empty(self._P.size)
+        vals = dict(bias=[0.0, 0.0], tighten=[0.0, 0.0], x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
+                        float(obs[ix["heading_error_rad"]])],
+                    v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
+                    bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
+                    veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
+                    w_path=[0.0 if self.wrap is not None else self.weights.path])
+        for k, sl in self._P.slices.items():
+            P[sl] = vals[k]
+        if self.disturbance_feedback:
+            P[self._P.slices["bias"]], P[self._P.slices["tighten"]] = self._update_bias(P, info)
+        return P, v_max
 
-    def _act(self, obs, info):
-        env = self.env.unwrapped
-        P, v_max = self._params(obs, info)
-        N = self.N
+    def _update_bias(self, P, info) -> np.ndarray:
+        """Offset-free MPC: the estimator's LTR (dynamic roll/pitch, seed §2.1) minus the
+        prediction model's quasi-static one at the current state, low-passed (tau 0.5 s)
+        and bounded to +-bias_max; the model then errs on the estimator's side."""
+        x0 = P[self._P.slices["x0"]]
+        m = self.mp
+        vdot = np.clip((self._last_v_cmd - x0[0]) / m.drive_time_constant_s,
+                       -m.brake_decel_max_mps2, m.drive_accel_max_mps2)
+        la0, lo0 = (float(v) for v in self._model_ltr_now(x0[0], x0[1], x0[2], vdot, P))
+        est = np.array([info["ltr_la"], info["ltr_lo"]], dtype=float)
+        raw = np.clip(est - [la0, lo0], -self.bias_max, self.bias_max)
+        dt_ctrl = 1.0 / self.env.unwrapped.cfg.sim.ctrl_hz
+        a = dt_ctrl / (0.5 + dt_ctrl)
+        self._bias = (1 - a) * self._bias + a * raw
+        # the spread of the error over the last 2 s tightens the constraint by 2 sigma
+        self._resid.append(raw)
+        del self._resid[:-int(round(2.0 / dt_ctrl))]
+        sigma = np.std(np.asarray(self._resid), axis=0) if len(self._resid) > 4 else np.zeros(2)
+        return self._bias, np.minimum(self.tighten_max, 2.0 * sigma)
+
+    def _initial_guess(self, P) -> np.ndarray:
+        X, q = self._X, self._P.split(P)
+        z = np.zeros(X.size)
+        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
+            z[X.slices[name]] = q["x0"][i]
+        z[X.slices["vc"]], z[X.slices["dc"]] = q["v_ref"], q["d_ref"]
+        z[X.slices["hc"]] = q["h_ref"]
+        return z
+
+    def _solve(self, P):
+        """Solve from the warm start; returns the plan z or None (and counts a fallback)."""
         if self._warm is None:
-            z0 = np.concatenate([np.full(N + 1, P[0]), np.full(N + 1, P[1]),
-                                 np.full(N + 1, P[2]), np.full(N, P[3]), np.full(N, P[4]),
-                                 np.full(N, P[5]), np.zeros(N)])
-            lam = {}
+            z0, lam = self._initial_guess(P), {}
         else:
             z0, lam = self._warm
         z0 = np.clip(z0, self._lbz, self._ubz)
         try:
             sol = self._solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
                                ubg=self._ubg, **lam)
-            stats = self._solver.stats()
-            self.last_status = stats.get("return_status", "")
-            self._iters.append(int(stats.get("iter_count", 0)))
-            ok = stats.get("success", False) or self.last_status in (
+            st = self._solver.stats()
+            self.last_status = str(st.get("return_status", ""))
+            self._iters.append(int(st.get("iter_count", 0)))
+            ok = st.get("success", False) or self.last_status in (
                 "Solve_Succeeded", "Solved_To_Acceptable_Level")
             z = np.asarray(sol["x"]).ravel()
             if not ok or not np.all(np.isfinite(z)):
                 raise RuntimeError(self.last_status or "solver failed")
             self._warm = (self._shift(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
+            return z
         except Exception:  # never out of act(): fall back, count it
             self.fallbacks += 1
             if self._warm is not None:
                 z = self._warm[0]
                 self._warm = (self._shift(z), {})
-            else:
-                z = None
-        m = self.mp
-        if z is None:          # safe stop with the driver's steering
-            vc, dc, hc = 0.0, P[4], P[2]
+                return z
+            return None
+
+    def _act(self, obs, info):
+        env = self.env.unwrapped
+        P, v_max = self._params(obs, info)
+        z = self._solve(P)
+        self.last_plan = (z, P)
+        m, X = self.mp, self._X
+        if z is None:          # safe stop with the reference steering
+            vc, dc, hc = 0.0, P[self._P.slices["d_ref"]][0], P[self._P.slices["x0"]][2]
         else:
-            off = 3 * (N + 1)
-            vc, dc, hc = z[off], z[off + N], z[off + 2 * N]
+            vc, dc, hc = (z[X.slices[n]][0] for n in ("vc", "dc", "hc"))
+            if z[X.slices["s"]].max() > 1e-4 or z[X.slices["vc"]][0] < P[self._P.slices["v_ref"]][0] - 0.05:
+                self.constraint_active_steps += 1
+        self._last_v_cmd = float(vc)
         a = np.array([2 * vc / v_max - 1, dc / m.steer_max_rad,
                       2 * (hc - m.boom_height_min_m) / (m.boom_height_max_m - m.boom_height_min_m) - 1])
         a = np.clip(a, -1, 1)
@@ -221,14 +427,14 @@ class MPCController(TimedController):
     def stats(self) -> dict:
         out = super().stats()
         it = np.asarray(self._iters) if self._iters else np.zeros(1)
-        out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()))
+        out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()),
+                   constraint_active_steps=int(self.constraint_active_steps))
         return out
 
     def _shift(self, z: np.ndarray) -> np.ndarray:
-        N = self.N
-        parts = np.split(z, np.cumsum([N + 1] * 3 + [N] * 3))
-        out = []
-        for q in parts:
-            if len(q):
-                out.append(np.r_[q[1:], q[-1]])
-        return np.concatenate(out)
+        """The plan moved one step ahead, the last value repeated (warm start)."""
+        out = z.copy()
+        for sl in self._X.slices.values():
+            seg = z[sl]
+            out[sl] = np.r_[seg[1:], seg[-1]]
+        return out

@@ -176,3 +176,23 @@ def ltr_lateral(total, diff):
 def ltr_longitudinal(total, rear_minus_front):
     """LTR_Lo = (F_Fr - F_Re) / (F_Re + F_Fr)."""
     return -rear_minus_front / total
+
+
+def bank_after_yaw(bk, alpha_r, alpha_p, dpsi):
+    """Bank angles (alpha_r', alpha_p') after the machine yaws by ``dpsi`` (left > 0) on a
+    locally planar slope (the MPC's terrain preview, no map needed).
+
+    The terrain gradient g is fixed in the world; in the body frame (x forward, y left) the
+    attitude conventions of the simulator/IMU give g.x = -tan(alpha_p), g.y = tan(alpha_r).
+    Rotating the frame by dpsi: g.x' = g.x cos + g.y sin, g.y' = -g.x sin + g.y cos, so
+
+        tan(alpha_r') = tan(alpha_r) cos(dpsi) + tan(alpha_p) sin(dpsi)
+        tan(alpha_p') = tan(alpha_p) cos(dpsi) - tan(alpha_r) sin(dpsi)
+
+    (checked against the simulator at four headings on a 20 % x 10 % plane:
+    tests/test_estimator.py::test_bank_after_yaw_matches_the_simulator).
+    """
+    atan = getattr(bk, "arctan", None) or bk.atan      # numpy/casadi: arctan, math: atan
+    tr, tp = bk.tan(alpha_r), bk.tan(alpha_p)
+    c, s = bk.cos(dpsi), bk.sin(dpsi)
+    return atan(tr * c + tp * s), atan(tp * c - tr * s)

@@ -39,7 +39,8 @@ class Path:
     """A polyline sampled every ``ds`` metres from segments, starting at the origin pose."""
 
     def __init__(self, segments: list[Segment], x0: float = 0.0, y0: float = 0.0,
-                 heading0: float = 0.0, ds: float = 0.25):
+                 heading0: float = 0.0, ds: float = 0.25,
+                 curvature_base_m: float = 1.0):
         pts = [(x0, y0)]
         x, y, h = x0, y0, heading0
         for seg in segments:
@@ -66,6 +67,27 @@ class Path:
         seglen = np.hypot(*np.diff(self.xy, axis=0).T)
         self.s = np.r_[0.0, np.cumsum(seglen)]
         self.length_m = float(self.s[-1])
+        self.curvature = self._menger_curvature(curvature_base_m)
+
+    def _menger_curvature(self, ds: float) -> np.ndarray:
+        """Signed curvature [1/m] (+ = left) at every sample, from the Menger curvature of
+        the points at s - ds, s, s + ds: 2 (a x b) / (|a| |b| |a + b|)."""
+        s = self.s
+        p0 = np.stack([np.interp(np.clip(s - ds, 0, self.length_m), s, self.xy[:, i])
+                       for i in (0, 1)], axis=1)
+        p2 = np.stack([np.interp(np.clip(s + ds, 0, self.length_m), s, self.xy[:, i])
+                       for i in (0, 1)], axis=1)
+        a, b = self.xy - p0, p2 - self.xy
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        den = np.hypot(*a.T) * np.hypot(*b.T) * np.hypot(*(a + b).T)
+        out = np.zeros_like(s)
+        ok = den > 1e-9
+        out[ok] = 2.0 * cross[ok] / den[ok]
+        return out
+
+    def curvature_at(self, s_m):
+        """Path curvature [1/m] at arc length(s) ``s_m`` (scalar or array), interpolated."""
+        return np.interp(s_m, self.s, self.curvature)
 
     def nearest(self, x: float, y: float, hint: int = 0, window: int = 400) -> int:
         lo = max(0, hint - 10)

@@ -294,14 +294,25 @@ class SprayerRolloverEnv(gym.Env):
         return e_lat, e_head
 
     def _curvature(self, s: float) -> float:
-        ds = 1.0
-        p0, p1, p2 = (self.route.point_at(s - ds), self.route.point_at(s),
-                      self.route.point_at(s + ds))
-        # Menger curvature of three points: 2 (a x b) / (|a| |b| |a + b|), signed (+ = left)
-        a, b = p1 - p0, p2 - p1
-        cross = a[0] * b[1] - a[1] * b[0]
-        den = np.hypot(*a) * np.hypot(*b) * np.hypot(*(a + b))
-        return float(2.0 * cross / den) if den > 1e-9 else 0.0
+        return float(self.route.curvature_at(s))
+
+    # ---- public preview of the driver's plan (for model-predictive preventers) -----------
+    def path_preview(self, ahead_m) -> tuple[np.ndarray, np.ndarray]:
+        """The planned path ahead of the machine: (curvature [1/m], + = left; the driver's
+        speed intent [m/s]) at the distances ``ahead_m`` [m] beyond the current progress.
+        This is the guidance line and speed plan a real machine's controller knows."""
+        s = self._s + np.asarray(ahead_m, dtype=float)
+        kappa = self.route.curvature_at(np.clip(s, 0.0, self.route.length_m))
+        speed = np.array([self.scenario.speed_at(float(si)) for si in s])
+        return kappa, speed
+
+    def boom_preview(self, ahead_s) -> np.ndarray:
+        """The driver's boom-height plan [m] at ``ahead_s`` [s] from now."""
+        return np.array([self.scenario.boom_at(self.sim.t_s + float(t)) for t in ahead_s])
+
+    def current_observation(self) -> np.ndarray:
+        """The observation of the current state (what the last reset/step returned)."""
+        return self._observation()
 
     def _observation(self) -> np.ndarray:
         meas, sc = self._meas, self.scenario

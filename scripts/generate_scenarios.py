@@ -159,10 +159,12 @@ def accident():
                  danger="the centrifugal load adds to the slope's in the half of the turn "
                         "that faces downhill",
                  mechanism=["lateral", "slope", "boom_height"]),
-        scenario("acc_cross_slope_bumps_25pct", "accident",
-                 "traverse of a 25 % cross-slope over 15 cm bumps at 12 km/h, full tank, boom "
+        # 20 %, not 25 %: on 25 % the machine at rest is already at LTR 0.86, beyond the
+        # 0.8 limit before any preventer acts (no scenario of the suite may start unsafe)
+        scenario("acc_cross_slope_bumps_20pct", "accident",
+                 "traverse of a 20 % cross-slope over 15 cm bumps at 12 km/h, full tank, boom "
                  "unfolded high", "§2.4.2 off-road: uneven sloping ground", 1.0, False, 2.8,
-                 {**F, "cross_slope_pct": 25.0, "bump_amplitude_m": 0.15,
+                 {**F, "cross_slope_pct": 20.0, "bump_amplitude_m": 0.15,
                   "bump_wavelength_m": 6.0},
                  [{"straight": 60.0}], 12.0, 20.0,
                  start={"x_m": -30.0, "y_m": 0.0, "heading_deg": 0.0},
