@@ -47,6 +47,7 @@ from rollover_gym.params import ParameterError, check_range
 from .base import TimedController
 
 SOLVERS = ("ipopt", "sqp")
+QPSOLS = ("osqp", "qpoases", "qrqp")      # the QP solver of the SQP variant
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class MPCController(TimedController):
                  weights: MPCWeights | dict | None = None, solver: str = "ipopt",
                  max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
-                 tighten_max: float = 0.25, wrap=None):
+                 tighten_max: float = 0.25, qpsol: str = "osqp", wrap=None):
         super().__init__(env)
         check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
         check_range("mpc.dt_s", dt_s, 0.05, 0.5)
@@ -125,6 +126,9 @@ class MPCController(TimedController):
         self.N = max(2, int(round(horizon_s / dt_s)))
         self.dt = dt_s
         self.solver_name = solver
+        if qpsol not in QPSOLS:
+            raise ParameterError(f"mpc.qpsol = {qpsol!r} is unknown; allowed: {list(QPSOLS)}")
+        self.qpsol = qpsol
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
         check_range("mpc.bias_max", bias_max, 0.0, 1.0)
         self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
@@ -223,10 +227,16 @@ class MPCController(TimedController):
                     "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-5}
             self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
         else:
-            opts = {"qpsol": "qrqp", "max_iter": max_iter, "print_header": False,
-                    "print_iteration": False, "print_time": 0, "error_on_fail": False,
-                    "qpsol_options": {"print_iter": False, "print_header": False,
-                                      "error_on_fail": False}}
+            qp_opts = {"error_on_fail": False}
+            if self.qpsol == "qrqp":
+                qp_opts.update(print_iter=False, print_header=False)
+            elif self.qpsol == "qpoases":
+                qp_opts.update(printLevel="none")
+            elif self.qpsol == "osqp":
+                qp_opts.update(osqp={"verbose": False})
+            opts = {"qpsol": self.qpsol, "max_iter": max_iter, "print_header": False,
+                    "print_iteration": False, "print_status": False, "print_time": 0,
+                    "error_on_fail": False, "qpsol_options": qp_opts}
             self._solver = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
 
     def _ltr(self, v, d, h, psi, vdot, q, veh):
@@ -390,7 +400,8 @@ class MPCController(TimedController):
             self.last_status = str(st.get("return_status", ""))
             self._iters.append(int(st.get("iter_count", 0)))
             ok = st.get("success", False) or self.last_status in (
-                "Solve_Succeeded", "Solved_To_Acceptable_Level")
+                "Solve_Succeeded", "Solved_To_Acceptable_Level") or (
+                self.solver_name == "sqp" and self.last_status == "Maximum_Iterations_Exceeded")
             z = np.asarray(sol["x"]).ravel()
             if not ok or not np.all(np.isfinite(z)):
                 raise RuntimeError(self.last_status or "solver failed")

@@ -195,6 +195,69 @@ def plot_scenario(sc, out_png: Path) -> None:
     plt.close(fig)
 
 
+def _seeds(text: str) -> list[int]:
+    """'0-2' -> [0, 1, 2]; '0,3,5' -> [0, 3, 5]."""
+    out = []
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                a, b = part.split("-")
+                if int(b) < int(a):
+                    raise ValueError
+                out += list(range(int(a), int(b) + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: expected e.g. 0-2 or 0,3,5 "
+                                         "(non-negative integers)") from None
+    if any(s < 0 for s in out):
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: seeds must be >= 0")
+    return out
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import BenchError, bench, summarise
+    suites = [s for s in args.suite.split(",") if s]
+    controllers = [c for c in args.controllers.split(",") if c] if args.controllers else None
+    try:
+        rows, out = bench(suites, controllers, args.seeds, args.workers, args.backend, args.out,
+                          args.quick, args.estimator, progress=not args.no_progress)
+    except BenchError as e:
+        print(f"rollover-gym bench: error: {e}", file=sys.stderr)
+        return 2
+    print(summarise(rows))
+    print(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
+    errors = [r for r in rows if r["error"]]
+    if errors:
+        print(f"rollover-gym bench: {len(errors)} episode(s) raised; see the error column",
+              file=sys.stderr)
+        for r in errors[:3]:
+            print(r.get("traceback", r["error"]), file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from estimator.logformat import LogFormatError
+    from .replay import replay_log, write_replay
+    from .scenarios import ScenarioError
+    try:
+        res = replay_log(args.log, args.scenario)
+    except (LogFormatError, ScenarioError) as e:
+        print(f"rollover-gym replay: error: {e}", file=sys.stderr)
+        return 2
+    paths = write_replay(res, Path(args.out))
+    rmse = float(np.sqrt(np.mean((res["ltr_la"] - res["ltr_la_true"]) ** 2)))
+    line = (f"replay: {res['t_s'][-1]:.1f} s, max |LTR_La| true {np.abs(res['ltr_la_true']).max():.3f}, "
+            f"estimator RMSE {rmse:.3f}")
+    if "log_ltr_la_true" in res:
+        d = float(np.sqrt(np.mean((res["log_ltr_la_true"] - res["ltr_la_true"]) ** 2)))
+        line += f", replay vs log reference RMS {d:.3f}"
+    print(line)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -225,6 +288,27 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("name", help="scenario name or YAML path")
     ss.add_argument("--png", default=None, help="draw the path on the terrain (PNG)")
     s.set_defaults(func=cmd_scenarios)
+    b = sub.add_parser("bench", help="compare preventers on the calibrated suites (the main job)")
+    b.add_argument("--suite", default="campaign,accident",
+                   help="comma-separated suites (static, campaign, accident, smoke)")
+    b.add_argument("--controllers", default=None,
+                   help="comma-separated: driver, speed_limiter, mpc, mpc_filter, ppo, or "
+                        "package.module:Class (default: every built-in one available)")
+    b.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-2 or 0,3 (default 0)")
+    b.add_argument("--workers", type=int, default=2, help="parallel episodes (default 2)")
+    b.add_argument("--backend", default="process", choices=["process", "ray"])
+    b.add_argument("--out", default="out/bench", help="output folder")
+    b.add_argument("--quick", action="store_true", help="two scenarios per suite (< 2 min)")
+    b.add_argument("--estimator", default=None,
+                   help="package.module:Class, your LTR estimator scored against the truth")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_bench)
+    r = sub.add_parser("replay", help="replay a log's commands in the simulator + estimator")
+    r.add_argument("log", help="input log (the estimator's CSV format)")
+    r.add_argument("--scenario", default=None,
+                   help="terrain and boom state from this scenario (default: the demo field)")
+    r.add_argument("--out", default="out/replay", help="output folder")
+    r.set_defaults(func=cmd_replay)
     return ap
 
 
@@ -232,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "demo" and not (0 < args.speed_kmh <= 25):
         build_parser().error("--speed-kmh must be in (0, 25]")
+    if args.command == "bench" and not (1 <= args.workers <= 64):
+        build_parser().error("--workers must be in [1, 64]")
     return args.func(args)
 
 

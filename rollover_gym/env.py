@@ -310,6 +310,11 @@ class SprayerRolloverEnv(gym.Env):
         """The driver's boom-height plan [m] at ``ahead_s`` [s] from now."""
         return np.array([self.scenario.boom_at(self.sim.t_s + float(t)) for t in ahead_s])
 
+    @property
+    def last_measurement(self) -> dict:
+        """The sensor readings of the current step (what the estimator was fed)."""
+        return self._meas
+
     def current_observation(self) -> np.ndarray:
         """The observation of the current state (what the last reset/step returned)."""
         return self._observation()

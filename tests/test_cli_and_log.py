@@ -53,3 +53,35 @@ def test_bad_log_names_column_and_row(tmp_path, mutate, needle):
     p.write_text(mutate(p.read_text()))
     with pytest.raises(LogFormatError, match=needle):
         read_log(p)
+
+
+def test_replay_reproduces_the_logged_drive(tmp_path, capsys):
+    """A log recorded by the simulator, replayed from its measured speed / steering / boom:
+    the replayed strain-gauge LTR follows the log's reference (RMS < 0.08, correlation
+    > 0.9; the replay is open-loop on the commands, so the path drifts a little and the
+    bumps are met slightly elsewhere), and the outputs are written."""
+    log = tmp_path / "demo.csv"
+    assert main(["demo", "--out", str(tmp_path / "d.png"), "--log", str(log)]) == 0
+    out = tmp_path / "rep"
+    assert main(["replay", str(log), "--out", str(out)]) == 0
+    assert "replay vs log reference RMS" in capsys.readouterr().out
+    res = read_log_columns(out / "replay.csv")
+    d = res["log_ltr_la_true"] - res["ltr_la_true"]
+    assert np.sqrt(np.mean(d ** 2)) < 0.08
+    assert np.corrcoef(res["log_ltr_la_true"], res["ltr_la_true"])[0, 1] > 0.9
+    assert (out / "ltr_replay.png").stat().st_size > 10_000
+    assert (out / "trajectory_replay.png").is_file()
+
+
+def test_replay_of_a_malformed_log_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,speed_mps\n0,1\n")
+    assert main(["replay", str(bad), "--out", str(tmp_path / "r")]) == 2
+    assert "missing" in capsys.readouterr().err
+
+
+def read_log_columns(path):
+    import csv
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}

@@ -43,7 +43,7 @@ from ..driver import Segment
 from ..params import MachineParams, ParameterError
 from ..terrain import TerrainConfig
 
-SUITES = ("static", "campaign", "accident", "smoke")
+SUITES = ("static", "campaign", "accident", "smoke", "train")   # train: generated, not shipped
 MECHANISMS = ("lateral", "longitudinal", "boom_height", "slosh", "slope", "bump", "speed")
 DATA_DIR = Path(__file__).resolve().parent / "data"
 

@@ -1,0 +1,461 @@
+"""The benchmark: preventers x calibrated scenarios x seeds -> a table, plots, a manifest.
+
+One episode is one *job* (controller spec, scenario, seed); jobs are independent and
+deterministic, so the process and Ray backends give identical rows. A job that raises is
+reported in the ``error`` column (never swallowed) and makes the command exit non-zero.
+
+Controllers are named (``driver``, ``speed_limiter``, ``mpc``, ``mpc_filter``, and the
+shipped learned policy ``ppo`` when installed) or given by import path
+``package.module:Class`` (anything implementing :class:`controllers.Controller`,
+constructed as ``Class(env)``). A user's estimator (``--estimator package.module:Class``)
+is constructed as ``Class(env)`` and fed every step's sensor readings
+(``update(measurement: dict)`` returning an object or dict with ``ltr_la`` and
+``ltr_lo``); it is scored against the simulated truth beside the built-in one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import platform
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_ID = "rollover_gym:SprayerRollover-v0"
+DEFAULT_SUITES = ("campaign", "accident")
+BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo")
+COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover",
+           "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
+           "completion_time_s", "reached_end", "episode_time_s", "path_rms_m", "mean_speed_mps",
+           "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
+           "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "error")
+TRACE_KEYS = ("t_s", "x_m", "y_m", "ltr_la_true", "ltr_lo_true", "ltr_la", "ltr_lo",
+              "speed_mps", "boom_height_m")
+
+
+class BenchError(ValueError):
+    """A bad benchmark request (unknown controller, suite, estimator...)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    controller: str
+    suite: str
+    scenario: str
+    seed: int
+    estimator: str | None = None
+    config: dict = field(default_factory=dict)
+
+
+def _import(spec: str, what: str):
+    if ":" not in spec:
+        raise BenchError(f"{what} {spec!r}: expected a built-in name or 'package.module:Class'")
+    mod, _, name = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), name)
+    except (ImportError, AttributeError) as e:
+        raise BenchError(f"{what} {spec!r} cannot be imported: {e}") from None
+
+
+def available_controllers() -> list[str]:
+    """The built-in controller names usable here (``ppo`` only when its policy ships)."""
+    names = ["driver", "speed_limiter", "mpc", "mpc_filter"]
+    try:
+        from train.sb3_controller import shipped_policy_path
+        if shipped_policy_path("ppo").is_file():
+            names.append("ppo")
+    except ImportError:
+        pass
+    return names
+
+
+def check_controller(spec: str) -> None:
+    if spec in BUILTIN_CONTROLLERS:
+        if spec not in available_controllers():
+            raise BenchError(f"controller {spec!r} is not available here (no shipped policy "
+                             "or stable-baselines3 missing)")
+        return
+    if ":" not in spec:
+        raise BenchError(f"controller {spec!r} is unknown; built-in: "
+                         f"{available_controllers()}, or 'package.module:Class'")
+    _import(spec, "controller")
+
+
+def make_controller(spec: str, env):
+    """A Controller for ``env`` from a built-in name or an import path."""
+    from controllers import DriverOnly, MPCController, SpeedLimiter
+    if spec == "driver":
+        return DriverOnly(env)
+    if spec == "speed_limiter":
+        return SpeedLimiter(env)
+    if spec == "mpc":
+        return MPCController(env)
+    if spec == "mpc_filter":
+        return MPCController(env, wrap=DriverOnly(env))
+    if spec == "ppo":
+        from train.sb3_controller import SB3Controller
+        return SB3Controller.from_pretrained(env, "ppo")
+    return _import(spec, "controller")(env)
+
+
+def _path_rms(route, xs, ys) -> float:
+    """RMS distance [m] of the trajectory to the path polyline (nearest sample)."""
+    xy = route.xy
+    d = [float(np.min(np.hypot(xy[:, 0] - x, xy[:, 1] - y))) for x, y in zip(xs, ys)]
+    return float(np.sqrt(np.mean(np.square(d))))
+
+
+def _est_value(out, key):
+    return float(out[key] if isinstance(out, dict) else getattr(out, key))
+
+
+def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
+    """Run one episode; returns its row (the ``error`` column set if it raised)."""
+    import gymnasium as gym
+
+    import rollover_gym  # noqa: F401  (registers the env)
+    row: dict[str, Any] = {k: float("nan") for k in COLUMNS}
+    row.update(controller=job.controller, suite=job.suite, scenario=job.scenario,
+               seed=job.seed, error="")
+    env = None
+    try:
+        env = gym.make(ENV_ID, scenario=job.scenario, config=job.config or None)
+        ctl = make_controller(job.controller, env)
+        user_est = _import(job.estimator, "estimator")(env) if job.estimator else None
+        obs, info = env.reset(seed=job.seed)
+        ctl.reset(seed=job.seed, env_info=info)
+        if user_est is not None and hasattr(user_est, "reset"):
+            user_est.reset()
+        trace, user = [info], []
+        if user_est is not None:
+            out = user_est.update(dict(env.unwrapped.last_measurement))
+            user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
+        while True:
+            obs, _, term, trunc, info = env.step(ctl.act(obs, info))
+            trace.append(info)
+            if user_est is not None:
+                out = user_est.update(dict(env.unwrapped.last_measurement))
+                user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
+            if term or trunc:
+                break
+        row.update(_metrics(env.unwrapped, trace, user, ctl.stats()))
+        if trace_dir is not None:
+            cols = {k: np.array([t[k] for t in trace], dtype=float) for k in TRACE_KEYS}
+            if user:
+                cols["user_ltr_la"], cols["user_ltr_lo"] = np.array(user).T
+            Path(trace_dir).mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(Path(trace_dir) / trace_name(job), **cols)
+    except Exception as e:  # reported, never swallowed: the command exits non-zero
+        row["error"] = f"{type(e).__name__}: {e}".replace("\n", " ")[:500]
+        row["traceback"] = traceback.format_exc()
+    finally:
+        if env is not None:
+            env.close()
+    return row
+
+
+def trace_name(job: Job) -> str:
+    safe = job.controller.replace(":", "_").replace(".", "_")
+    return f"{job.scenario}__{safe}__s{job.seed}.npz"
+
+
+def _metrics(env, trace, user, stats) -> dict[str, Any]:
+    la = np.array([t["ltr_la_true"] for t in trace])
+    lo = np.array([t["ltr_lo_true"] for t in trace])
+    est_la = np.array([t["ltr_la"] for t in trace])
+    est_lo = np.array([t["ltr_lo"] for t in trace])
+    dt = 1.0 / env.cfg.sim.ctrl_hz
+    limit = env.cfg.cost.ltr_limit
+    last = trace[-1]
+    out = {"tip_up": bool(last["tip_up"]), "rollover": bool(last["rollover"]),
+           "max_abs_ltr_la_true": float(np.abs(la).max()),
+           "max_abs_ltr_lo_true": float(np.abs(lo).max()),
+           "time_above_limit_s": float(dt * np.sum(np.maximum(np.abs(la), np.abs(lo)) > limit)),
+           "reached_end": bool(last["is_success"]),
+           "completion_time_s": float(last["t_s"]) if last["is_success"] else float("nan"),
+           "episode_time_s": float(last["t_s"]),
+           "path_rms_m": _path_rms(env.route, [t["x_m"] for t in trace],
+                                   [t["y_m"] for t in trace]),
+           "mean_speed_mps": float(np.mean([t["speed_mps"] for t in trace])),
+           "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
+           "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),
+           "step_ms_p50": stats["step_ms_p50"], "step_ms_p95": stats["step_ms_p95"],
+           "step_ms_max": stats["step_ms_max"], "fallbacks": int(stats["fallbacks"])}
+    if user:
+        u = np.array(user)
+        out["user_est_rmse_la"] = float(np.sqrt(np.mean((u[:, 0] - la) ** 2)))
+        out["user_est_rmse_lo"] = float(np.sqrt(np.mean((u[:, 1] - lo) ** 2)))
+    return out
+
+
+# ---- running many jobs --------------------------------------------------------------------
+def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=None) -> list[Job]:
+    from .scenarios import list_scenarios
+    jobs = []
+    for suite in suites:
+        names = list_scenarios(suite)
+        if quick:
+            names = names[:2]
+        for name in names:
+            for ctl in controllers:
+                for seed in seeds:
+                    jobs.append(Job(ctl, suite, name, int(seed), estimator, dict(config or {})))
+    return jobs
+
+
+def run_jobs(jobs: list[Job], workers: int = 1, backend: str = "process",
+             trace_dir: str | None = None, progress: bool = True) -> list[dict]:
+    """Rows in the order of ``jobs`` (whatever the order of completion)."""
+    bar = _progress(len(jobs), progress)
+    rows: list[dict | None] = [None] * len(jobs)
+    if backend == "ray":
+        import ray
+        started = not ray.is_initialized()
+        if started:
+            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(run_job)
+        refs = {remote.remote(j, trace_dir): i for i, j in enumerate(jobs)}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            rows[refs[done[0]]] = ray.get(done[0])
+            bar.update(1)
+        if started:
+            ray.shutdown()
+    elif workers <= 1:
+        for i, j in enumerate(jobs):
+            rows[i] = run_job(j, trace_dir)
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = {ex.submit(run_job, j, trace_dir): i for i, j in enumerate(jobs)}
+            for f in as_completed(futs):
+                rows[futs[f]] = f.result()
+                bar.update(1)
+    bar.close()
+    return rows  # type: ignore[return-value]
+
+
+def _progress(total: int, enabled: bool):
+    try:
+        from tqdm import tqdm
+        return tqdm(total=total, disable=not enabled, desc="episodes", unit="ep")
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        class _Null:
+            def update(self, n): ...
+            def close(self): ...
+        return _Null()
+
+
+# ---- outputs ------------------------------------------------------------------------------
+def write_csv(rows: list[dict], path: Path) -> None:
+    import csv
+    import io
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k)) for k in COLUMNS})
+    tmp = path.with_suffix(".csv.tmp")
+    tmp.write_text(buf.getvalue())
+    tmp.replace(path)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.6g}"
+    return v
+
+
+_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
+         2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069,
+         2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+
+
+def mean_ci(values) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % confidence interval (Student t, NaNs dropped)."""
+    v = np.asarray([x for x in values if x is not None and not
+                    (isinstance(x, float) and math.isnan(x))], dtype=float)
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    if len(v) == 1:
+        return float(v[0]), float("nan")
+    t = _T975[len(v) - 2] if len(v) - 1 <= len(_T975) else 1.96
+    return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(len(v)))
+
+
+def summarise(rows: list[dict]) -> str:
+    """Markdown: one table per suite, one line per controller (mean +- 95 % CI)."""
+    out = []
+    suites = list(dict.fromkeys(r["suite"] for r in rows))
+    ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    for suite in suites:
+        base = {(r["scenario"], r["seed"]): r for r in rows
+                if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
+        out += [f"### {suite}", "",
+                "| controller | episodes | errors | tip-ups | rollovers | max abs LTR_La | "
+                "max abs LTR_Lo | time above limit s | reached end | completion time vs "
+                "driver | path RMS m | mean speed m/s | estimator RMSE La | step ms p95 | "
+                "fallbacks |", "|" + "---|" * 15]
+        for c in ctls:
+            rs = [r for r in rows if r["suite"] == suite and r["controller"] == c]
+            ok = [r for r in rs if not r["error"]]
+            ratio = [r["completion_time_s"] / base[(r["scenario"], r["seed"])]["completion_time_s"]
+                     for r in ok if (r["scenario"], r["seed"]) in base
+                     and r["reached_end"] and base[(r["scenario"], r["seed"])]["reached_end"]]
+
+            def mc(key, fmt="{:.2f}", src=ok):
+                m, h = mean_ci([r[key] for r in src])
+                return "–" if math.isnan(m) else (fmt.format(m) + ("" if math.isnan(h) else
+                                                                    " ± " + fmt.format(h)))
+            rm, rh = mean_ci(ratio)
+            out.append(
+                f"| {c} | {len(rs)} | {len(rs) - len(ok)} | {sum(bool(r['tip_up']) for r in ok)} "
+                f"| {sum(bool(r['rollover']) for r in ok)} | {mc('max_abs_ltr_la_true')} | "
+                f"{mc('max_abs_ltr_lo_true')} | {mc('time_above_limit_s')} | "
+                f"{sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
+                + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
+                + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
+                f"| {mc('step_ms_p95')} | {sum(int(r['fallbacks']) for r in ok)} |")
+        out.append("")
+    errs = [r for r in rows if r["error"]]
+    if errs:
+        out += ["### errors", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: "
+                                     f"{r['error']}" for r in errs] + [""]
+    return "\n".join(out)
+
+
+def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path) -> list[Path]:
+    """Estimated vs true LTR per scenario (seed Figure 12 style, first controller, first
+    seed), trajectories on the terrain, and the LTR traces of all controllers on each
+    accident scenario."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .config import EnvConfig
+    from .scenarios import load
+    from .terrain import Terrain
+    written = []
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ok = [r for r in rows if not r["error"]]
+    scenarios = list(dict.fromkeys((r["suite"], r["scenario"]) for r in ok))
+    for suite, name in scenarios:
+        rs = [r for r in ok if r["scenario"] == name]
+        seed = min(r["seed"] for r in rs)
+        rs = [r for r in rs if r["seed"] == seed]
+        tr = {r["controller"]: np.load(trace_dir / trace_name(Job(r["controller"], suite, name, seed)))
+              for r in rs}
+        first = next(iter(tr))
+        d = tr[first]
+        fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for ax, k in zip(axs, ("la", "lo")):
+            ax.plot(d["t_s"], d[f"ltr_{k}_true"], "k-", lw=1.2, label="true (strain gauges)")
+            ax.plot(d["t_s"], d[f"ltr_{k}"], "r--", lw=1.0, label="estimated")
+            if "user_ltr_la" in d:
+                ax.plot(d["t_s"], d[f"user_ltr_{k}"], "b:", lw=1.0, label="user estimator")
+            ax.set_ylabel(f"LTR_{'La' if k == 'la' else 'Lo'}")
+            ax.grid(alpha=0.3)
+        axs[0].legend(fontsize=7, loc="best")
+        axs[0].set_title(f"{name}: estimated vs true LTR ({first}, seed {seed})", fontsize=9)
+        axs[1].set_xlabel("t [s]")
+        fig.tight_layout()
+        p = out_dir / f"ltr_{name}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        written.append(p)
+        sc = load(name)
+        xy = sc.route().xy
+        allx = np.concatenate([xy[:, 0]] + [t["x_m"] for t in tr.values()])
+        ally = np.concatenate([xy[:, 1]] + [t["y_m"] for t in tr.values()])
+        X, Y = np.meshgrid(np.linspace(allx.min() - 10, allx.max() + 10, 100),
+                           np.linspace(ally.min() - 10, ally.max() + 10, 100))
+        fig, ax = plt.subplots(figsize=(6.5, 5))
+        cs = ax.contourf(X, Y, Terrain(sc.terrain).height_m(X, Y), levels=16, cmap="terrain")
+        fig.colorbar(cs, ax=ax, label="terrain height [m]")
+        ax.plot(xy[:, 0], xy[:, 1], "k--", lw=1, label="path")
+        for c, t in tr.items():
+            ax.plot(t["x_m"], t["y_m"], lw=1.3, label=c)
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7)
+        ax.set_title(f"{name}: trajectories", fontsize=9)
+        fig.tight_layout()
+        p = out_dir / f"trajectory_{name}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        written.append(p)
+        if suite == "accident":
+            fig, ax = plt.subplots(figsize=(8, 3.5))
+            for c, t in tr.items():
+                ax.plot(t["t_s"], np.maximum(np.abs(t["ltr_la_true"]), np.abs(t["ltr_lo_true"])),
+                        lw=1.2, label=c)
+            ax.axhline(EnvConfig().cost.ltr_limit, color="r", ls=":", lw=1, label="limit")
+            ax.set_ylim(0, 1.05)
+            ax.set_xlabel("t [s]")
+            ax.set_ylabel("max(|LTR_La|, |LTR_Lo|) true")
+            ax.set_title(f"{name}: all preventers", fontsize=9)
+            ax.legend(fontsize=7, ncol=3)
+            ax.grid(alpha=0.3)
+            fig.tight_layout()
+            p = out_dir / f"accident_{name}.png"
+            fig.savefig(p, dpi=90)
+            plt.close(fig)
+            written.append(p)
+    return written
+
+
+def manifest(args: dict, jobs: list[Job], duration_s: float) -> dict:
+    import importlib.metadata as md
+    try:
+        version = md.version("rollover_gym")
+    except md.PackageNotFoundError:  # pragma: no cover
+        version = "unknown"
+    import os
+    return {"package": "rollover_gym", "version": version, "arguments": args,
+            "jobs": len(jobs), "seeds": sorted({j.seed for j in jobs}),
+            "suites": sorted({j.suite for j in jobs}),
+            "controllers": list(dict.fromkeys(j.controller for j in jobs)),
+            "machine": {"platform": platform.platform(), "python": platform.python_version(),
+                        "cpus": os.cpu_count(), "processor": platform.processor()},
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "duration_s": round(duration_s, 1)}
+
+
+def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
+          out_dir="out/bench", quick=False, estimator=None, progress=True,
+          plots=True) -> tuple[list[dict], Path]:
+    """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json."""
+    from .scenarios import SUITES
+    for s in suites:
+        if s not in SUITES:
+            raise BenchError(f"suite {s!r} is unknown; allowed: {list(SUITES)}")
+    controllers = list(controllers or available_controllers())
+    for c in controllers:
+        check_controller(c)
+    if estimator is not None:
+        _import(estimator, "estimator")
+    if backend not in ("process", "ray"):
+        raise BenchError(f"backend {backend!r} is unknown; allowed: ['process', 'ray']")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    jobs = make_jobs(suites, controllers, seeds, estimator, quick)
+    trace_dir = out / "traces"
+    rows = run_jobs(jobs, workers, backend, str(trace_dir), progress)
+    write_csv(rows, out / "episodes.csv")
+    summary = summarise(rows)
+    (out / "summary.md").write_text(f"# rollover_gym benchmark\n\n{summary}\n")
+    if plots:
+        plot_outputs(rows, trace_dir, out / "plots")
+    args = dict(suites=list(suites), controllers=controllers, seeds=list(seeds),
+                workers=workers, backend=backend, quick=quick, estimator=estimator)
+    (out / "manifest.json").write_text(json.dumps(manifest(args, jobs, time.perf_counter() - t0),
+                                                  indent=2))
+    return rows, out

@@ -1,0 +1,33 @@
+"""Plug-ins used by test_bench: a user's controller, a failing one, a user's estimator."""
+
+import numpy as np
+
+from controllers.base import TimedController
+
+
+class HalfSpeed(TimedController):
+    """A user's preventer: the driver at half speed (absolute mode)."""
+
+    def _act(self, obs, info):
+        a = np.asarray(info["driver_action"], dtype=float).copy()
+        a[0] = 0.5 * (a[0] + 1.0) - 1.0
+        return a
+
+
+class Exploding(TimedController):
+    def _act(self, obs, info):
+        raise RuntimeError("boom: this controller always fails")
+
+
+class ZeroEstimator:
+    """A user's estimator: always says LTR = 0 (scored against the truth)."""
+
+    def __init__(self, env):
+        self.calls = 0
+
+    def reset(self):
+        self.calls = 0
+
+    def update(self, meas: dict):
+        self.calls += 1
+        return {"ltr_la": 0.0, "ltr_lo": 0.0}

@@ -1,0 +1,103 @@
+"""The benchmark command (issue 7): outputs, errors, plug-ins, backends."""
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from rollover_gym.bench import COLUMNS, make_jobs, run_jobs
+from rollover_gym.cli import main
+
+sys.path.insert(0, str(Path(__file__).parent))   # the plug-in module for in-process runs
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_quick_bench_writes_all_outputs(tmp_path):
+    out = tmp_path / "b"
+    rc = main(["bench", "--quick", "--suite", "smoke,accident", "--controllers",
+               "driver,speed_limiter", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    rows = _rows(out / "episodes.csv")
+    assert list(rows[0]) == list(COLUMNS)
+    assert len(rows) == 2 * 2 * 2                       # suites x 2 scenarios x controllers
+    acc = [r for r in rows if r["suite"] == "accident" and r["controller"] == "driver"]
+    assert all(r["tip_up"] == "True" for r in acc)     # the driver alone tips up there
+    assert all(r["error"] == "" for r in rows)
+    summary = (out / "summary.md").read_text()
+    assert "### smoke" in summary and "### accident" in summary and "±" in summary
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["jobs"] == 8 and man["seeds"] == [0] and "machine" in man
+    plots = {p.name for p in (out / "plots").glob("*.png")}
+    names = {r["scenario"] for r in rows}
+    for n in names:
+        assert f"ltr_{n}.png" in plots and f"trajectory_{n}.png" in plots
+    assert any(p.startswith("accident_") for p in plots)
+
+
+@pytest.mark.parametrize("argv", [
+    ["bench", "--controllers", "nosuch"],
+    ["bench", "--suite", "nosuch"],
+    ["bench", "--seeds", "3-1"],
+    ["bench", "--seeds", "a"],
+    ["bench", "--workers", "0"],
+    ["bench", "--backend", "spark"],
+    ["bench", "--controllers", "nosuchpkg.mod:Cls"],
+])
+def test_bad_arguments_are_usage_errors(argv, tmp_path, capsys):
+    argv = argv + ["--out", str(tmp_path / "x")]
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_an_episode_that_raises_is_reported_and_fails_the_command(tmp_path, capsys):
+    out = tmp_path / "b"
+    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
+               "driver,plugins_for_bench:Exploding", "--out", str(out), "--no-progress"])
+    assert rc == 1
+    rows = _rows(out / "episodes.csv")
+    bad = [r for r in rows if r["controller"].endswith("Exploding")]
+    assert bad and all("boom: this controller always fails" in r["error"] for r in bad)
+    assert all(r["error"] == "" for r in rows if r["controller"] == "driver")
+    assert "raised" in capsys.readouterr().err
+
+
+def test_user_controller_and_estimator_plug_in(tmp_path):
+    out = tmp_path / "b"
+    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
+               "driver,plugins_for_bench:HalfSpeed", "--estimator",
+               "plugins_for_bench:ZeroEstimator", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    rows = _rows(out / "episodes.csv")
+    for r in rows:
+        # scored against the truth: the zero estimator's RMSE is the RMS of the true LTR
+        assert float(r["user_est_rmse_la"]) > float(r["est_rmse_la"]) > 0
+    half = {r["scenario"]: float(r["mean_speed_mps"]) for r in rows
+            if r["controller"].endswith("HalfSpeed")}
+    drv = {r["scenario"]: float(r["mean_speed_mps"]) for r in rows if r["controller"] == "driver"}
+    assert all(half[k] < 0.75 * drv[k] for k in half)
+
+
+def _comparable(rows):
+    timing = {"step_ms_p50", "step_ms_p95", "step_ms_max"}
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+             for k, v in r.items() if k not in timing and k != "traceback"} for r in rows]
+
+
+def test_process_and_ray_backends_agree_exactly(tmp_path):
+    pytest.importorskip("ray")
+    jobs = make_jobs(["smoke"], ["driver", "mpc"], [0])
+    proc = run_jobs(jobs, workers=2, backend="process", progress=False)
+    ray_rows = run_jobs(jobs, workers=2, backend="ray", progress=False)
+    assert all(not r["error"] for r in proc)
+    assert _comparable(proc) == _comparable(ray_rows)

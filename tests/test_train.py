@@ -1,0 +1,113 @@
+"""Learned preventers: training smoke runs, the shipped policy, errors (issue 6)."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rollover_gym  # noqa: F401
+from rollover_gym.scenarios import list_scenarios, load
+
+pytest.importorskip("stable_baselines3")
+
+from train.distribution import TRAIN_TERRAIN_SEEDS, sample_training_scenario  # noqa: E402
+from train.sb3_controller import PolicyFileError, SB3Controller, shipped_policy_path  # noqa: E402
+from train.train import load_hyperparams, main, train  # noqa: E402
+
+ID = "rollover_gym:SprayerRollover-v0"
+
+
+def test_training_distribution_is_disjoint_and_seeded():
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    a = [sample_training_scenario(rng_a, i) for i in range(30)]
+    b = [sample_training_scenario(rng_b, i) for i in range(30)]
+    assert [s.raw for s in a] == [s.raw for s in b]            # seeded
+    eval_names = set(list_scenarios("campaign")) | set(list_scenarios("accident"))
+    eval_terrain_seeds = {load(n).terrain.seed for n in eval_names
+                          if load(n).terrain.kind == "field"}
+    assert not eval_terrain_seeds & set(TRAIN_TERRAIN_SEEDS)
+    for s in a:
+        assert s.suite == "train" and s.name not in eval_names
+        assert s.terrain.kind == "plane" or s.terrain.seed in TRAIN_TERRAIN_SEEDS
+    # the distribution covers what it claims: fills, boom states, terrains, surfaces
+    assert {s.boom_folded for s in a} == {True, False}
+    assert {s.terrain.kind for s in a} == {"plane", "field"}
+    assert len({s.terrain.surface for s in a}) >= 2
+    assert np.ptp([s.tank_fill for s in a]) > 0.7
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
+    over = {"eval_freq": 600, "eval_episodes": 1}
+    if algo == "ppo":
+        over.update(n_steps=256, batch_size=128, n_epochs=2)
+    else:
+        over.update(learning_starts=200, buffer_size=5000,
+                    lagrangian={"budget": 0.05, "lr": 0.5, "init": 2.0, "update_every": 300})
+    out = train(algo, seed=1, n_timesteps=1200, out_dir=str(tmp_path / algo), overrides=over)
+    for f in ("config.yml", "final_model.zip", "best_model.zip", "evaluations.npz",
+              "obs_norm.npz", "progress.csv", "train_stats.json"):
+        assert (out / f).is_file(), f
+    stats = json.loads((out / "train_stats.json").read_text())
+    assert stats["env_steps"] >= 1200 and stats["multiplier_history"]
+    assert "lagrangian/multiplier" in (out / "progress.csv").read_text().splitlines()[0]
+    env = gym.make(ID, scenario="smoke_uturn")
+    ctl = SB3Controller(env, out / "final_model.zip", out / "obs_norm.npz")
+    obs, info = env.reset(seed=0)
+    ctl.reset(seed=0, env_info=info)
+    for _ in range(5):
+        a = ctl.act(obs, info)
+        assert env.action_space.contains(a)
+        obs, *_, info = env.step(a)
+
+
+def test_lagrangian_multiplier_rises_with_cost():
+    from train.wrappers import LagrangianCostWrapper
+    env = LagrangianCostWrapper(gym.make(ID, scenario="smoke_uturn"), multiplier=3.0)
+    env.reset(seed=0)
+    _, r, *_, info = env.step(np.zeros(3, np.float32))
+    assert info["lagrangian_multiplier"] == 3.0
+    assert r == pytest.approx(sum(info[f"reward_{k}"] for k in
+                                  ("progress", "tracking", "intent", "smoothness"))
+                              - 3.0 * info["cost"])
+    with pytest.raises(ValueError, match="multiplier"):
+        LagrangianCostWrapper(gym.make(ID, scenario="smoke_uturn"), multiplier=-1.0)
+
+
+def test_missing_or_broken_model_file_gives_a_clear_error(tmp_path):
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(PolicyFileError, match="does not exist"):
+        SB3Controller(env, tmp_path / "nope.zip")
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PolicyFileError, match="not a Stable-Baselines3 zip"):
+        SB3Controller(env, bad)
+
+
+def test_unknown_algo_and_bad_cli_arguments():
+    with pytest.raises(ValueError, match="allowed"):
+        load_hyperparams("dqn", "SprayerRollover-v0")
+    with pytest.raises(SystemExit) as e:
+        main(["--algo", "ppo", "--n-timesteps", "0"])
+    assert e.value.code == 2
+
+
+@pytest.mark.skipif(not shipped_policy_path("ppo").is_file(), reason="no shipped policy")
+def test_shipped_policy_loads_and_acts_deterministically():
+    assert shipped_policy_path("ppo").stat().st_size < 2 * 1024 * 1024
+    runs = []
+    for _ in range(2):
+        env = gym.make(ID, scenario="smoke_field")
+        ctl = SB3Controller.from_pretrained(env, "ppo")
+        obs, info = env.reset(seed=1001)
+        ctl.reset(seed=1001, env_info=info)
+        acts = []
+        for _ in range(60):
+            a = ctl.act(obs, info)
+            acts.append(a)
+            obs, _, term, trunc, info = env.step(a)
+            if term or trunc:
+                break
+        runs.append(np.array(acts))
+    assert np.array_equal(runs[0], runs[1])

@@ -1,0 +1,94 @@
+"""The training distribution: random scenarios, disjoint from the evaluation suites.
+
+Each training scenario is drawn from a seeded ``numpy`` generator (suite ``train``, name
+``train_<draw>``): tank fill U(0, 1); boom folded with p = 0.3, else unfolded at a height
+U(0.8, 3.0) m, with p = 0.3 a raise/lower schedule; terrain a tilted plane (p = 0.8,
+grade U(-12, 12) %, cross-grade U(-15, 15) %) or a field (grade U(-15, 15) %, cross-grade
+U(-18, 18) %, bumps U(0, 0.08) m, terrain seeds 1000..1003, so never an evaluation
+terrain: the suites use seeds < 100); surface one of asphalt / natural soil / dry grass
+(friction); speed intent U(6, 25) km/h on asphalt, U(4, 16) km/h elsewhere, with p = 0.3 a
+change half-way; path: a straight lead-in, then an arc (R U(8, 60) m, +-U(30, 180) deg) or a
+U-turn or an S-bend, then a straight.
+
+Disjointness from ``campaign`` and ``accident``: by construction the training scenarios use
+other terrain seeds and continuous random parameters (a draw coinciding with an evaluation
+scenario has probability zero); ``test_training_distribution_is_disjoint`` checks the
+names and terrain seeds. Evaluation uses the shipped suites with held-out episode seeds
+(1000+) never used in training (training seeds are < 1000).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rollover_gym.scenarios import Scenario, parse
+
+TRAIN_TERRAIN_SEEDS = (1000, 1001, 1002, 1003)
+
+
+def _path(rng: np.random.Generator) -> list[dict]:
+    lead = float(rng.uniform(8.0, 25.0))
+    kind = rng.choice(["arc", "uturn", "sbend"], p=[0.5, 0.25, 0.25])
+    sign = float(rng.choice([-1.0, 1.0]))
+    r = float(rng.uniform(8.0, 60.0))
+    if kind == "arc":
+        mid = [{"arc": {"radius_m": r, "angle_deg": sign * float(rng.uniform(30.0, 180.0))}}]
+    elif kind == "uturn":
+        mid = [{"uturn": {"radius_m": float(rng.uniform(6.0, 15.0)),
+                          "direction": "left" if sign > 0 else "right"}}]
+    else:
+        a = float(rng.uniform(20.0, 60.0))
+        mid = [{"arc": {"radius_m": r, "angle_deg": sign * a}},
+               {"arc": {"radius_m": r, "angle_deg": -2 * sign * a}},
+               {"arc": {"radius_m": r, "angle_deg": sign * a}}]
+    return [{"straight": lead}] + mid + [{"straight": float(rng.uniform(10.0, 25.0))}]
+
+
+def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
+    """One random training scenario as a YAML-like mapping (validated by ``parse``)."""
+    plane = rng.random() < 0.8       # a field reset builds a heightfield (~1 s): kept rarer
+    surface = str(rng.choice(["asphalt", "natural_soil", "dry_grass"]) if plane
+                  else rng.choice(["natural_soil", "dry_grass"]))
+    if plane:
+        terrain = {"kind": "plane", "surface": surface,
+                   "slope_pct": float(rng.uniform(-12, 12)),
+                   "cross_slope_pct": float(rng.uniform(-15, 15))}
+    else:
+        terrain = {"kind": "field", "surface": surface, "size_m": 240.0,
+                   "seed": int(rng.choice(TRAIN_TERRAIN_SEEDS)),
+                   "slope_pct": float(rng.uniform(-15, 15)),
+                   "cross_slope_pct": float(rng.uniform(-18, 18)),
+                   "bump_amplitude_m": float(rng.uniform(0.0, 0.08)),
+                   "bump_wavelength_m": 8.0}
+    folded = bool(rng.random() < 0.3)
+    h0 = float(rng.uniform(0.8, 3.0))
+    v_hi = 25.0 if surface == "asphalt" else 16.0
+    v0 = float(rng.uniform(4.0 if not plane else 6.0, v_hi))
+    speed: float | list = v0
+    if rng.random() < 0.3:
+        speed = [{"s_m": 0.0, "speed_kmh": v0},
+                 {"s_m": float(rng.uniform(10, 40)), "speed_kmh": float(rng.uniform(4.0, v_hi))}]
+    d = {"name": f"train_{draw}", "suite": "train",
+         "description": "random training scenario (train.distribution)",
+         "configuration": {"tank_fill": float(rng.uniform(0.0, 1.0)), "boom_folded": folded,
+                           "boom_height_m": h0},
+         "terrain": terrain, "start": {"x_m": -60.0, "y_m": 0.0, "heading_deg": 0.0},
+         "path": _path(rng), "speed_kmh": speed, "noise": True, "duration_s": 30.0,
+         "seed": int(draw)}
+    if not folded and rng.random() < 0.3:
+        d["boom"] = {"schedule": [{"t_s": 0.0, "height_m": h0},
+                                  {"t_s": float(rng.uniform(3, 15)),
+                                   "height_m": float(rng.uniform(0.8, 3.15))}]}
+    return d
+
+
+def sample_training_scenario(rng: np.random.Generator, draw: int) -> Scenario:
+    """A validated random training scenario (redrawn if the path leaves the terrain)."""
+    for attempt in range(20):
+        d = training_scenario_dict(rng, draw)
+        try:
+            return parse(d, f"<training draw {draw}>")
+        except ValueError:
+            if attempt == 19:
+                raise
+    raise AssertionError("unreachable")

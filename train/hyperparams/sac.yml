@@ -1,0 +1,18 @@
+# SAC for SprayerRollover-v0 (rl-zoo style: keyed by env id).
+SprayerRollover-v0:
+  n_envs: 1
+  policy: MlpPolicy
+  buffer_size: 200000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  learning_rate: 3.0e-4
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -1.6}
+  normalize: true
+  lagrangian: {budget: 0.05, lr: 0.5, init: 2.0, max_multiplier: 50.0, update_every: 2000}
+  env_kwargs: {action_mode: residual}
+  eval_freq: 10000
+  eval_episodes: 4

@@ -1,0 +1,168 @@
+"""Train a learned rollover preventer with Stable-Baselines3.
+
+    python -m train.train --algo ppo --env SprayerRollover-v0 --seed 0 --n-timesteps 200000 \
+        [--env-kwargs action_mode:residual] [--vec-env subproc] [--progress] [--no-lagrangian]
+
+A thin script over :func:`train`. Hyperparameters: ``train/hyperparams/{ppo,sac}.yml`` keyed
+by env id. The run directory (``--out``, default ``runs/<algo>_<env>_s<seed>``) receives
+``config.yml`` (the resolved settings), ``checkpoints/``, ``best_model.zip`` and
+``evaluations.npz`` (SB3's EvalCallback), ``final_model.zip``, ``obs_norm.npz`` (the
+VecNormalize observation statistics, numpy only), ``progress.csv`` (return, cost,
+multiplier), and TensorBoard logs when ``tensorboard`` is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+ALGOS = ("ppo", "sac")
+_RUN_KEYS = {"n_envs", "normalize", "lagrangian", "env_kwargs", "eval_freq", "eval_episodes"}
+
+
+def load_hyperparams(algo: str, env_id: str) -> dict:
+    if algo not in ALGOS:
+        raise ValueError(f"algo {algo!r} is unknown; allowed: {list(ALGOS)}")
+    table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+    key = env_id.split(":")[-1]
+    if key not in table:
+        raise ValueError(f"no hyperparameters for env {key!r} in {algo}.yml; "
+                         f"available: {sorted(table)}")
+    return dict(table[key])
+
+
+def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, seed: int,
+                      n_envs: int, vec_env: str, normalize: bool, training: bool = True):
+    """The vectorised training env: random training scenarios, the Lagrangian wrapper,
+    Monitor, and VecNormalize."""
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    import rollover_gym  # noqa: F401
+    from .wrappers import LagrangianCostWrapper, RandomScenarioWrapper
+
+    gym_id = env_id if ":" in env_id else f"rollover_gym:{env_id}"
+
+    def make():
+        env = RandomScenarioWrapper(gym.make(gym_id, **env_kwargs))
+        return LagrangianCostWrapper(env, multiplier=(lagrangian or {}).get("init", 0.0))
+
+    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    kw = {"start_method": "spawn"} if vec_env == "subproc" else {}
+    venv = make_vec_env(make, n_envs=n_envs, seed=seed, vec_env_cls=cls, vec_env_kwargs=kw)
+    if normalize:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=training, training=training)
+    return venv
+
+
+def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
+          n_timesteps: int = 100_000, env_kwargs: dict | None = None, vec_env: str = "dummy",
+          progress: bool = False, out_dir: str | None = None, lagrangian: bool = True,
+          overrides: dict | None = None) -> Path:
+    """Train and write the run directory; returns its path."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+
+    from .callbacks import LagrangianCallback
+
+    if vec_env not in ("dummy", "subproc"):
+        raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: ['dummy', 'subproc']")
+    if n_timesteps < 1:
+        raise ValueError(f"n_timesteps = {n_timesteps} must be >= 1")
+    hp = load_hyperparams(algo, env_id)
+    hp.update(overrides or {})
+    run = {k: hp.pop(k) for k in list(hp) if k in _RUN_KEYS}
+    ekw = {**run.get("env_kwargs", {}), **(env_kwargs or {})}
+    lag = run.get("lagrangian") if lagrangian else None
+    out = Path(out_dir or f"runs/{algo}_{env_id.split(':')[-1]}_s{seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": n_timesteps,
+                "vec_env": vec_env, "env_kwargs": ekw, "lagrangian": lag,
+                "hyperparams": hp, "run": {k: v for k, v in run.items() if k != "env_kwargs"},
+                "sb3_version": sb3.__version__}
+    (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    n_envs = int(run.get("n_envs", 1))
+    venv = make_training_env(env_id, ekw, lag, seed, n_envs, vec_env, run.get("normalize", True))
+    eval_env = make_training_env(env_id, ekw, lag, seed + 500, 1, "dummy",
+                                 run.get("normalize", True), training=False)
+    try:
+        import tensorboard  # noqa: F401
+        tb = str(out / "tb")
+    except ImportError:
+        tb = None
+    cls = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
+    policy = hp.pop("policy", "MlpPolicy")
+    model = cls(policy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu", **hp)
+    from stable_baselines3.common.logger import configure
+    model.set_logger(configure(str(out), ["csv"] + (["tensorboard"] if tb else [])))
+    cbs = [CheckpointCallback(max(1000, n_timesteps // 4 // n_envs), str(out / "checkpoints")),
+           EvalCallback(eval_env, n_eval_episodes=int(run.get("eval_episodes", 4)),
+                        eval_freq=max(500, int(run.get("eval_freq", 10000)) // n_envs),
+                        best_model_save_path=str(out), log_path=str(out), deterministic=True,
+                        verbose=0)]
+    lag_cb = None
+    if lag is not None:
+        lag_cb = LagrangianCallback(**lag)
+        cbs.append(lag_cb)
+    t0 = time.perf_counter()
+    model.learn(n_timesteps, callback=CallbackList(cbs), progress_bar=progress)
+    wall = time.perf_counter() - t0
+    model.save(out / "final_model.zip")
+    if run.get("normalize", True):
+        rms = venv.obs_rms
+        np.savez(out / "obs_norm.npz", mean=rms.mean, var=rms.var,
+                 clip_obs=np.float64(venv.clip_obs), epsilon=np.float64(venv.epsilon))
+    stats = {"wall_s": round(wall, 1), "env_steps": int(model.num_timesteps),
+             "steps_per_s": round(model.num_timesteps / wall, 1),
+             "multiplier_history": lag_cb.history if lag_cb else []}
+    (out / "train_stats.json").write_text(json.dumps(stats, indent=1))
+    venv.close()
+    eval_env.close()
+    return out
+
+
+def _kv(items: list[str]) -> dict:
+    out = {}
+    for it in items:
+        if ":" not in it:
+            raise argparse.ArgumentTypeError(f"--env-kwargs {it!r}: expected key:value")
+        k, v = it.split(":", 1)
+        out[k] = yaml.safe_load(v)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m train.train", description=__doc__.split("\n")[0])
+    ap.add_argument("--algo", choices=ALGOS, default="ppo")
+    ap.add_argument("--env", default="SprayerRollover-v0")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-timesteps", type=int, default=100_000)
+    ap.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs")
+    ap.add_argument("--vec-env", choices=["dummy", "subproc"], default="dummy")
+    ap.add_argument("--progress", action="store_true", help="SB3's progress bar")
+    ap.add_argument("--no-lagrangian", action="store_true",
+                    help="plain reward (no cost penalty)")
+    ap.add_argument("--out", default=None, help="run directory")
+    args = ap.parse_args(argv)
+    if args.n_timesteps < 1 or args.seed < 0:
+        ap.error("--n-timesteps must be >= 1 and --seed >= 0")
+    try:
+        ekw = _kv(args.env_kwargs)
+    except argparse.ArgumentTypeError as e:
+        ap.error(str(e))
+    out = train(args.algo, args.env, args.seed, args.n_timesteps, ekw, args.vec_env,
+                args.progress, args.out, not args.no_lagrangian)
+    print(f"wrote {out}: " + (out / "train_stats.json").read_text().split("\"multiplier")[0])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
