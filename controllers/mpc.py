@@ -55,7 +55,7 @@ class MPCWeights:
     """Objective weights (SI units: m/s, rad, m)."""
 
     speed: float = 1.0       # (v_cmd - v_intent)^2: productivity
-    steer: float = 500.0     # (delta_cmd - delta_ref)^2: steering is the last resort
+    steer: float = 20.0      # (delta_cmd - delta_ref)^2: the driver's steering intent
     boom: float = 0.5        # (h_cmd - h_plan)^2
     path: float = 0.5        # e_y^2 + 10 e_psi^2 (0 in safety-filter mode)
     rate: float = 0.5        # input rates (steering x 10)
@@ -101,7 +101,8 @@ class MPCController(TimedController):
                  weights: MPCWeights | dict | None = None, solver: str = "ipopt",
                  max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
-                 tighten_max: float = 0.25, qpsol: str = "osqp", wrap=None):
+                 tighten_max: float = 0.25, qpsol: str = "osqp",
+                 ipopt_options: dict | None = None, wrap=None):
         super().__init__(env)
         check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
         check_range("mpc.dt_s", dt_s, 0.05, 0.5)
@@ -129,6 +130,7 @@ class MPCController(TimedController):
         if qpsol not in QPSOLS:
             raise ParameterError(f"mpc.qpsol = {qpsol!r} is unknown; allowed: {list(QPSOLS)}")
         self.qpsol = qpsol
+        self.ipopt_options = dict(ipopt_options or {})
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
         check_range("mpc.bias_max", bias_max, 0.0, 1.0)
         self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
@@ -224,7 +226,7 @@ class MPCController(TimedController):
         if self.solver_name == "ipopt":
             opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
                     "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes",
-                    "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-5}
+                    "ipopt.mu_init": 1e-5, "ipopt.tol": 1e-5, **self.ipopt_options}
             self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
         else:
             qp_opts = {"error_on_fail": False}

@@ -75,7 +75,54 @@ def available_controllers() -> list[str]:
     return names
 
 
+def parse_mpc_spec(spec: str) -> tuple[str, dict]:
+    """``mpc(horizon_s=3,margin=0.1,steer=500,solver=ipopt)`` -> ("mpc", kwargs); weight
+    names (speed, steer, boom, path, rate, slack) go to ``weights``."""
+    from controllers.mpc import MPCWeights
+    name, _, rest = spec.partition("(")
+    if not rest.endswith(")"):
+        raise BenchError(f"controller {spec!r}: expected name(key=value,...)")
+    kw: dict = {}
+    weights: dict = {}
+    for item in filter(None, rest[:-1].split(",")):
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise BenchError(f"controller {spec!r}: {item!r} is not key=value")
+        k = k.strip()
+        flags = ("terrain_preview", "path_preview", "disturbance_feedback")
+        try:
+            if k == "solver":
+                val = v.strip()
+            elif k in flags:
+                if v.strip().lower() not in ("true", "false"):
+                    raise ValueError
+                val = v.strip().lower() == "true"
+            else:
+                val = float(v)
+        except ValueError:
+            raise BenchError(f"controller {spec!r}: {k} = {v!r} is not a "
+                             f"{'boolean' if k in flags else 'number'}") from None
+        if k == "max_iter":
+            val = int(val)
+        (weights if k in MPCWeights.__dataclass_fields__ else kw)[k] = val
+    if weights:
+        kw["weights"] = weights
+    allowed = {"horizon_s", "dt_s", "margin", "solver", "max_iter", "bias_max", "tighten_max",
+               "weights", "terrain_preview", "path_preview", "disturbance_feedback"}
+    unknown = set(kw) - allowed
+    if unknown:
+        raise BenchError(f"controller {spec!r}: unknown parameter(s) {sorted(unknown)}; "
+                         f"allowed: {sorted(allowed - {'weights'})} and the weights "
+                         f"{sorted(MPCWeights.__dataclass_fields__)}")
+    return name, kw
+
+
 def check_controller(spec: str) -> None:
+    if "(" in spec:
+        name, _ = parse_mpc_spec(spec)
+        if name not in ("mpc", "mpc_filter"):
+            raise BenchError(f"controller {spec!r}: parameters are for mpc / mpc_filter only")
+        return
     if spec in BUILTIN_CONTROLLERS:
         if spec not in available_controllers():
             raise BenchError(f"controller {spec!r} is not available here (no shipped policy "
@@ -90,6 +137,10 @@ def check_controller(spec: str) -> None:
 def make_controller(spec: str, env):
     """A Controller for ``env`` from a built-in name or an import path."""
     from controllers import DriverOnly, MPCController, SpeedLimiter
+    if "(" in spec:
+        name, kw = parse_mpc_spec(spec)
+        wrap = DriverOnly(env) if name == "mpc_filter" else None
+        return MPCController(env, wrap=wrap, **kw)
     if spec == "driver":
         return DriverOnly(env)
     if spec == "speed_limiter":
@@ -161,7 +212,9 @@ def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
 
 
 def trace_name(job: Job) -> str:
-    safe = job.controller.replace(":", "_").replace(".", "_")
+    safe = job.controller
+    for ch in ":.()=,":
+        safe = safe.replace(ch, "_")
     return f"{job.scenario}__{safe}__s{job.seed}.npz"
 
 
@@ -297,6 +350,8 @@ def summarise(rows: list[dict]) -> str:
     out = []
     suites = list(dict.fromkeys(r["suite"] for r in rows))
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    user = any(isinstance(r.get("user_est_rmse_la"), float)
+               and not math.isnan(r["user_est_rmse_la"]) for r in rows)
     for suite in suites:
         base = {(r["scenario"], r["seed"]): r for r in rows
                 if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
@@ -304,7 +359,8 @@ def summarise(rows: list[dict]) -> str:
                 "| controller | episodes | errors | tip-ups | rollovers | max abs LTR_La | "
                 "max abs LTR_Lo | time above limit s | reached end | completion time vs "
                 "driver | path RMS m | mean speed m/s | estimator RMSE La | step ms p95 | "
-                "fallbacks |", "|" + "---|" * 15]
+                "fallbacks |" + (" your estimator RMSE La |" if user else ""),
+                "|" + "---|" * (16 if user else 15)]
         for c in ctls:
             rs = [r for r in rows if r["suite"] == suite and r["controller"] == c]
             ok = [r for r in rs if not r["error"]]
@@ -324,7 +380,8 @@ def summarise(rows: list[dict]) -> str:
                 f"{sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
                 + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
                 + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
-                f"| {mc('step_ms_p95')} | {sum(int(r['fallbacks']) for r in ok)} |")
+                f"| {mc('step_ms_p95')} | {sum(int(r['fallbacks']) for r in ok)} |"
+                + (f" {mc('user_est_rmse_la', '{:.3f}')} |" if user else ""))
         out.append("")
     errs = [r for r in rows if r["error"]]
     if errs:

@@ -237,6 +237,44 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers") from None
+
+
+def cmd_tune_mpc(args: argparse.Namespace) -> int:
+    from .bench import BenchError
+    from .scenarios import SUITES
+    from .tune import tune
+    if args.suite not in SUITES:
+        print(f"rollover-gym tune-mpc: error: suite {args.suite!r} is unknown; allowed: "
+              f"{list(SUITES)}", file=sys.stderr)
+        return 2
+    solvers = [s for s in args.solvers.split(",") if s]
+    bad = [s for s in solvers if s not in ("ipopt", "sqp")]
+    if bad:
+        print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
+              "'sqp']", file=sys.stderr)
+        return 2
+    try:
+        rows, text = tune(args.suite, args.horizons, args.margins, args.steer_weights, solvers,
+                          args.seeds, args.workers, "process", args.quick,
+                          progress=not args.no_progress)
+    except BenchError as e:
+        print(f"rollover-gym tune-mpc: error: {e}", file=sys.stderr)
+        return 2
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    errors = [r for r in rows if r["error"]]
+    for r in errors[:3]:
+        print(f"{r['controller']} / {r['scenario']}: {r['error']}", file=sys.stderr)
+    return 1 if errors else 0
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from estimator.logformat import LogFormatError
     from .replay import replay_log, write_replay
@@ -303,6 +341,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="package.module:Class, your LTR estimator scored against the truth")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)
+    t = sub.add_parser("tune-mpc", help="sweep MPC horizon, weights, LTR limit, solver")
+    t.add_argument("--suite", default="accident")
+    t.add_argument("--horizons", type=_floats, default=[2.0, 3.0], help="s, e.g. 2,3")
+    t.add_argument("--margins", type=_floats, default=[0.1, 0.15],
+                   help="LTR limit = cost limit - margin, e.g. 0.1,0.15")
+    t.add_argument("--steer-weights", type=_floats, default=[20.0, 500.0],
+                   help="weight on the steering change, e.g. 20,500")
+    t.add_argument("--solvers", default="ipopt", help="ipopt,sqp")
+    t.add_argument("--seeds", type=_seeds, default=[0])
+    t.add_argument("--workers", type=int, default=2)
+    t.add_argument("--quick", action="store_true", help="two scenarios of the suite")
+    t.add_argument("--out", default=None, help="also write the table (Markdown)")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=cmd_tune_mpc)
     r = sub.add_parser("replay", help="replay a log's commands in the simulator + estimator")
     r.add_argument("log", help="input log (the estimator's CSV format)")
     r.add_argument("--scenario", default=None,
@@ -316,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "demo" and not (0 < args.speed_kmh <= 25):
         build_parser().error("--speed-kmh must be in (0, 25]")
-    if args.command == "bench" and not (1 <= args.workers <= 64):
+    if args.command in ("bench", "tune-mpc") and not (1 <= args.workers <= 64):
         build_parser().error("--workers must be in [1, 64]")
     return args.func(args)
 

@@ -85,7 +85,8 @@ def test_user_controller_and_estimator_plug_in(tmp_path):
     half = {r["scenario"]: float(r["mean_speed_mps"]) for r in rows
             if r["controller"].endswith("HalfSpeed")}
     drv = {r["scenario"]: float(r["mean_speed_mps"]) for r in rows if r["controller"] == "driver"}
-    assert all(half[k] < 0.75 * drv[k] for k in half)
+    moving = [k for k in half if drv[k] > 0.5]          # smoke_static stands still
+    assert moving and all(half[k] < 0.75 * drv[k] for k in moving)
 
 
 def _comparable(rows):
@@ -101,3 +102,16 @@ def test_process_and_ray_backends_agree_exactly(tmp_path):
     ray_rows = run_jobs(jobs, workers=2, backend="ray", progress=False)
     assert all(not r["error"] for r in proc)
     assert _comparable(proc) == _comparable(ray_rows)
+
+
+def test_the_readme_worked_example_runs(tmp_path):
+    """examples/my_preventer.py, as the README shows it (in-process here)."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
+    out = tmp_path / "ex"
+    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
+               "driver,my_preventer:CautiousDriver", "--estimator",
+               "my_preventer:RigidLTREstimator", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    rows = _rows(out / "episodes.csv")
+    assert all(r["error"] == "" and 0 <= float(r["user_est_rmse_la"]) < 0.3 for r in rows)
+    assert "your estimator RMSE La" in (out / "summary.md").read_text()

@@ -129,3 +129,60 @@ def test_safety_filter_leaves_safe_driving_alone():
         if term or trunc:
             break
     assert np.mean(diffs) < 0.05 and not info["tip_up"]
+
+
+def test_mpc_terrain_preview_saves_the_downhill_bend():
+    """acc_downhill_turn_braking: the bend turns the machine off the fall line of a 25 %
+    slope. Bank held over the horizon (the first MPC) tipped up; with the map-free
+    terrain preview, the diagonal constraint and the estimator feedback it does not and
+    stays within limit + 0.05."""
+    from controllers import MPCController
+    env = gym.make(ID, scenario="acc_downhill_turn_braking")
+    trace = run_episode(env, MPCController(env), seed=0)
+    assert not any(t["tip_up"] or t["rollover"] for t in trace)
+    assert max(t["ltr_abs_max"] for t in trace) <= env.unwrapped.cfg.cost.ltr_limit + 0.05
+
+
+def test_safety_filter_around_the_driver_prevents_an_accident():
+    from controllers import MPCController
+    env = gym.make(ID, scenario="acc_road_uturn_25kmh_full_high")
+    drv = run_episode(env, DriverOnly(env), seed=0)
+    assert drv[-1]["tip_up"]
+    filt = run_episode(env, MPCController(env, wrap=DriverOnly(env)), seed=0)
+    assert not filt[-1]["tip_up"] and not filt[-1]["rollover"]
+    assert max(t["ltr_abs_max"] for t in filt) <= env.unwrapped.cfg.cost.ltr_limit + 0.05
+
+
+def test_mpc_bad_parameters_name_the_field():
+    from controllers import MPCController
+    from rollover_gym.params import ParameterError
+    env = gym.make(ID, scenario="smoke_uturn")
+    for kw, field in (({"horizon_s": 0.1}, "mpc.horizon_s"), ({"solver": "cplex"}, "mpc.solver"),
+                      ({"weights": {"steering": 1.0}}, "mpc.weights"),
+                      ({"margin": 0.9}, "mpc.margin"), ({"qpsol": "x"}, "mpc.qpsol")):
+        with pytest.raises(ParameterError, match=field):
+            MPCController(env, **kw)
+
+
+def test_mpc_real_time_iteration_variant_acts():
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_uturn")
+    mpc = MPCController(env, solver="sqp", max_iter=1)
+    obs, info = env.reset(seed=0)
+    mpc.reset(seed=0, env_info=info)
+    for _ in range(20):
+        a = mpc.act(obs, info)
+        assert env.action_space.contains(a)
+        obs, *_, info = env.step(a)
+    assert mpc.stats()["fallbacks"] == 0
+
+
+def test_tune_mpc_prints_a_table(capsys):
+    from rollover_gym.cli import main
+    rc = main(["tune-mpc", "--suite", "smoke", "--quick", "--horizons", "2", "--margins", "0.1",
+               "--steer-weights", "500", "--no-progress", "--workers", "1"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "mpc(horizon_s=2,margin=0.1,steer=500,solver=ipopt)" in out
+    assert "tip-ups" in out and "step ms p50" in out
+    assert main(["tune-mpc", "--suite", "nosuch"]) == 2
+    assert main(["tune-mpc", "--solvers", "cplex"]) == 2

@@ -246,3 +246,36 @@ def test_offline_round_trip_and_cli(tmp_path):
     out2 = tmp_path / "never.csv"
     assert main(["estimate", str(bad), "--out", str(out2)]) == 2
     assert not out2.exists()                                # nothing written half
+
+
+def test_bank_after_yaw_matches_the_simulator():
+    """The MPC's map-free terrain preview: the bank angles at heading psi predicted from
+    those at heading 0 on a 20 % x 10 % plane agree with the simulator's IMU attitude at
+    rest within 0.01 in tan (the suspension's own deflection differs a little between
+    headings; the whole effect is up to 0.23)."""
+    import math
+
+    from estimator.models import bank_after_yaw
+    from rollover_gym import SimConfig, SprayerSim
+    from rollover_gym.sim import SensorConfig
+    from rollover_gym.terrain import TerrainConfig
+
+    def attitude(heading_deg):
+        sim = SprayerSim(SimConfig(terrain=TerrainConfig(slope_pct=20.0, cross_slope_pct=10.0),
+                                   heading_rad=math.radians(heading_deg), settle_s=2.0,
+                                   sensors=SensorConfig(noise=False)))
+        m = sim.read_sensors()
+        sim.close()
+        return m["roll_rad"], m["pitch_rad"]
+
+    r0, p0 = attitude(0.0)
+    for hd in (30.0, 90.0, 180.0):
+        r, p = attitude(hd)
+        rp, pp = bank_after_yaw(math, r0, p0, math.radians(hd))
+        assert abs(math.tan(rp) - math.tan(r)) < 0.01, hd
+        assert abs(math.tan(pp) - math.tan(p)) < 0.01, hd
+    import casadi as ca
+    import numpy as np
+    a, b = bank_after_yaw(np, np.array([r0]), np.array([p0]), np.array([0.5]))
+    c, d = bank_after_yaw(ca, r0, p0, 0.5)
+    assert abs(float(a[0]) - float(c)) < 1e-12 and abs(float(b[0]) - float(d)) < 1e-12

@@ -1,14 +1,15 @@
 """The training distribution: random scenarios, disjoint from the evaluation suites.
 
 Each training scenario is drawn from a seeded ``numpy`` generator (suite ``train``, name
-``train_<draw>``): tank fill U(0, 1); boom folded with p = 0.3, else unfolded at a height
-U(0.8, 3.0) m, with p = 0.3 a raise/lower schedule; terrain a tilted plane (p = 0.8,
+``train_<draw>``): boom folded with p = 0.3, else unfolded at a height
+U(1.5, 3.15) m, with p = 0.3 a raise/lower schedule; tank fill U(0.5, 1); terrain a tilted plane (p = 0.8,
 grade U(-12, 12) %, cross-grade U(-15, 15) %) or a field (grade U(-15, 15) %, cross-grade
-U(-18, 18) %, bumps U(0, 0.08) m, terrain seeds 1000..1003, so never an evaluation
+U(-28, 28) %, bumps U(0, 0.08) m, terrain seeds 1000..1003, so never an evaluation
 terrain: the suites use seeds < 100); surface one of asphalt / natural soil / dry grass
-(friction); speed intent U(6, 25) km/h on asphalt, U(4, 16) km/h elsewhere, with p = 0.3 a
-change half-way; path: a straight lead-in, then an arc (R U(8, 60) m, +-U(30, 180) deg) or a
-U-turn or an S-bend, then a straight.
+(friction); path: a straight lead-in of 30-60 m (to reach the speed), then an arc
+(R U(6, 20) m, +-U(30, 180) deg), a U-turn or an S-bend of that radius, then a straight;
+speed intent sqrt(a R) with a ~ U(1.5, 6.5) m/s^2 (the danger drawn directly), within
+4-25 km/h on asphalt and 4-20 km/h elsewhere, with p = 0.3 a change after 10-40 m.
 
 Disjointness from ``campaign`` and ``accident``: by construction the training scenarios use
 other terrain seeds and continuous random parameters (a draw coinciding with an evaluation
@@ -26,15 +27,14 @@ from rollover_gym.scenarios import Scenario, parse
 TRAIN_TERRAIN_SEEDS = (1000, 1001, 1002, 1003)
 
 
-def _path(rng: np.random.Generator) -> list[dict]:
-    lead = float(rng.uniform(8.0, 25.0))
+def _path(rng: np.random.Generator, r: float) -> list[dict]:
+    lead = float(rng.uniform(30.0, 60.0))       # long enough to reach the intended speed
     kind = rng.choice(["arc", "uturn", "sbend"], p=[0.5, 0.25, 0.25])
     sign = float(rng.choice([-1.0, 1.0]))
-    r = float(rng.uniform(8.0, 60.0))
     if kind == "arc":
         mid = [{"arc": {"radius_m": r, "angle_deg": sign * float(rng.uniform(30.0, 180.0))}}]
     elif kind == "uturn":
-        mid = [{"uturn": {"radius_m": float(rng.uniform(6.0, 15.0)),
+        mid = [{"uturn": {"radius_m": r,
                           "direction": "left" if sign > 0 else "right"}}]
     else:
         a = float(rng.uniform(20.0, 60.0))
@@ -57,24 +57,30 @@ def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
         terrain = {"kind": "field", "surface": surface, "size_m": 240.0,
                    "seed": int(rng.choice(TRAIN_TERRAIN_SEEDS)),
                    "slope_pct": float(rng.uniform(-15, 15)),
-                   "cross_slope_pct": float(rng.uniform(-18, 18)),
+                   "cross_slope_pct": float(rng.uniform(-28, 28)),
                    "bump_amplitude_m": float(rng.uniform(0.0, 0.08)),
                    "bump_wavelength_m": 8.0}
     folded = bool(rng.random() < 0.3)
-    h0 = float(rng.uniform(0.8, 3.0))
-    v_hi = 25.0 if surface == "asphalt" else 16.0
-    v0 = float(rng.uniform(4.0 if not plane else 6.0, v_hi))
+    h0 = float(rng.uniform(1.5, 3.15))
+    v_hi = 25.0 if surface == "asphalt" else 20.0
+    # the danger is drawn directly: the bend's radius, then the speed from a lateral
+    # acceleration v^2/R ~ U(1.5, 6.5) m/s^2 (the driver-only baseline then tips up in
+    # about a third of the episodes), within 4 km/h .. v_hi
+    radius = float(rng.uniform(6.0, 20.0))
+    a_lat = float(rng.uniform(1.5, 6.5))
+    v0 = float(np.clip(3.6 * np.sqrt(a_lat * radius), 4.0, v_hi))
     speed: float | list = v0
     if rng.random() < 0.3:
         speed = [{"s_m": 0.0, "speed_kmh": v0},
                  {"s_m": float(rng.uniform(10, 40)), "speed_kmh": float(rng.uniform(4.0, v_hi))}]
     d = {"name": f"train_{draw}", "suite": "train",
          "description": "random training scenario (train.distribution)",
-         "configuration": {"tank_fill": float(rng.uniform(0.0, 1.0)), "boom_folded": folded,
+         "configuration": {"tank_fill": float(rng.uniform(0.5, 1.0)), "boom_folded": folded,
                            "boom_height_m": h0},
          "terrain": terrain, "start": {"x_m": -60.0, "y_m": 0.0, "heading_deg": 0.0},
-         "path": _path(rng), "speed_kmh": speed, "noise": True, "duration_s": 30.0,
+         "path": _path(rng, radius), "speed_kmh": speed, "noise": True, "duration_s": 40.0,
          "seed": int(draw)}
+    d["start"] = {"x_m": -80.0, "y_m": 0.0, "heading_deg": 0.0}
     if not folded and rng.random() < 0.3:
         d["boom"] = {"schedule": [{"t_s": 0.0, "height_m": h0},
                                   {"t_s": float(rng.uniform(3, 15)),

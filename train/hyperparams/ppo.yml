@@ -14,6 +14,7 @@ SprayerRollover-v0:
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.6}
   normalize: true
   lagrangian: {budget: 0.05, lr: 0.5, init: 2.0, max_multiplier: 50.0}
-  env_kwargs: {action_mode: residual}
+  # training-time tightening: the cost counts LTR above 0.7 (evaluation: 0.8), a denser signal
+  env_kwargs: {action_mode: residual, config: {cost: {ltr_limit: 0.7}}}
   eval_freq: 10000
   eval_episodes: 4

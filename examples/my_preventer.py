@@ -1,0 +1,65 @@
+"""A worked example of plugging your own work into ``rollover-gym bench``.
+
+    PYTHONPATH=examples rollover-gym bench --suite accident \
+        --controllers driver,mpc,my_preventer:CautiousDriver \
+        --estimator my_preventer:RigidLTREstimator --out out/my_bench
+
+* ``CautiousDriver`` is a preventer: anything with ``reset(*, seed, env_info)``,
+  ``act(obs, info) -> action`` and ``stats() -> dict`` (``controllers.Controller``),
+  constructed as ``CautiousDriver(env)``. Here: the driver's command with the speed capped
+  where the path ahead is curved (a rule of thumb, no model).
+* ``RigidLTREstimator`` is an estimator scored against the simulated strain gauges: built as
+  ``RigidLTREstimator(env)``, fed every step's sensor readings through
+  ``update(measurement) -> {"ltr_la": ..., "ltr_lo": ...}``. Here: the classic rigid-body
+  estimate LTR_La = -2 h a_y / (T g) from the lateral accelerometer, with a fixed CoG height
+  (no implement-dependent parameters: what the seed's estimator improves on).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import TimedController
+
+G = 9.81
+
+
+class CautiousDriver(TimedController):
+    """The driver, but at most ``a_lat_max`` of centripetal acceleration on the curvature
+    ahead: v <= sqrt(a_lat_max / |kappa|)."""
+
+    def __init__(self, env, a_lat_max_mps2: float = 1.2):
+        super().__init__(env)
+        self.a_lat_max = a_lat_max_mps2
+        self._ix = {n: i for i, n in enumerate(env.unwrapped.obs_names)}
+
+    def _act(self, obs, info):
+        a = np.asarray(info["driver_action"], dtype=float).copy()
+        kappa = max(abs(obs[self._ix[k]]) for k in
+                    ("curvature_now_1pm", "curvature_ahead_1pm", "curvature_far_1pm"))
+        v_max = self.env.unwrapped.cfg.speed_max_kmh / 3.6
+        if kappa > 1e-4:
+            v_cap = np.sqrt(self.a_lat_max / kappa)
+            a[0] = min(a[0], 2.0 * v_cap / v_max - 1.0)
+        if self.env.unwrapped.action_mode == "residual":
+            return a - np.asarray(info["driver_action"], dtype=float)
+        return a
+
+
+class RigidLTREstimator:
+    """LTR_La = -2 h a_y / (T g), LTR_Lo = -2 h a_x / (L g) (rigid vehicle, roll centre on
+    the ground, specific forces of the IMU), h fixed."""
+
+    def __init__(self, env, cog_height_m: float = 1.9):
+        self.h = cog_height_m
+        mp = env.unwrapped.sim.mp if env.unwrapped.sim else env.unwrapped.cfg.machine
+        self.track, self.wheelbase = mp.track_m, mp.wheelbase_m
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, meas: dict) -> dict:
+        # a lateral specific force to the left (+y) loads the right wheels: LTR_La < 0
+        la = -2.0 * self.h * meas["acc_y_mps2"] / (self.track * G)
+        lo = -2.0 * self.h * meas["acc_x_mps2"] / (self.wheelbase * G)
+        return {"ltr_la": float(np.clip(la, -1, 1)), "ltr_lo": float(np.clip(lo, -1, 1))}

@@ -1,0 +1,90 @@
+"""Ship a trained PPO run and write docs/training.md (learning curves + evaluation).
+
+    python scripts/training_doc.py runs/ppo_shipped_s0 [--ship] [--no-eval]
+
+--ship copies final_model.zip / obs_norm.npz of the run into train/policies/ppo.zip and
+ppo_obs_norm.npz (the policy SB3Controller.from_pretrained loads). The evaluation runs
+the benchmark on the accident and campaign suites with held-out seeds 1000-1001 (training
+used seeds < 1000 and other scenarios) for driver, mpc and ppo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def curves(run: Path, png: Path) -> dict:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(csv.DictReader(open(run / "progress.csv")))
+
+    def col(k):
+        x = [float(r["time/total_timesteps"]) for r in rows if r.get(k)]
+        y = [float(r[k]) for r in rows if r.get(k)]
+        return np.array(x), np.array(y)
+    fig, axs = plt.subplots(1, 3, figsize=(13, 3.5))
+    for ax, (k, lab) in zip(axs, (("rollout/ep_rew_mean", "episode return (reward - lambda cost)"),
+                                  ("lagrangian/episode_cost", "episode cost"),
+                                  ("lagrangian/multiplier", "Lagrange multiplier lambda"))):
+        x, y = col(k)
+        ax.plot(x, y, lw=1)
+        if k == "lagrangian/episode_cost" and len(y) > 5:
+            ax.plot(x, np.convolve(y, np.ones(5) / 5, mode="same"), lw=2, label="5-pt mean")
+            ax.legend(fontsize=7)
+        ax.set_xlabel("env steps")
+        ax.set_title(lab, fontsize=9)
+        ax.grid(alpha=0.3)
+    ev = run / "evaluations.npz"
+    if ev.is_file():
+        d = np.load(ev)
+        axs[0].plot(d["timesteps"], d["results"].mean(axis=1), "o-", ms=3, label="eval (deterministic)")
+        axs[0].legend(fontsize=7)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+    x, c = col("lagrangian/episode_cost")
+    return {"rollouts": len(rows), "final_cost_mean_last5": float(np.mean(c[-5:])) if len(c) else None}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run")
+    ap.add_argument("--ship", action="store_true")
+    ap.add_argument("--no-eval", action="store_true")
+    args = ap.parse_args()
+    run = Path(args.run)
+    if args.ship:
+        dst = ROOT / "train" / "policies"
+        dst.mkdir(parents=True, exist_ok=True)
+        shutil.copy(run / "final_model.zip", dst / "ppo.zip")
+        shutil.copy(run / "obs_norm.npz", dst / "ppo_obs_norm.npz")
+        cfg = (run / "config.yml").read_text()
+        (dst / "ppo_config.json").write_text(json.dumps({"config_yml": cfg}, indent=1))
+        print(f"shipped {dst / 'ppo.zip'} ({(dst / 'ppo.zip').stat().st_size} bytes)")
+    info = curves(run, ROOT / "docs" / "figures" / "training_ppo.png")
+    stats = json.loads((run / "train_stats.json").read_text())
+    eval_md = "(evaluation not run)"
+    if not args.no_eval:
+        from rollover_gym.bench import bench, summarise
+        rows, _ = bench(["accident", "campaign"], ["driver", "mpc", "ppo"], [1000, 1001],
+                        workers=2, out_dir=str(ROOT / "out" / "training_eval"), plots=False)
+        eval_md = summarise(rows)
+    (ROOT / "out").mkdir(exist_ok=True)
+    (ROOT / "out" / "training_doc.json").write_text(json.dumps({**info, **stats}, indent=1))
+    print(json.dumps({k: v for k, v in {**info, **stats}.items() if k != "multiplier_history"}))
+    print(eval_md)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
