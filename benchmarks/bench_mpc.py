@@ -1,5 +1,6 @@
-"""MPC solve time over the accident suite at the default horizon (2 s, N = 20):
-p50 / p95 / max per step, ipopt iterations, fallbacks. Run: python benchmarks/bench_mpc.py"""
+"""MPC time per step (solve included) over the accident suite at the default horizon
+(3 s, N = 20 x 0.15 s): p50 / p95 / max, ipopt iterations, fallbacks; also the steps over
+the 20 Hz budget of 50 ms. Run: python benchmarks/bench_mpc.py [--solver ipopt|sqp]"""
 
 from __future__ import annotations
 
@@ -15,14 +16,20 @@ from rollover_gym.scenarios import list_scenarios
 
 
 def main() -> None:
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"])
+    a = ap.parse_args()
+    kw = {"solver": a.solver} if a.solver == "ipopt" else {"solver": "sqp", "max_iter": 1}
+    probe = MPCController(gym.make("rollover_gym:SprayerRollover-v0", scenario="smoke_uturn"), **kw)
     print(f"# bench_mpc  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
-          f"{platform.python_version()}  ipopt, N = 20 x 0.1 s, warm start")
+          f"{platform.python_version()}  {a.solver}, N = {probe.N} x {probe.dt} s, warm start")
     all_ms, fallbacks, iters = [], 0, []
     print(f"{'scenario':36s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'iter p50':>8s} "
           f"{'fallbacks':>9s}")
     for name in list_scenarios("accident"):
         env = gym.make("rollover_gym:SprayerRollover-v0", scenario=name)
-        mpc = MPCController(env)
+        mpc = MPCController(env, **kw)
         run_episode(env, mpc, seed=0)
         st = mpc.stats()
         all_ms += mpc._times

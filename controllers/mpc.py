@@ -224,10 +224,16 @@ class MPCController(TimedController):
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
         nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
         if self.solver_name == "ipopt":
-            opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
-                    "ipopt.sb": "yes", "ipopt.warm_start_init_point": "yes",
-                    "ipopt.mu_init": 1e-5, "ipopt.tol": 1e-5, **self.ipopt_options}
-            self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
+            base = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
+                    "ipopt.sb": "yes", "ipopt.tol": 1e-5}
+            # warm-started solves start near the optimum: a small barrier parameter (1e-5:
+            # 5-7 iterations instead of 10); a cold start (first solve, after a fallback)
+            # uses ipopt's default 0.1, robust from a poor initial guess
+            self._solver = ca.nlpsol("mpc", "ipopt", nlp, {
+                **base, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5,
+                **self.ipopt_options})
+            self._solver_cold = ca.nlpsol("mpc_cold", "ipopt", nlp, {**base,
+                                                                     **self.ipopt_options})
         else:
             qp_opts = {"error_on_fail": False}
             if self.qpsol == "qrqp":
@@ -240,6 +246,7 @@ class MPCController(TimedController):
                     "print_iteration": False, "print_status": False, "print_time": 0,
                     "error_on_fail": False, "qpsol_options": qp_opts}
             self._solver = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
+            self._solver_cold = self._solver
 
     def _ltr(self, v, d, h, psi, vdot, q, veh):
         """(LTR_La, LTR_Lo) predicted by the estimator's quasi-static equations."""
@@ -390,15 +397,16 @@ class MPCController(TimedController):
 
     def _solve(self, P):
         """Solve from the warm start; returns the plan z or None (and counts a fallback)."""
-        if self._warm is None:
-            z0, lam = self._initial_guess(P), {}
+        if self._warm is None or not self._warm[1]:
+            z0 = self._initial_guess(P) if self._warm is None else self._warm[0]
+            lam, solver = {}, self._solver_cold
         else:
-            z0, lam = self._warm
+            (z0, lam), solver = self._warm, self._solver
         z0 = np.clip(z0, self._lbz, self._ubz)
         try:
-            sol = self._solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
-                               ubg=self._ubg, **lam)
-            st = self._solver.stats()
+            sol = solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
+                         ubg=self._ubg, **lam)
+            st = solver.stats()
             self.last_status = str(st.get("return_status", ""))
             self._iters.append(int(st.get("iter_count", 0)))
             ok = st.get("success", False) or self.last_status in (

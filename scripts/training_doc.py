@@ -4,8 +4,9 @@
 
 --ship copies final_model.zip / obs_norm.npz of the run into train/policies/ppo.zip and
 ppo_obs_norm.npz (the policy SB3Controller.from_pretrained loads). The evaluation runs
-the benchmark on the accident and campaign suites with held-out seeds 1000-1001 (training
-used seeds < 1000 and other scenarios) for driver, mpc and ppo.
+the benchmark on the accident suite with held-out seeds 1000-1001 (training used seeds
+< 1000 and other scenarios) for driver, mpc and ppo, and on the campaign suite (seed 1000)
+for driver and ppo.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
     ap.add_argument("--ship", action="store_true")
+    ap.add_argument("--png", default="training_ppo.png", help="figure name in docs/figures")
     ap.add_argument("--no-eval", action="store_true")
     args = ap.parse_args()
     run = Path(args.run)
@@ -72,18 +74,25 @@ def main() -> None:
         cfg = (run / "config.yml").read_text()
         (dst / "ppo_config.json").write_text(json.dumps({"config_yml": cfg}, indent=1))
         print(f"shipped {dst / 'ppo.zip'} ({(dst / 'ppo.zip').stat().st_size} bytes)")
-    info = curves(run, ROOT / "docs" / "figures" / "training_ppo.png")
+    info = curves(run, ROOT / "docs" / "figures" / args.png) if (run / "progress.csv").is_file() else {}
     stats = json.loads((run / "train_stats.json").read_text())
     eval_md = "(evaluation not run)"
     if not args.no_eval:
         from rollover_gym.bench import bench, summarise
-        rows, _ = bench(["accident", "campaign"], ["driver", "mpc", "ppo"], [1000, 1001],
-                        workers=2, out_dir=str(ROOT / "out" / "training_eval"), plots=False)
-        eval_md = summarise(rows)
+        # held-out seeds; the MPC beside it on the accident suite (its campaign numbers
+        # are in docs/results.md: 2 x 48 MPC episodes would take ~10 min more)
+        acc, _ = bench(["accident"], ["driver", "mpc", "ppo"], [1000, 1001], workers=2,
+                       out_dir=str(ROOT / "out" / "training_eval_accident"), plots=False,
+                       progress=False)
+        camp, _ = bench(["campaign"], ["driver", "ppo"], [1000], workers=2,
+                        out_dir=str(ROOT / "out" / "training_eval_campaign"), plots=False,
+                        progress=False)
+        eval_md = summarise(acc) + "\n" + summarise(camp)
     (ROOT / "out").mkdir(exist_ok=True)
     (ROOT / "out" / "training_doc.json").write_text(json.dumps({**info, **stats}, indent=1))
     print(json.dumps({k: v for k, v in {**info, **stats}.items() if k != "multiplier_history"}))
     print(eval_md)
+    (ROOT / "out" / f"training_eval_{run.name}.md").write_text(eval_md)
 
 
 if __name__ == "__main__":

@@ -76,8 +76,8 @@ def test_mpc_solver_failure_is_caught_counted_and_safe():
     mpc._solver = None                     # any exception inside the solve
     a = mpc.act(obs, info)                 # shifted previous plan
     assert mpc.stats()["fallbacks"] == 1 and np.all(np.isfinite(a)) and a.shape == (3,)
+    mpc._solver = mpc._solver_cold = None  # the warm-up solve at reset fails too
     mpc.reset(seed=0, env_info=info)
-    mpc._solver = None
     a = mpc.act(obs, info)                 # no previous plan: a safe stop
     assert a[0] == -1.0 and env.action_space.contains(a)
     assert np.all(np.isfinite(a_ok))

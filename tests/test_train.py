@@ -34,7 +34,7 @@ def test_training_distribution_is_disjoint_and_seeded():
     assert {s.boom_folded for s in a} == {True, False}
     assert {s.terrain.kind for s in a} == {"plane", "field"}
     assert len({s.terrain.surface for s in a}) >= 2
-    assert np.ptp([s.tank_fill for s in a]) > 0.7
+    assert np.ptp([s.tank_fill for s in a]) > 0.35            # U(0.5, 1)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
@@ -111,3 +111,29 @@ def test_shipped_policy_loads_and_acts_deterministically():
                 break
         runs.append(np.array(acts))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_imitation_then_fine_tuning(tmp_path):
+    """Behaviour cloning of the MPC filter (1 episode, one DAgger round) gives a loadable
+    PPO policy whose imitation loss falls; PPO fine-tunes from it."""
+    from train.imitation import collect, main as bc_main
+    X, Y, meta = collect(1, seed=3, workers=1)
+    assert X.shape[0] == Y.shape[0] > 50 and X.shape[1] == 25 and Y.shape[1] == 3
+    out = tmp_path / "bc"
+    assert bc_main(["--episodes", "1", "--workers", "1", "--epochs", "30", "--seed", "3",
+                    "--dagger-iterations", "1", "--out", str(out)]) == 0
+    stats = json.loads((out / "train_stats.json").read_text())
+    assert stats["loss_last"] < stats["loss_first"]
+    # one DAgger round: the learner's states added to the expert's
+    assert [h["iteration"] for h in stats["history"]] == [0, 1]
+    assert stats["history"][1]["samples"] > stats["history"][0]["samples"]
+    assert (out / "iter0" / "final_model.zip").is_file()
+    env = gym.make(ID, scenario="smoke_uturn", action_mode="residual")
+    ctl = SB3Controller(env, out / "final_model.zip", out / "obs_norm.npz")
+    obs, info = env.reset(seed=0)
+    ctl.reset(seed=0, env_info=info)
+    assert env.action_space.contains(ctl.act(obs, info))
+    ft = train("ppo", seed=2, n_timesteps=300, out_dir=str(tmp_path / "ft"), init_from=str(out),
+               overrides={"n_steps": 128, "batch_size": 64, "n_epochs": 1, "eval_freq": 100000})
+    assert (ft / "final_model.zip").is_file()
+    assert "init_from" in (ft / "config.yml").read_text()

@@ -1,21 +1,22 @@
 """The training distribution: random scenarios, disjoint from the evaluation suites.
 
 Each training scenario is drawn from a seeded ``numpy`` generator (suite ``train``, name
-``train_<draw>``): boom folded with p = 0.3, else unfolded at a height
-U(1.5, 3.15) m, with p = 0.3 a raise/lower schedule; tank fill U(0.5, 1); terrain a tilted plane (p = 0.8,
-grade U(-12, 12) %, cross-grade U(-15, 15) %) or a field (grade U(-15, 15) %, cross-grade
-U(-28, 28) %, bumps U(0, 0.08) m, terrain seeds 1000..1003, so never an evaluation
-terrain: the suites use seeds < 100); surface one of asphalt / natural soil / dry grass
-(friction); path: a straight lead-in of 30-60 m (to reach the speed), then an arc
-(R U(6, 20) m, +-U(30, 180) deg), a U-turn or an S-bend of that radius, then a straight;
-speed intent sqrt(a R) with a ~ U(1.5, 6.5) m/s^2 (the danger drawn directly), within
+``train_<draw>``): boom folded with p = 0.5, else unfolded; boom height U(2, 3.15) m, with
+p = 0.3 a raise/lower schedule when unfolded; tank fill U(0.7, 1); terrain a tilted plane
+(p = 0.6; grade U(-12, 12) %, cross-grade U(-15, 15) %; asphalt with p = 0.6, else natural
+soil or dry grass) or a field (grade U(-25, 25) %, cross-grade U(-30, 30) %, bumps
+U(0, 0.08) m, natural soil or dry grass, terrain seeds 1000..1003, so never an evaluation
+terrain: the suites use seeds < 100); path: a straight lead-in of 30-60 m (to reach the
+speed), then an arc (R U(6, 14) m, +-U(30, 180) deg), a U-turn or an S-bend of that radius,
+then a straight; speed intent sqrt(a R) with a ~ U(2.5, 7) m/s^2 (the danger drawn directly), within
 4-25 km/h on asphalt and 4-20 km/h elsewhere, with p = 0.3 a change after 10-40 m.
 
 Disjointness from ``campaign`` and ``accident``: by construction the training scenarios use
 other terrain seeds and continuous random parameters (a draw coinciding with an evaluation
 scenario has probability zero); ``test_training_distribution_is_disjoint`` checks the
-names and terrain seeds. Evaluation uses the shipped suites with held-out episode seeds
-(1000+) never used in training (training seeds are < 1000).
+names and terrain seeds. Evaluation uses the shipped suites with the episode seeds 1000 and
+1001, which no training script draws (PPO/SAC: the run seed < 1000 and its offsets;
+imitation: 0-99, then 100000+ per DAgger iteration).
 """
 
 from __future__ import annotations
@@ -46,9 +47,9 @@ def _path(rng: np.random.Generator, r: float) -> list[dict]:
 
 def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
     """One random training scenario as a YAML-like mapping (validated by ``parse``)."""
-    plane = rng.random() < 0.8       # a field reset builds a heightfield (~1 s): kept rarer
-    surface = str(rng.choice(["asphalt", "natural_soil", "dry_grass"]) if plane
-                  else rng.choice(["natural_soil", "dry_grass"]))
+    plane = rng.random() < 0.6       # a field reset builds a heightfield (~1 s): kept rarer
+    surface = str(rng.choice(["asphalt", "natural_soil", "dry_grass"], p=[0.6, 0.2, 0.2])
+                  if plane else rng.choice(["natural_soil", "dry_grass"]))
     if plane:
         terrain = {"kind": "plane", "surface": surface,
                    "slope_pct": float(rng.uniform(-12, 12)),
@@ -56,18 +57,18 @@ def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
     else:
         terrain = {"kind": "field", "surface": surface, "size_m": 240.0,
                    "seed": int(rng.choice(TRAIN_TERRAIN_SEEDS)),
-                   "slope_pct": float(rng.uniform(-15, 15)),
-                   "cross_slope_pct": float(rng.uniform(-28, 28)),
+                   "slope_pct": float(rng.uniform(-25, 25)),
+                   "cross_slope_pct": float(rng.uniform(-30, 30)),
                    "bump_amplitude_m": float(rng.uniform(0.0, 0.08)),
                    "bump_wavelength_m": 8.0}
-    folded = bool(rng.random() < 0.3)
-    h0 = float(rng.uniform(1.5, 3.15))
+    folded = bool(rng.random() < 0.5)
+    h0 = float(rng.uniform(2.0, 3.15))
     v_hi = 25.0 if surface == "asphalt" else 20.0
     # the danger is drawn directly: the bend's radius, then the speed from a lateral
     # acceleration v^2/R ~ U(1.5, 6.5) m/s^2 (the driver-only baseline then tips up in
     # about a third of the episodes), within 4 km/h .. v_hi
-    radius = float(rng.uniform(6.0, 20.0))
-    a_lat = float(rng.uniform(1.5, 6.5))
+    radius = float(rng.uniform(6.0, 14.0))
+    a_lat = float(rng.uniform(2.5, 7.0))
     v0 = float(np.clip(3.6 * np.sqrt(a_lat * radius), 4.0, v_hi))
     speed: float | list = v0
     if rng.random() < 0.3:
@@ -75,7 +76,7 @@ def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
                  {"s_m": float(rng.uniform(10, 40)), "speed_kmh": float(rng.uniform(4.0, v_hi))}]
     d = {"name": f"train_{draw}", "suite": "train",
          "description": "random training scenario (train.distribution)",
-         "configuration": {"tank_fill": float(rng.uniform(0.5, 1.0)), "boom_folded": folded,
+         "configuration": {"tank_fill": float(rng.uniform(0.7, 1.0)), "boom_folded": folded,
                            "boom_height_m": h0},
          "terrain": terrain, "start": {"x_m": -60.0, "y_m": 0.0, "heading_deg": 0.0},
          "path": _path(rng, radius), "speed_kmh": speed, "noise": True, "duration_s": 40.0,

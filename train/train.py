@@ -66,7 +66,7 @@ def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, se
 def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
           n_timesteps: int = 100_000, env_kwargs: dict | None = None, vec_env: str = "dummy",
           progress: bool = False, out_dir: str | None = None, lagrangian: bool = True,
-          overrides: dict | None = None) -> Path:
+          overrides: dict | None = None, init_from: str | None = None) -> Path:
     """Train and write the run directory; returns its path."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
@@ -100,7 +100,24 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
         tb = None
     cls = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
     policy = hp.pop("policy", "MlpPolicy")
-    model = cls(policy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu", **hp)
+    if init_from is not None:
+        # fine-tune a policy (e.g. the behaviour-cloned MPC of train.imitation): its weights,
+        # and its observation statistics as the VecNormalize starting point
+        src = Path(init_from)
+        if not (src / "final_model.zip").is_file():
+            raise FileNotFoundError(f"--init-from {src}: no final_model.zip there")
+        model = cls.load(src / "final_model.zip", env=venv, device="cpu", seed=seed,
+                         tensorboard_log=tb)
+        norm = src / "obs_norm.npz"
+        if norm.is_file() and run.get("normalize", True):
+            d = np.load(norm)
+            for v in (venv, eval_env):
+                v.obs_rms.mean, v.obs_rms.var = d["mean"].copy(), d["var"].copy()
+                v.obs_rms.count = 1e5
+        resolved["init_from"] = str(src)
+        (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    else:
+        model = cls(policy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu", **hp)
     from stable_baselines3.common.logger import configure
     model.set_logger(configure(str(out), ["csv"] + (["tensorboard"] if tb else [])))
     cbs = [CheckpointCallback(max(1000, n_timesteps // 4 // n_envs), str(out / "checkpoints")),
@@ -151,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-lagrangian", action="store_true",
                     help="plain reward (no cost penalty)")
     ap.add_argument("--out", default=None, help="run directory")
+    ap.add_argument("--init-from", default=None,
+                    help="run directory to start from (final_model.zip, obs_norm.npz)")
     args = ap.parse_args(argv)
     if args.n_timesteps < 1 or args.seed < 0:
         ap.error("--n-timesteps must be >= 1 and --seed >= 0")
@@ -159,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     except argparse.ArgumentTypeError as e:
         ap.error(str(e))
     out = train(args.algo, args.env, args.seed, args.n_timesteps, ekw, args.vec_env,
-                args.progress, args.out, not args.no_lagrangian)
+                args.progress, args.out, not args.no_lagrangian, init_from=args.init_from)
     print(f"wrote {out}: " + (out / "train_stats.json").read_text().split("\"multiplier")[0])
     return 0
 

@@ -1,0 +1,35 @@
+"""PPO training throughput (env steps/s, learning included) with the training
+distribution: one process (DummyVecEnv x 2) and two worker processes (SubprocVecEnv x 2).
+
+    python benchmarks/bench_train.py [--steps 8192]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import tempfile
+import time
+
+from train.train import train
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=8192)
+    a = ap.parse_args()
+    print(f"# bench_train  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
+          f"{platform.python_version()}  PPO, 2 envs, {a.steps} steps, n_steps 1024")
+    for vec in ("dummy", "subproc"):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            train("ppo", seed=0, n_timesteps=a.steps, vec_env=vec, out_dir=d,
+                  overrides={"eval_freq": 10 ** 9})
+            dt = time.perf_counter() - t0
+        workers = 1 if vec == "dummy" else 2
+        print(f"{vec:8s} ({workers} worker process{'es' if workers > 1 else ''}): "
+              f"{a.steps / dt:7.0f} env steps/s  ({dt:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

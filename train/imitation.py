@@ -1,0 +1,178 @@
+"""Behaviour cloning of the MPC safety filter into a Stable-Baselines3 policy.
+
+    python -m train.imitation --episodes 100 --seed 0 --dagger-iterations 2 --out runs/bc_mpc_s0
+
+The expert is ``MPCController(env, wrap=DriverOnly(env))`` (the safety filter around the
+driver) on the random training scenarios of :mod:`train.distribution` (disjoint from the
+evaluation suites); the learner is the PPO ``MlpPolicy`` of ``hyperparams/ppo.yml`` in
+residual mode, whose mean action is regressed on the expert's residual (MSE, Adam). The
+result is a normal SB3 PPO zip (``final_model.zip``) plus ``obs_norm.npz``, loadable by
+:class:`train.sb3_controller.SB3Controller`, and a starting point for PPO fine-tuning
+(``python -m train.train --init-from RUN``). Why: the learned preventer then acts in
+~0.3 ms instead of the MPC's ~6 ms, and PPO starts from a policy that already slows down
+for danger instead of discovering it from a sparse cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ENV_ID = "rollover_gym:SprayerRollover-v0"
+
+
+def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
+    seed, draw, learner, beta = args
+    import gymnasium as gym
+
+    import rollover_gym  # noqa: F401
+    from controllers import DriverOnly, MPCController
+
+    from .distribution import sample_training_scenario
+    rng = np.random.default_rng(seed)
+    sc = sample_training_scenario(rng, draw)
+    env = gym.make(ENV_ID, scenario=sc, action_mode="residual")
+    expert = MPCController(env, wrap=DriverOnly(env))
+    obs, info = env.reset(seed=seed)
+    expert.reset(seed=seed, env_info=info)
+    pol = None
+    if learner is not None:           # DAgger: the learner drives (with prob. 1 - beta),
+        from .sb3_controller import SB3Controller          # the expert labels every state
+        pol = SB3Controller(env, Path(learner) / "final_model.zip",
+                            Path(learner) / "obs_norm.npz")
+        pol.reset(seed=seed, env_info=info)
+    mix = np.random.default_rng(seed + 7)
+    X, Y = [], []
+    tip = False
+    while True:
+        a = expert.act(obs, info)
+        X.append(obs)
+        Y.append(a)
+        if pol is not None:
+            a_l = pol.act(obs, info)
+            if mix.random() >= beta:
+                a = a_l
+        obs, _, term, trunc, info = env.step(a)
+        tip |= bool(info["tip_up"])
+        if term or trunc:
+            break
+    env.close()
+    return np.array(X, np.float32), np.array(Y, np.float32), {"tip_up": tip, "steps": len(X)}
+
+
+def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
+            beta: float = 0.5):
+    """(observations, expert residual actions, per-episode info); with ``learner`` (a run
+    directory) the states are those the learner visits (DAgger, Ross et al. 2011)."""
+    jobs = [(seed * 100_000 + i, i, learner, beta) for i in range(episodes)]
+    if workers > 1:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(workers) as pool:
+            res = pool.map(_collect_one, jobs)
+    else:
+        res = [_collect_one(j) for j in jobs]
+    X = np.concatenate([r[0] for r in res])
+    Y = np.concatenate([r[1] for r in res])
+    return X, Y, [r[2] for r in res]
+
+
+def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1e-3):
+    """A PPO model whose policy mean imitates Y; returns (model, obs mean, obs var)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    import rollover_gym  # noqa: F401
+    from .train import load_hyperparams
+    hp = load_hyperparams("ppo", "SprayerRollover-v0")
+    env = gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")
+    model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                policy_kwargs=hp["policy_kwargs"], learning_rate=hp["learning_rate"],
+                n_steps=hp["n_steps"], batch_size=hp["batch_size"])
+    mean, var = X.mean(axis=0), X.var(axis=0)
+    Xn = np.clip((X - mean) / np.sqrt(var + 1e-8), -10, 10).astype(np.float32)
+    torch.manual_seed(seed)
+    xt, yt = torch.as_tensor(Xn), torch.as_tensor(np.clip(Y, -1, 1))
+    pol = model.policy
+    params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters()) \
+        + list(pol.features_extractor.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    n = len(xt)
+    losses = []
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(epochs):
+        perm = torch.randperm(n, generator=g)
+        tot = 0.0
+        for i in range(0, n, 256):
+            idx = perm[i:i + 256]
+            feats = pol.extract_features(xt[idx], pol.pi_features_extractor)
+            latent = pol.mlp_extractor.forward_actor(feats)
+            pred = pol.action_net(latent)
+            loss = torch.mean((pred - yt[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot += loss.item() * len(idx)
+        losses.append(tot / n)
+    env.close()
+    return model, mean, var, losses
+
+
+def _save(d: Path, model, mean, var) -> None:
+    d.mkdir(parents=True, exist_ok=True)
+    model.save(d / "final_model.zip")
+    np.savez(d / "obs_norm.npz", mean=mean, var=var, clip_obs=np.float64(10.0),
+             epsilon=np.float64(1e-8))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m train.imitation", description=__doc__.split("\n")[0])
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="runs/bc_mpc_s0")
+    ap.add_argument("--dagger-iterations", type=int, default=2,
+                    help="DAgger rounds after the first fit (the learner drives, the expert "
+                         "labels; data aggregated)")
+    args = ap.parse_args(argv)
+    if (args.episodes < 1 or args.seed < 0 or args.epochs < 1 or args.workers < 1
+            or args.dagger_iterations < 0):
+        ap.error("--episodes, --epochs, --workers must be >= 1, --seed and "
+                 "--dagger-iterations >= 0")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    X, Y, meta = collect(args.episodes, args.seed, args.workers)
+    model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
+    _save(out / "iter0", model, mean, var)
+    history = [{"iteration": 0, "samples": int(len(X)), "loss_last": losses[-1]}]
+    for it in range(args.dagger_iterations):
+        # DAgger: the states the latest learner visits, labelled by the expert, aggregated
+        X2, Y2, _ = collect(args.episodes, args.seed + 1 + it, args.workers,
+                            learner=str(out / f"iter{it}"))
+        X, Y = np.concatenate([X, X2]), np.concatenate([Y, Y2])
+        model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
+        _save(out / f"iter{it + 1}", model, mean, var)
+        history.append({"iteration": it + 1, "samples": int(len(X)), "loss_last": losses[-1]})
+    t2 = time.perf_counter()
+    _save(out, model, mean, var)
+    np.savez_compressed(out / "data.npz", X=X, Y=Y)
+    stats = {"episodes": args.episodes, "samples": int(len(X)),
+             "dagger_iterations": args.dagger_iterations, "history": history,
+             "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
+             "wall_s": round(t2 - t0, 1), "loss_first": losses[0], "loss_last": losses[-1],
+             "residual_std_expert": Y.std(axis=0).tolist()}
+    (out / "train_stats.json").write_text(json.dumps(stats, indent=1))
+    (out / "config.yml").write_text(f"imitation: {vars(args)}\n")
+    print(json.dumps(stats))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
