@@ -97,7 +97,7 @@ class MPCController(TimedController):
     ==================  =====  =========================================================
     """
 
-    def __init__(self, env, horizon_s: float = 3.0, dt_s: float = 0.15, margin: float = 0.1,
+    def __init__(self, env, horizon_s: float = 3.0, dt_s: float = 0.15, margin: float = 0.15,
                  weights: MPCWeights | dict | None = None, solver: str = "ipopt",
                  max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
@@ -359,7 +359,7 @@ class MPCController(TimedController):
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
-                    w_path=[0.0 if self.wrap is not None else self.weights.path])
+                    w_path=[self.weights.path])
         for k, sl in self._P.slices.items():
             P[sl] = vals[k]
         if self.disturbance_feedback:
