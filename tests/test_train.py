@@ -34,7 +34,7 @@ def test_training_distribution_is_disjoint_and_seeded():
     assert {s.boom_folded for s in a} == {True, False}
     assert {s.terrain.kind for s in a} == {"plane", "field"}
     assert len({s.terrain.surface for s in a}) >= 2
-    assert np.ptp([s.tank_fill for s in a]) > 0.35            # U(0.5, 1)
+    assert np.ptp([s.tank_fill for s in a]) > 0.2             # U(0.7, 1)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
