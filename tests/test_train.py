@@ -91,6 +91,9 @@ def test_unknown_algo_and_bad_cli_arguments():
     with pytest.raises(SystemExit) as e:
         main(["--algo", "ppo", "--n-timesteps", "0"])
     assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        main(["--algo", "ppo", "--shaping-weight", "-1"])
+    assert e.value.code == 2
 
 
 @pytest.mark.skipif(not shipped_policy_path("ppo").is_file(), reason="no shipped policy")

@@ -168,6 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-lagrangian", action="store_true",
                     help="plain reward (no cost penalty)")
     ap.add_argument("--out", default=None, help="run directory")
+    ap.add_argument("--shaping-weight", type=float, default=None,
+                    help="plain reward shaping: a fixed cost weight (the Lagrangian wrapper "
+                         "with a frozen multiplier) instead of dual ascent")
     ap.add_argument("--init-from", default=None,
                     help="run directory to start from (final_model.zip, obs_norm.npz)")
     args = ap.parse_args(argv)
@@ -177,8 +180,16 @@ def main(argv: list[str] | None = None) -> int:
         ekw = _kv(args.env_kwargs)
     except argparse.ArgumentTypeError as e:
         ap.error(str(e))
+    over = None
+    if args.shaping_weight is not None:
+        if not args.shaping_weight >= 0:
+            ap.error("--shaping-weight must be >= 0")
+        lag = dict(load_hyperparams(args.algo, args.env).get("lagrangian", {}))
+        lag.update(init=args.shaping_weight, lr=0.0)
+        over = {"lagrangian": lag}
     out = train(args.algo, args.env, args.seed, args.n_timesteps, ekw, args.vec_env,
-                args.progress, args.out, not args.no_lagrangian, init_from=args.init_from)
+                args.progress, args.out, not args.no_lagrangian, overrides=over,
+                init_from=args.init_from)
     print(f"wrote {out}: " + (out / "train_stats.json").read_text().split("\"multiplier")[0])
     return 0
 
