@@ -91,7 +91,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         k = k.strip()
         flags = ("terrain_preview", "path_preview", "disturbance_feedback")
         try:
-            if k == "solver":
+            if k in ("solver", "qpsol"):
                 val = v.strip()
             elif k in flags:
                 if v.strip().lower() not in ("true", "false"):
@@ -107,8 +107,11 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         (weights if k in MPCWeights.__dataclass_fields__ else kw)[k] = val
     if weights:
         kw["weights"] = weights
-    allowed = {"horizon_s", "dt_s", "margin", "solver", "max_iter", "bias_max", "tighten_max",
-               "weights", "terrain_preview", "path_preview", "disturbance_feedback"}
+    import inspect
+
+    from controllers.mpc import MPCController
+    allowed = set(inspect.signature(MPCController).parameters) - {"env", "wrap",
+                                                                  "ipopt_options"}
     unknown = set(kw) - allowed
     if unknown:
         raise BenchError(f"controller {spec!r}: unknown parameter(s) {sorted(unknown)}; "

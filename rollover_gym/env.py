@@ -303,7 +303,7 @@ class SprayerRolloverEnv(gym.Env):
         This is the guidance line and speed plan a real machine's controller knows."""
         s = self._s + np.asarray(ahead_m, dtype=float)
         kappa = self.route.curvature_at(np.clip(s, 0.0, self.route.length_m))
-        speed = np.array([self.scenario.speed_at(float(si)) for si in s])
+        speed = self.scenario.speed_at(s)
         return kappa, speed
 
     def boom_preview(self, ahead_s) -> np.ndarray:

@@ -81,13 +81,14 @@ class Scenario:
         return RoutePath(list(self.segments), x0=self.x_m, y0=self.y_m,
                          heading0=self.heading_rad)
 
-    def speed_at(self, s_m: float) -> float:
-        """Driver's speed intent [m/s] at arc length s (stepwise)."""
-        v = self.speed_points[0][1]
-        for s0, vi in self.speed_points:
-            if s_m >= s0:
-                v = vi
-        return v
+    def speed_at(self, s_m):
+        """Driver's speed intent [m/s] at arc length(s) s (stepwise: the value of the last
+        point at or before s; before the first point, the first value). Scalar in, float
+        out; array in, array out."""
+        starts = [p[0] for p in self.speed_points]
+        values = np.array([p[1] for p in self.speed_points])
+        i = np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, len(values) - 1)
+        return float(values[i]) if np.ndim(s_m) == 0 else values[i]
 
     def boom_at(self, t_s: float) -> float:
         """Driver's boom height command [m] at time t."""
