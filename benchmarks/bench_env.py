@@ -1,9 +1,12 @@
-"""Env throughput at 20 Hz control: one env, AsyncVectorEnv x 2, and Gymnasium's
-``benchmark_step``. Run: ``python benchmarks/bench_env.py [--steps 2000]``."""
+"""Env throughput at 20 Hz control: one env, AsyncVectorEnv x 2 (Gymnasium's worker and
+:func:`rollover_gym.vector.low_latency_worker`), the ceiling of 2 cores (two independent
+processes stepping at the same time), and Gymnasium's ``benchmark_step``.
+Run: ``python benchmarks/bench_env.py [--steps 2000]``."""
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import platform
 import time
 
@@ -12,6 +15,7 @@ import numpy as np
 from gymnasium.utils.performance import benchmark_step
 
 import rollover_gym  # noqa: F401
+from rollover_gym.vector import make_vector_env
 
 ID, SCENARIO = "rollover_gym:SprayerRollover-v0", "field_uturn_6kmh_full_boom_high"
 
@@ -19,28 +23,86 @@ ID, SCENARIO = "rollover_gym:SprayerRollover-v0", "field_uturn_6kmh_full_boom_hi
 def single(steps: int) -> float:
     env = gym.make(ID, scenario=SCENARIO, action_mode="residual")
     env.reset(seed=0)
-    a = np.zeros(3, np.float32)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset()
-    rate = steps / (time.perf_counter() - t0)
+    rate = single_env_rate(env, steps)
     env.close()
     return rate
 
 
-def vector(steps: int, n: int = 2) -> float:
-    venv = gym.vector.AsyncVectorEnv(
-        [lambda: gym.make(ID, scenario=SCENARIO, action_mode="residual")] * n)
+def vector(steps: int, low_latency: bool, n: int = 2) -> float:
+    venv = make_vector_env(n, ID, low_latency=low_latency, scenario=SCENARIO,
+                           action_mode="residual")
     venv.reset(seed=list(range(n)))
     a = np.zeros((n, 3), np.float32)
+    for _ in range(10):
+        venv.step(a)
     t0 = time.perf_counter()
     for _ in range(steps // n):
         venv.step(a)                         # autoreset handles episode ends
     rate = (steps // n) * n / (time.perf_counter() - t0)
     venv.close()
     return rate
+
+
+def _independent(barrier, queue, steps: int) -> None:
+    env = gym.make(ID, scenario=SCENARIO, action_mode="residual")
+    env.reset(seed=0)
+    barrier.wait()
+    queue.put(single_env_rate(env, steps))
+
+
+def single_env_rate(env, steps: int) -> float:
+    a = np.zeros(3, np.float32)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def two_independent(steps: int) -> float:
+    """The ceiling of any vector env on 2 cores: two processes that start stepping at the
+    same instant (a barrier) and never wait for each other; the sum of their rates."""
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_independent, args=(barrier, queue, steps)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    rates = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+def _busy_worker(conn, work_s: float) -> None:
+    while (msg := conn.recv()) is not None:
+        t_end = time.perf_counter() + work_s
+        while time.perf_counter() < t_end:
+            pass
+        conn.send(msg)
+
+
+def lockstep_round_trip_ms(work_s: float, n: int = 2, rounds: int = 500) -> float:
+    """Lock-step cost without any env: n workers that each burn ``work_s`` per message."""
+    ctx = mp.get_context("spawn")
+    pipes = [ctx.Pipe() for _ in range(n)]
+    procs = [ctx.Process(target=_busy_worker, args=(c, work_s)) for _, c in pipes]
+    for p in procs:
+        p.start()
+    for parent, _ in pipes:                      # wait until all are up
+        parent.send(0)
+        parent.recv()
+    t0 = time.perf_counter()
+    for i in range(rounds):
+        for parent, _ in pipes:
+            parent.send(i)
+        for parent, _ in pipes:
+            parent.recv()
+    dt = (time.perf_counter() - t0) / rounds
+    for (parent, _), p in zip(pipes, procs):
+        parent.send(None)
+        p.join()
+    return 1e3 * dt
 
 
 def main() -> None:
@@ -51,8 +113,16 @@ def main() -> None:
           f"{platform.python_version()}  scenario {SCENARIO}, 20 Hz control, best of 3")
     s = max(single(args.steps) for _ in range(3))
     print(f"one env:               {s:7.0f} env steps/s  ({s / 20:5.1f}x real time)")
-    v = max(vector(args.steps) for _ in range(3))
-    print(f"AsyncVectorEnv x 2:    {v:7.0f} env steps/s  (x{v / s:.2f} over one env)")
+    v = max(vector(args.steps, low_latency=False) for _ in range(3))
+    print(f"AsyncVectorEnv x 2, Gymnasium's worker:  {v:7.0f} env steps/s  (x{v / s:.2f} over one env)")
+    w = max(vector(args.steps, low_latency=True) for _ in range(3))
+    print(f"AsyncVectorEnv x 2, low_latency_worker:  {w:7.0f} env steps/s  (x{w / s:.2f} over one env)")
+    c = max(two_independent(args.steps // 2) for _ in range(3))
+    print(f"ceiling: 2 independent processes at once: {c:7.0f} env steps/s  (x{c / s:.2f})")
+    work_ms = 1e3 / s
+    rt = min(lockstep_round_trip_ms(work_ms / 1e3) for _ in range(3))
+    print(f"lock-step without an env: 2 workers burning {work_ms:.2f} ms each -> {rt:.2f} ms "
+          f"per round trip (x{2 * work_ms / rt:.2f} at best)")
     env = gym.make(ID, scenario=SCENARIO)
     t0 = time.perf_counter()
     env.reset(seed=0)

@@ -1,0 +1,46 @@
+"""rollover_gym.vector: the low-latency AsyncVectorEnv worker steps exactly like
+SyncVectorEnv (same seeds, same actions -> bit-identical observations, rewards, infos)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from rollover_gym.vector import ENV_ID, make_vector_env
+
+
+def _trace(venv, actions):
+    obs, info = venv.reset(seed=[3, 4])
+    out = [(obs, info["ltr_la_true"])]
+    for a in actions:
+        obs, r, term, trunc, info = venv.step(a)
+        out.append((obs, r, term, trunc, info["ltr_la_true"], info["cost"]))
+    venv.close()
+    return out
+
+
+def test_low_latency_worker_matches_sync_vector_env():
+    actions = np.zeros((40, 2, 3), np.float32)
+    actions[:, 0, 0], actions[:, 1, 1] = 0.2, -0.3
+    fast = _trace(make_vector_env(2, low_latency=True, scenario="smoke_uturn",
+                                  action_mode="residual"), actions)
+    sync = _trace(gym.vector.SyncVectorEnv(
+        [lambda: gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")] * 2), actions)
+    for a, b in zip(fast, sync):
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y)
+
+
+def test_low_latency_worker_reports_env_errors():
+    venv = make_vector_env(1, low_latency=True, scenario="smoke_uturn")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(np.full((1, 3), np.nan, np.float32))
+    venv.close()
+
+
+@pytest.mark.parametrize("kwargs, match", [({"num_envs": 0}, "num_envs"),
+                                           ({"num_envs": 2, "spin_s": -1.0}, "spin_s"),
+                                           ({"num_envs": 2, "spin_s": 1.0}, "spin_s")])
+def test_make_vector_env_rejects_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_vector_env(**kwargs)
