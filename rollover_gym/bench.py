@@ -16,6 +16,7 @@ is constructed as ``Class(env)`` and fed every step's sensor readings
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import math
 import platform
@@ -120,7 +121,27 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
     return name, kw
 
 
+def sb3_spec_paths(spec: str) -> tuple[Path, Path | None]:
+    """``sb3(RUN_DIR)`` or ``sb3(model.zip)`` -> (model zip, obs_norm.npz or None): a policy
+    trained by ``train.train`` / ``train.imitation`` (its run directory)."""
+    inner = spec[len("sb3("):-1].strip()
+    if not spec.endswith(")") or not inner:
+        raise BenchError(f"controller {spec!r}: expected sb3(RUN_DIR) or sb3(MODEL.zip)")
+    p = Path(inner)
+    model = p / "final_model.zip" if p.is_dir() else p
+    if not model.is_file():
+        raise BenchError(f"controller {spec!r}: no model file {model}")
+    norm = model.parent / "obs_norm.npz"
+    return model, norm if norm.is_file() else None
+
+
 def check_controller(spec: str) -> None:
+    if spec.startswith("sb3("):
+        sb3_spec_paths(spec)
+        if importlib.util.find_spec("stable_baselines3") is None:
+            raise BenchError(f"controller {spec!r}: stable-baselines3 is not installed "
+                             "(pip install 'rollover_gym[train]')")
+        return
     if "(" in spec:
         name, _ = parse_mpc_spec(spec)
         if name not in ("mpc", "mpc_filter"):
@@ -140,6 +161,9 @@ def check_controller(spec: str) -> None:
 def make_controller(spec: str, env):
     """A Controller for ``env`` from a built-in name or an import path."""
     from controllers import DriverOnly, MPCController, SpeedLimiter
+    if spec.startswith("sb3("):
+        from train.sb3_controller import SB3Controller
+        return SB3Controller(env, *sb3_spec_paths(spec))
     if "(" in spec:
         name, kw = parse_mpc_spec(spec)
         wrap = DriverOnly(env) if name == "mpc_filter" else None
@@ -215,9 +239,12 @@ def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
 
 
 def trace_name(job: Job) -> str:
-    safe = job.controller
-    for ch in ":.()=,":
-        safe = safe.replace(ch, "_")
+    """A file name for the episode's trace; the controller spec may hold any path."""
+    import re
+    safe = re.sub(r"[^A-Za-z0-9_-]", "_", job.controller)
+    if len(safe) > 80:      # a long run-directory path: its tail and a stable digest
+        import hashlib
+        safe = safe[-60:] + "_" + hashlib.sha1(job.controller.encode()).hexdigest()[:10]
     return f"{job.scenario}__{safe}__s{job.seed}.npz"
 
 

@@ -330,7 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--suite", default="campaign,accident",
                    help="comma-separated suites (static, campaign, accident, smoke)")
     b.add_argument("--controllers", default=None,
-                   help="comma-separated: driver, speed_limiter, mpc, mpc_filter, ppo, or "
+                   help="comma-separated: driver, speed_limiter, mpc, mpc_filter, ppo, "
+                        "mpc(key=value,...), sb3(RUN_DIR) (a trained policy), or "
                         "package.module:Class (default: every built-in one available)")
     b.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-2 or 0,3 (default 0)")
     b.add_argument("--workers", type=int, default=2, help="parallel episodes (default 2)")

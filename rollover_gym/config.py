@@ -55,7 +55,7 @@ class RewardConfig:
     term           per control step                                            default w
     =============  =========================================================  =========
     progress       arc length gained along the path / (v_max dt)               1.0
-    tracking       -(lateral path error / 2 m)^2                               0.5
+    tracking       -min((lateral path error / 2 m)^2, 1)                       0.5
     intent         -(|a - a_driver|^2 / 3): deviation from the driver's intent  0.2
     smoothness     -(|a - a_prev|^2 / 3): action rate                          0.05
     =============  =========================================================  =========

@@ -96,8 +96,8 @@ class SprayerRolloverEnv(gym.Env):
     ## Rewards
     ``reward = reward_progress + reward_tracking + reward_intent + reward_smoothness``
     (exactly; each in ``info``), weights ``config.reward.w_*``: progress along the path
-    (1 per step at full speed), squared lateral error / (2 m)^2, squared deviation from the
-    driver's command, squared action rate.
+    (1 per step at full speed), squared lateral error / (2 m)^2 (saturated at 1, i.e. 2 m
+    off the path), squared deviation from the driver's command, squared action rate.
 
     ## Cost (safety-gymnasium convention, inside the 5-tuple)
     ``info["cost"] = cost_ltr + cost_tip_up + cost_rollover + cost_boom_strike`` from the
@@ -119,7 +119,8 @@ class SprayerRolloverEnv(gym.Env):
     the next episode (a change that would alter the spaces raises).
 
     ## Version History
-    * v0: initial version (rollover-gym 0.1).
+    * v0: initial version (rollover-gym 0.1); before the first release the tracking term
+      was made to saturate at 2 m off the path (it was unbounded).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -249,7 +250,10 @@ class SprayerRolloverEnv(gym.Env):
         e_lat, _ = self._path_errors()
         dt = 1.0 / self.cfg.sim.ctrl_hz
         r = {"progress": w.w_progress * (self._s - s_before) / (self._v_max * dt),
-             "tracking": -w.w_tracking * (e_lat / 2.0) ** 2,
+             # saturated at 2 m off the path: bounded per step like the other terms (an
+             # unbounded square gave -40 000 per episode to a machine that slid off its
+             # path, and VecNormalize's return scale then flattened every other reward)
+             "tracking": -w.w_tracking * min((e_lat / 2.0) ** 2, 1.0),
              "intent": -w.w_intent * float(np.sum((applied - driver) ** 2)) / 3.0,
              "smoothness": -w.w_smoothness * float(np.sum((applied - self._prev_action) ** 2)) / 3.0}
         self._prev_action = applied

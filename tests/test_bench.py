@@ -49,6 +49,8 @@ def test_quick_bench_writes_all_outputs(tmp_path):
     ["bench", "--workers", "0"],
     ["bench", "--backend", "spark"],
     ["bench", "--controllers", "nosuchpkg.mod:Cls"],
+    ["bench", "--controllers", "sb3(no/such/run)"],
+    ["bench", "--controllers", "sb3()"],
 ])
 def test_bad_arguments_are_usage_errors(argv, tmp_path, capsys):
     argv = argv + ["--out", str(tmp_path / "x")]
@@ -115,3 +117,27 @@ def test_the_readme_worked_example_runs(tmp_path):
     rows = _rows(out / "episodes.csv")
     assert all(r["error"] == "" and 0 <= float(r["user_est_rmse_la"]) < 0.3 for r in rows)
     assert "your estimator RMSE La" in (out / "summary.md").read_text()
+
+
+def test_sb3_run_directory_as_controller(tmp_path):
+    """``sb3(RUN_DIR)``: a trained policy's run directory (here: the shipped policy's files
+    copied into one) is benchmarked like a built-in controller, same rows as ``ppo``."""
+    import shutil
+
+    from train.sb3_controller import shipped_policy_path
+    run = tmp_path / "run"
+    run.mkdir()
+    zip_path = shipped_policy_path("ppo")
+    shutil.copy(zip_path, run / "final_model.zip")
+    shutil.copy(zip_path.with_name("ppo_obs_norm.npz"), run / "obs_norm.npz")
+    out = tmp_path / "b"
+    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
+               f"ppo,sb3({run})", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    rows = _rows(out / "episodes.csv")
+    ppo = [r for r in rows if r["controller"] == "ppo"]
+    mine = [r for r in rows if r["controller"].startswith("sb3(")]
+    assert ppo and len(ppo) == len(mine)
+    for a, b in zip(ppo, mine):
+        assert a["max_abs_ltr_la_true"] == b["max_abs_ltr_la_true"]
+        assert a["episode_time_s"] == b["episode_time_s"]

@@ -254,3 +254,20 @@ def test_driver_alone_completes_every_campaign_scenario(name):
     info = _drive(name)
     assert not info["tip_up"] and not info["rollover"]
     assert info["is_success"]                                # reached the end of the path
+
+
+def test_tracking_reward_is_bounded_when_the_machine_leaves_its_path():
+    """reward_tracking = -w min((e/2 m)^2, 1): a machine that circles off its path gets
+    -w per step at most, not a square that grows without bound."""
+    env = make(scenario="smoke_uturn", action_mode="absolute")
+    env.reset(seed=0)
+    terms = []
+    for _ in range(300):
+        _, _, term, trunc, info = env.step(np.array([-0.6, 1.0, 0.0], np.float32))  # full lock
+        terms.append(info["reward_tracking"])
+        if term or trunc:
+            break
+    w = env.unwrapped.cfg.reward.w_tracking
+    assert min(terms) == -w                     # saturated: far (> 2 m) off the path
+    assert all(-w <= t <= 0.0 for t in terms)
+    assert any(-w < t < 0.0 for t in terms)     # and quadratic on the way there

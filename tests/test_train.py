@@ -34,7 +34,11 @@ def test_training_distribution_is_disjoint_and_seeded():
     assert {s.boom_folded for s in a} == {True, False}
     assert {s.terrain.kind for s in a} == {"plane", "field"}
     assert len({s.terrain.surface for s in a}) >= 2
-    assert np.ptp([s.tank_fill for s in a]) > 0.2             # U(0.7, 1)
+    kinds = [s.description.split()[1] for s in a]
+    assert set(kinds) == {"calm", "danger"}
+    calm_fills = [s.tank_fill for s, k in zip(a, kinds) if k == "calm"]
+    assert min(calm_fills) < 0.5 and all(s.tank_fill >= 0.7 for s, k in zip(a, kinds)
+                                         if k == "danger")
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])

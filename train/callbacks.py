@@ -49,3 +49,41 @@ class LagrangianCallback(BaseCallback):
             self._last = self.num_timesteps
             self._update()
         return True
+
+
+class CriticWarmupCallback(BaseCallback):
+    """Freeze the actor (policy network, action head, log std) for the first ``steps``
+    environment steps, so that PPO first fits its value function to a policy it did not
+    train (e.g. the behaviour-cloned one of ``train.imitation``, whose critic is untrained:
+    its first advantages are noise and the first updates undo the cloning)."""
+
+    def __init__(self, steps: int, verbose: int = 0):
+        super().__init__(verbose)
+        if steps < 0:
+            raise ValueError(f"critic warm-up steps must be >= 0, got {steps}")
+        self.steps = steps
+        self.frozen = False
+
+    def _actor_params(self):
+        pol = self.model.policy
+        params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters())
+        if isinstance(getattr(pol, "log_std", None), type(params[0])):
+            params.append(pol.log_std)
+        return params
+
+    def _set(self, frozen: bool) -> None:
+        for p in self._actor_params():
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+        self.logger.record("train/actor_frozen", float(frozen))
+
+    def _on_training_start(self) -> None:
+        if self.steps > 0:
+            self._set(True)
+
+    def _on_rollout_end(self) -> None:
+        if self.frozen and self.num_timesteps >= self.steps:
+            self._set(False)
+
+    def _on_step(self) -> bool:
+        return True

@@ -1,15 +1,27 @@
 """The training distribution: random scenarios, disjoint from the evaluation suites.
 
 Each training scenario is drawn from a seeded ``numpy`` generator (suite ``train``, name
-``train_<draw>``): boom folded with p = 0.5, else unfolded; boom height U(2, 3.15) m, with
-p = 0.3 a raise/lower schedule when unfolded; tank fill U(0.7, 1); terrain a tilted plane
-(p = 0.6; grade U(-12, 12) %, cross-grade U(-15, 15) %; asphalt with p = 0.6, else natural
-soil or dry grass) or a field (grade U(-25, 25) %, cross-grade U(-30, 30) %, bumps
-U(0, 0.08) m, natural soil or dry grass, terrain seeds 1000..1003, so never an evaluation
-terrain: the suites use seeds < 100); path: a straight lead-in of 30-60 m (to reach the
-speed), then an arc (R U(6, 14) m, +-U(30, 180) deg), a U-turn or an S-bend of that radius,
-then a straight; speed intent sqrt(a R) with a ~ U(2.5, 7) m/s^2 (the danger drawn directly), within
-4-25 km/h on asphalt and 4-20 km/h elsewhere, with p = 0.3 a change after 10-40 m.
+``train_<draw>``). Two kinds, so that a learned preventer sees both where it must act and
+where it must not:
+
+* **danger** (p = 0.75): boom folded with p = 0.5, else unfolded; boom height U(2, 3.15) m,
+  with p = 0.3 a raise/lower schedule when unfolded; tank fill U(0.7, 1); terrain a tilted
+  plane (p = 0.6; grade U(-12, 12) %, cross-grade U(-15, 15) %; asphalt with p = 0.6, else
+  natural soil or dry grass) or a field (grade U(-25, 25) %, cross-grade U(-30, 30) %,
+  bumps U(0, 0.08) m, natural soil or dry grass); path: a straight lead-in of 30-60 m (to
+  reach the speed), then an arc (R U(6, 14) m, +-U(30, 180) deg), a U-turn or an S-bend of
+  that radius, then a straight; speed intent sqrt(a R) with a ~ U(2.5, 7) m/s^2 (the danger
+  drawn directly), within 4-25 km/h on asphalt and 4-20 km/h elsewhere, with p = 0.3 a
+  change after 10-40 m.
+* **calm** (p = 0.25), the conditions of the seed's field campaign that the driver alone
+  drives safely: tank fill U(0, 1), boom folded with p = 0.4, else unfolded at U(0.5, 3.15) m
+  (p = 0.3 a schedule); grades and cross-grades within +-12 %; bend radius U(6, 30) m and
+  speed sqrt(a R) with a ~ U(0.3, 2.0) m/s^2, within 4-25 km/h (asphalt) / 4-12 km/h
+  (elsewhere). Without these the cloned policy slowed down on the campaign's slow, empty,
+  low-boom runs, where its expert never had to act (second session: 3 of 48 not completed).
+
+The field terrains use the seeds 1000..1003, so never an evaluation terrain (the suites use
+seeds < 100).
 
 Disjointness from ``campaign`` and ``accident``: by construction the training scenarios use
 other terrain seeds and continuous random parameters (a draw coinciding with an evaluation
@@ -45,43 +57,50 @@ def _path(rng: np.random.Generator, r: float) -> list[dict]:
     return [{"straight": lead}] + mid + [{"straight": float(rng.uniform(10.0, 25.0))}]
 
 
-def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
-    """One random training scenario as a YAML-like mapping (validated by ``parse``)."""
+P_CALM = 0.25
+
+
+def _terrain(rng: np.random.Generator, calm: bool) -> dict:
     plane = rng.random() < 0.6       # a field reset builds a heightfield (~1 s): kept rarer
     surface = str(rng.choice(["asphalt", "natural_soil", "dry_grass"], p=[0.6, 0.2, 0.2])
                   if plane else rng.choice(["natural_soil", "dry_grass"]))
-    if plane:
-        terrain = {"kind": "plane", "surface": surface,
-                   "slope_pct": float(rng.uniform(-12, 12)),
-                   "cross_slope_pct": float(rng.uniform(-15, 15))}
-    else:
-        terrain = {"kind": "field", "surface": surface, "size_m": 240.0,
-                   "seed": int(rng.choice(TRAIN_TERRAIN_SEEDS)),
-                   "slope_pct": float(rng.uniform(-25, 25)),
-                   "cross_slope_pct": float(rng.uniform(-30, 30)),
-                   "bump_amplitude_m": float(rng.uniform(0.0, 0.08)),
-                   "bump_wavelength_m": 8.0}
-    folded = bool(rng.random() < 0.5)
-    h0 = float(rng.uniform(2.0, 3.15))
-    v_hi = 25.0 if surface == "asphalt" else 20.0
+    grade, cross = (12.0, 12.0) if calm else ((12.0, 15.0) if plane else (25.0, 30.0))
+    terrain = {"kind": "plane" if plane else "field", "surface": surface,
+               "slope_pct": float(rng.uniform(-grade, grade)),
+               "cross_slope_pct": float(rng.uniform(-cross, cross))}
+    if not plane:
+        terrain.update({"size_m": 240.0, "seed": int(rng.choice(TRAIN_TERRAIN_SEEDS)),
+                        "bump_amplitude_m": float(rng.uniform(0.0, 0.08)),
+                        "bump_wavelength_m": 8.0})
+    return terrain
+
+
+def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
+    """One random training scenario as a YAML-like mapping (validated by ``parse``)."""
+    calm = bool(rng.random() < P_CALM)
+    terrain = _terrain(rng, calm)
+    asphalt = terrain["surface"] == "asphalt"
+    folded = bool(rng.random() < (0.4 if calm else 0.5))
+    h0 = float(rng.uniform(0.5, 3.15) if calm else rng.uniform(2.0, 3.15))
+    v_hi = 25.0 if asphalt else (12.0 if calm else 20.0)
     # the danger is drawn directly: the bend's radius, then the speed from a lateral
-    # acceleration v^2/R ~ U(1.5, 6.5) m/s^2 (the driver-only baseline then tips up in
-    # about a third of the episodes), within 4 km/h .. v_hi
-    radius = float(rng.uniform(6.0, 14.0))
-    a_lat = float(rng.uniform(2.5, 7.0))
+    # acceleration v^2/R (danger: U(2.5, 7) m/s^2, the driver alone then tips up in about
+    # a third of the episodes; calm: U(0.3, 2) m/s^2), within 4 km/h .. v_hi
+    radius = float(rng.uniform(6.0, 30.0) if calm else rng.uniform(6.0, 14.0))
+    a_lat = float(rng.uniform(0.3, 2.0) if calm else rng.uniform(2.5, 7.0))
     v0 = float(np.clip(3.6 * np.sqrt(a_lat * radius), 4.0, v_hi))
     speed: float | list = v0
     if rng.random() < 0.3:
         speed = [{"s_m": 0.0, "speed_kmh": v0},
                  {"s_m": float(rng.uniform(10, 40)), "speed_kmh": float(rng.uniform(4.0, v_hi))}]
+    fill = float(rng.uniform(0.0, 1.0) if calm else rng.uniform(0.7, 1.0))
     d = {"name": f"train_{draw}", "suite": "train",
-         "description": "random training scenario (train.distribution)",
-         "configuration": {"tank_fill": float(rng.uniform(0.7, 1.0)), "boom_folded": folded,
-                           "boom_height_m": h0},
-         "terrain": terrain, "start": {"x_m": -60.0, "y_m": 0.0, "heading_deg": 0.0},
+         "description": f"random {'calm' if calm else 'danger'} training scenario "
+                        "(train.distribution)",
+         "configuration": {"tank_fill": fill, "boom_folded": folded, "boom_height_m": h0},
+         "terrain": terrain, "start": {"x_m": -80.0, "y_m": 0.0, "heading_deg": 0.0},
          "path": _path(rng, radius), "speed_kmh": speed, "noise": True, "duration_s": 40.0,
          "seed": int(draw)}
-    d["start"] = {"x_m": -80.0, "y_m": 0.0, "heading_deg": 0.0}
     if not folded and rng.random() < 0.3:
         d["boom"] = {"schedule": [{"t_s": 0.0, "height_m": h0},
                                   {"t_s": float(rng.uniform(3, 15)),

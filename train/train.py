@@ -25,6 +25,9 @@ import yaml
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
 _RUN_KEYS = {"n_envs", "normalize", "lagrangian", "env_kwargs", "eval_freq", "eval_episodes"}
+# hyperparameters a loaded model takes from the yml/--hyperparams (the rest is the saved one's)
+_FINE_TUNE_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
+                   "clip_range", "ent_coef", "target_kl", "vf_coef", "max_grad_norm"}
 
 
 def load_hyperparams(algo: str, env_id: str) -> dict:
@@ -66,12 +69,13 @@ def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, se
 def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
           n_timesteps: int = 100_000, env_kwargs: dict | None = None, vec_env: str = "dummy",
           progress: bool = False, out_dir: str | None = None, lagrangian: bool = True,
-          overrides: dict | None = None, init_from: str | None = None) -> Path:
+          overrides: dict | None = None, init_from: str | None = None,
+          critic_warmup_steps: int = 0) -> Path:
     """Train and write the run directory; returns its path."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
 
-    from .callbacks import LagrangianCallback
+    from .callbacks import CriticWarmupCallback, LagrangianCallback
 
     if vec_env not in ("dummy", "subproc"):
         raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: ['dummy', 'subproc']")
@@ -86,6 +90,7 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
     out.mkdir(parents=True, exist_ok=True)
     resolved = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": n_timesteps,
                 "vec_env": vec_env, "env_kwargs": ekw, "lagrangian": lag,
+                "critic_warmup_steps": critic_warmup_steps,
                 "hyperparams": hp, "run": {k: v for k, v in run.items() if k != "env_kwargs"},
                 "sb3_version": sb3.__version__}
     (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
@@ -106,8 +111,9 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
         src = Path(init_from)
         if not (src / "final_model.zip").is_file():
             raise FileNotFoundError(f"--init-from {src}: no final_model.zip there")
+        loadable = {k: v for k, v in hp.items() if k in _FINE_TUNE_KEYS}
         model = cls.load(src / "final_model.zip", env=venv, device="cpu", seed=seed,
-                         tensorboard_log=tb)
+                         tensorboard_log=tb, custom_objects=loadable)
         norm = src / "obs_norm.npz"
         if norm.is_file() and run.get("normalize", True):
             d = np.load(norm)
@@ -125,6 +131,11 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
                         eval_freq=max(500, int(run.get("eval_freq", 10000)) // n_envs),
                         best_model_save_path=str(out), log_path=str(out), deterministic=True,
                         verbose=0)]
+    if critic_warmup_steps:
+        if algo != "ppo":
+            raise ValueError("critic_warmup_steps is for PPO (an actor-critic with a "
+                             "shared optimiser); SAC's critic warms up from its buffer")
+        cbs.append(CriticWarmupCallback(critic_warmup_steps))
     lag_cb = None
     if lag is not None:
         lag_cb = LagrangianCallback(**lag)
@@ -173,6 +184,12 @@ def main(argv: list[str] | None = None) -> int:
                          "with a frozen multiplier) instead of dual ascent")
     ap.add_argument("--init-from", default=None,
                     help="run directory to start from (final_model.zip, obs_norm.npz)")
+    ap.add_argument("--critic-warmup-steps", type=int, default=0,
+                    help="PPO: keep the actor frozen for this many steps (fit the critic "
+                         "of an --init-from policy first)")
+    ap.add_argument("--hyperparams", nargs="*", default=[],
+                    help="key:value overrides of the yml, e.g. learning_rate:1e-4 "
+                         "lagrangian:{budget:1.0,lr:0.5,init:2.0,max_multiplier:50.0}")
     args = ap.parse_args(argv)
     if args.n_timesteps < 1 or args.seed < 0:
         ap.error("--n-timesteps must be >= 1 and --seed >= 0")
@@ -180,16 +197,22 @@ def main(argv: list[str] | None = None) -> int:
         ekw = _kv(args.env_kwargs)
     except argparse.ArgumentTypeError as e:
         ap.error(str(e))
-    over = None
+    if args.critic_warmup_steps < 0:
+        ap.error("--critic-warmup-steps must be >= 0")
+    try:
+        over = _kv(args.hyperparams)
+    except argparse.ArgumentTypeError as e:
+        ap.error(str(e).replace("--env-kwargs", "--hyperparams"))
     if args.shaping_weight is not None:
         if not args.shaping_weight >= 0:
             ap.error("--shaping-weight must be >= 0")
-        lag = dict(load_hyperparams(args.algo, args.env).get("lagrangian", {}))
+        lag = dict(over.get("lagrangian")
+                   or load_hyperparams(args.algo, args.env).get("lagrangian", {}))
         lag.update(init=args.shaping_weight, lr=0.0)
-        over = {"lagrangian": lag}
+        over["lagrangian"] = lag
     out = train(args.algo, args.env, args.seed, args.n_timesteps, ekw, args.vec_env,
                 args.progress, args.out, not args.no_lagrangian, overrides=over,
-                init_from=args.init_from)
+                init_from=args.init_from, critic_warmup_steps=args.critic_warmup_steps)
     print(f"wrote {out}: " + (out / "train_stats.json").read_text().split("\"multiplier")[0])
     return 0
 
