@@ -144,3 +144,22 @@ def test_imitation_then_fine_tuning(tmp_path):
                overrides={"n_steps": 128, "batch_size": 64, "n_epochs": 1, "eval_freq": 100000})
     assert (ft / "final_model.zip").is_file()
     assert "init_from" in (ft / "config.yml").read_text()
+    # the critic warm-up: with the actor frozen for the whole run, the actor (policy net,
+    # action head, log std set by init_log_std) comes out exactly as loaded; the critic learns
+    import torch
+    from stable_baselines3 import PPO
+    frozen = train("ppo", seed=2, n_timesteps=300, out_dir=str(tmp_path / "frozen"),
+                   init_from=str(out), critic_warmup_steps=10_000, init_log_std=-3.0,
+                   overrides={"n_steps": 128, "batch_size": 64, "n_epochs": 2,
+                              "eval_freq": 100000})
+    before = PPO.load(out / "final_model.zip", device="cpu").policy
+    after = PPO.load(frozen / "final_model.zip", device="cpu").policy
+    for name in ("mlp_extractor.policy_net", "action_net"):
+        for p0, p1 in zip(before.get_submodule(name).parameters(),
+                          after.get_submodule(name).parameters()):
+            assert torch.equal(p0, p1)
+    assert torch.all(after.log_std == -3.0)
+    assert not all(torch.equal(p0, p1) for p0, p1 in zip(before.value_net.parameters(),
+                                                         after.value_net.parameters()))
+    with pytest.raises(ValueError, match="init_log_std"):
+        train("ppo", n_timesteps=10, out_dir=str(tmp_path / "x"), init_log_std=-3.0)

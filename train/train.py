@@ -70,7 +70,7 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
           n_timesteps: int = 100_000, env_kwargs: dict | None = None, vec_env: str = "dummy",
           progress: bool = False, out_dir: str | None = None, lagrangian: bool = True,
           overrides: dict | None = None, init_from: str | None = None,
-          critic_warmup_steps: int = 0) -> Path:
+          critic_warmup_steps: int = 0, init_log_std: float | None = None) -> Path:
     """Train and write the run directory; returns its path."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
@@ -81,6 +81,9 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
         raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: ['dummy', 'subproc']")
     if n_timesteps < 1:
         raise ValueError(f"n_timesteps = {n_timesteps} must be >= 1")
+    if init_log_std is not None and init_from is None:
+        raise ValueError("init_log_std is for --init-from (a new policy takes "
+                         "policy_kwargs.log_std_init of the yml)")
     hp = load_hyperparams(algo, env_id)
     hp.update(overrides or {})
     run = {k: hp.pop(k) for k in list(hp) if k in _RUN_KEYS}
@@ -90,7 +93,7 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
     out.mkdir(parents=True, exist_ok=True)
     resolved = {"algo": algo, "env_id": env_id, "seed": seed, "n_timesteps": n_timesteps,
                 "vec_env": vec_env, "env_kwargs": ekw, "lagrangian": lag,
-                "critic_warmup_steps": critic_warmup_steps,
+                "critic_warmup_steps": critic_warmup_steps, "init_log_std": init_log_std,
                 "hyperparams": hp, "run": {k: v for k, v in run.items() if k != "env_kwargs"},
                 "sb3_version": sb3.__version__}
     (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
@@ -120,6 +123,15 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
             for v in (venv, eval_env):
                 v.obs_rms.mean, v.obs_rms.var = d["mean"].copy(), d["var"].copy()
                 v.obs_rms.count = 1e5
+        if init_log_std is not None:
+            # the exploration noise of the fine-tuning rollouts: behaviour cloning fits the
+            # mean only, and its initial std (0.2 per action) tipped the machine in the
+            # rollouts a deterministic policy drives safely (episode cost 2-8 vs 0.04)
+            if not hasattr(model.policy, "log_std"):
+                raise ValueError("init_log_std needs a Gaussian policy with a log_std (PPO)")
+            import torch
+            with torch.no_grad():
+                model.policy.log_std.fill_(float(init_log_std))
         resolved["init_from"] = str(src)
         (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     else:
@@ -187,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--critic-warmup-steps", type=int, default=0,
                     help="PPO: keep the actor frozen for this many steps (fit the critic "
                          "of an --init-from policy first)")
+    ap.add_argument("--init-log-std", type=float, default=None,
+                    help="with --init-from: the policy's log std for the fine-tuning "
+                         "rollouts (exploration noise), e.g. -3 (std 0.05)")
     ap.add_argument("--hyperparams", nargs="*", default=[],
                     help="key:value overrides of the yml, e.g. learning_rate:1e-4 "
                          "lagrangian:{budget:1.0,lr:0.5,init:2.0,max_multiplier:50.0}")
@@ -212,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         over["lagrangian"] = lag
     out = train(args.algo, args.env, args.seed, args.n_timesteps, ekw, args.vec_env,
                 args.progress, args.out, not args.no_lagrangian, overrides=over,
-                init_from=args.init_from, critic_warmup_steps=args.critic_warmup_steps)
+                init_from=args.init_from, critic_warmup_steps=args.critic_warmup_steps,
+                init_log_std=args.init_log_std)
     print(f"wrote {out}: " + (out / "train_stats.json").read_text().split("\"multiplier")[0])
     return 0
 
