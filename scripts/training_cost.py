@@ -48,6 +48,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=24)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None, help="also write the per-controller results here")
     a = ap.parse_args()
     from rollover_gym.bench import check_controller, mean_ci
     for c in a.controllers:
@@ -57,11 +58,19 @@ def main() -> None:
         res = pool.map(_episode, jobs)
     print("| controller | episodes | episode cost (mean ± 95 %) | episode return | tip-ups |")
     print("|---|---|---|---|---|")
+    table = {}
     for c in a.controllers:
         rows = [r for r in res if r[0] == c]
         (cm, cci), (rm, rci) = mean_ci([r[1] for r in rows]), mean_ci([r[2] for r in rows])
+        table[c] = {"episodes": len(rows), "cost_mean": cm, "cost_ci95": cci,
+                    "return_mean": rm, "return_ci95": rci, "tip_ups": sum(r[3] for r in rows)}
         print(f"| `{c}` | {len(rows)} | {cm:.3f} ± {cci:.3f} | {rm:.1f} ± {rci:.1f} | "
               f"{sum(r[3] for r in rows)} |")
+    if a.json:
+        import json
+        from pathlib import Path
+        Path(a.json).write_text(json.dumps({"seed": a.seed, "episodes": a.episodes,
+                                            "controllers": table}, indent=1))
 
 
 if __name__ == "__main__":

@@ -58,12 +58,55 @@ def curves(run: Path, png: Path) -> dict:
     return {"rollouts": len(rows), "final_cost_mean_last5": float(np.mean(c[-5:])) if len(c) else None}
 
 
+def dagger_curves(run: Path, validation: Path, png: Path) -> list[dict]:
+    """The shipped (imitation) policy's learning curves: per DAgger iteration the samples,
+    the imitation loss, and the episode return and cost on validation draws of the training
+    distribution (``scripts/training_cost.py --json``; the controller specs
+    ``sb3(RUN/iterK)``, the last iteration being ``sb3(RUN)``)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    hist = json.loads((run / "train_stats.json").read_text())["history"]
+    val = json.loads(validation.read_text())["controllers"]
+    rows = []
+    for h in hist:
+        it = h["iteration"]
+        key = f"sb3({run})" if it == len(hist) - 1 else f"sb3({run}/iter{it})"
+        v = val.get(key)
+        if v is None:
+            raise SystemExit(f"{validation}: no validation result for {key}")
+        rows.append({**h, **v})
+    it = [r["iteration"] for r in rows]
+    fig, axs = plt.subplots(1, 3, figsize=(13, 3.5))
+    axs[0].semilogy(it, [r["loss_last"] for r in rows], "o-")
+    axs[0].set_title("imitation loss (MSE of the residual, normalised)", fontsize=9)
+    for ax, k, lab in ((axs[1], "return", "validation episode return (mean ± 95 %)"),
+                       (axs[2], "cost", "validation episode cost (mean ± 95 %)")):
+        ax.errorbar(it, [r[f"{k}_mean"] for r in rows], [r[f"{k}_ci95"] for r in rows],
+                    fmt="o-", capsize=3)
+        ax.set_title(lab, fontsize=9)
+    for r in rows:
+        axs[2].annotate(f"{r['tip_ups']} tip-up(s)", (r["iteration"], r["cost_mean"]),
+                        fontsize=7, textcoords="offset points", xytext=(4, 6))
+    for ax in axs:
+        ax.set_xlabel("DAgger iteration (0 = behaviour cloning)")
+        ax.set_xticks(it)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
     ap.add_argument("--ship", action="store_true")
     ap.add_argument("--png", default="training_ppo.png", help="figure name in docs/figures")
     ap.add_argument("--no-eval", action="store_true")
+    ap.add_argument("--validation", default=None,
+                    help="scripts/training_cost.py --json output: draw the DAgger curves")
     args = ap.parse_args()
     run = Path(args.run)
     if args.ship:
@@ -75,6 +118,11 @@ def main() -> None:
         (dst / "ppo_config.json").write_text(json.dumps({"config_yml": cfg}, indent=1))
         print(f"shipped {dst / 'ppo.zip'} ({(dst / 'ppo.zip').stat().st_size} bytes)")
     info = curves(run, ROOT / "docs" / "figures" / args.png) if (run / "progress.csv").is_file() else {}
+    if args.validation:
+        for r in dagger_curves(run, Path(args.validation), ROOT / "docs" / "figures" / args.png):
+            print(f"iteration {r['iteration']}: {r['samples']} samples, loss "
+                  f"{r['loss_last']:.2e}, return {r['return_mean']:.1f} ± {r['return_ci95']:.1f}"
+                  f", cost {r['cost_mean']:.3f} ± {r['cost_ci95']:.3f}, {r['tip_ups']} tip-ups")
     stats = json.loads((run / "train_stats.json").read_text())
     eval_md = "(evaluation not run)"
     if not args.no_eval:
