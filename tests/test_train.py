@@ -163,3 +163,17 @@ def test_imitation_then_fine_tuning(tmp_path):
                                                          after.value_net.parameters()))
     with pytest.raises(ValueError, match="init_log_std"):
         train("ppo", n_timesteps=10, out_dir=str(tmp_path / "x"), init_log_std=-3.0)
+
+
+@pytest.mark.skipif(not shipped_policy_path("ppo").is_file(), reason="no shipped policy")
+def test_evaluation_of_the_shipped_policy_with_a_fixed_seed_is_reproducible():
+    """The benchmark's episode of the shipped policy, run twice with seed 1000 on an
+    accident scenario: the same row (all but the wall-clock columns)."""
+    from rollover_gym.bench import Job, run_job
+    job = Job("ppo", "accident", "acc_road_90deg_25kmh_full", 1000)
+    a, b = run_job(job), run_job(job)
+    assert a["error"] == "" and b["error"] == ""
+    timing = {"step_ms_p50", "step_ms_p95", "step_ms_max"}
+    for k in a:
+        if k not in timing:
+            assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), k     # NaN == NaN
