@@ -15,11 +15,13 @@ is constructed as ``Class(env)`` and fed every step's sensor readings
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import json
 import math
 import platform
+import re
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -240,10 +242,8 @@ def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
 
 def trace_name(job: Job) -> str:
     """A file name for the episode's trace; the controller spec may hold any path."""
-    import re
     safe = re.sub(r"[^A-Za-z0-9_-]", "_", job.controller)
     if len(safe) > 80:      # a long run-directory path: its tail and a stable digest
-        import hashlib
         safe = safe[-60:] + "_" + hashlib.sha1(job.controller.encode()).hexdigest()[:10]
     return f"{job.scenario}__{safe}__s{job.seed}.npz"
 

@@ -12,6 +12,7 @@ from rollover_gym.bench import COLUMNS, make_jobs, run_jobs
 from rollover_gym.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))   # the plug-in module for in-process runs
+from helpers import quick_smoke_bench  # noqa: E402
 
 
 def _rows(path):
@@ -64,8 +65,7 @@ def test_bad_arguments_are_usage_errors(argv, tmp_path, capsys):
 
 def test_an_episode_that_raises_is_reported_and_fails_the_command(tmp_path, capsys):
     out = tmp_path / "b"
-    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
-               "driver,plugins_for_bench:Exploding", "--out", str(out), "--no-progress"])
+    rc = quick_smoke_bench(main, out, "driver,plugins_for_bench:Exploding")
     assert rc == 1
     rows = _rows(out / "episodes.csv")
     bad = [r for r in rows if r["controller"].endswith("Exploding")]
@@ -76,9 +76,8 @@ def test_an_episode_that_raises_is_reported_and_fails_the_command(tmp_path, caps
 
 def test_user_controller_and_estimator_plug_in(tmp_path):
     out = tmp_path / "b"
-    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
-               "driver,plugins_for_bench:HalfSpeed", "--estimator",
-               "plugins_for_bench:ZeroEstimator", "--out", str(out), "--no-progress"])
+    rc = quick_smoke_bench(main, out, "driver,plugins_for_bench:HalfSpeed",
+                           "--estimator", "plugins_for_bench:ZeroEstimator")
     assert rc == 0
     rows = _rows(out / "episodes.csv")
     for r in rows:
@@ -110,9 +109,8 @@ def test_the_readme_worked_example_runs(tmp_path):
     """examples/my_preventer.py, as the README shows it (in-process here)."""
     sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
     out = tmp_path / "ex"
-    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
-               "driver,my_preventer:CautiousDriver", "--estimator",
-               "my_preventer:RigidLTREstimator", "--out", str(out), "--no-progress"])
+    rc = quick_smoke_bench(main, out, "driver,my_preventer:CautiousDriver",
+                           "--estimator", "my_preventer:RigidLTREstimator")
     assert rc == 0
     rows = _rows(out / "episodes.csv")
     assert all(r["error"] == "" and 0 <= float(r["user_est_rmse_la"]) < 0.3 for r in rows)
@@ -131,8 +129,7 @@ def test_sb3_run_directory_as_controller(tmp_path):
     shutil.copy(zip_path, run / "final_model.zip")
     shutil.copy(zip_path.with_name("ppo_obs_norm.npz"), run / "obs_norm.npz")
     out = tmp_path / "b"
-    rc = main(["bench", "--suite", "smoke", "--quick", "--workers", "1", "--controllers",
-               f"ppo,sb3({run})", "--out", str(out), "--no-progress"])
+    rc = quick_smoke_bench(main, out, f"ppo,sb3({run})")
     assert rc == 0
     rows = _rows(out / "episodes.csv")
     ppo = [r for r in rows if r["controller"] == "ppo"]

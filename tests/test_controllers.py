@@ -6,6 +6,7 @@ import pytest
 
 import rollover_gym  # noqa: F401
 from controllers import Controller, DriverOnly, SpeedLimiter, run_episode
+from helpers import controller_actions
 
 ID = "rollover_gym:SprayerRollover-v0"
 
@@ -99,17 +100,8 @@ def test_mpc_infeasible_start_still_acts():
 def test_mpc_same_seed_same_actions():
     from controllers import MPCController
     env = gym.make(ID, scenario="smoke_field")
-    runs = []
-    for _ in range(2):
-        mpc = MPCController(env)
-        obs, info = env.reset(seed=5)
-        mpc.reset(seed=5, env_info=info)
-        acts = []
-        for _ in range(40):
-            a = mpc.act(obs, info)
-            acts.append(a)
-            obs, _, term, trunc, info = env.step(a)
-        runs.append(np.array(acts))
+    runs = [controller_actions(env, MPCController(env), 5, 40) for _ in range(2)]
+    assert len(runs[0]) == 40
     assert np.array_equal(runs[0], runs[1])
 
 
@@ -168,12 +160,8 @@ def test_mpc_real_time_iteration_variant_acts():
     from controllers import MPCController
     env = gym.make(ID, scenario="smoke_uturn")
     mpc = MPCController(env, solver="sqp", max_iter=1)
-    obs, info = env.reset(seed=0)
-    mpc.reset(seed=0, env_info=info)
-    for _ in range(20):
-        a = mpc.act(obs, info)
-        assert env.action_space.contains(a)
-        obs, *_, info = env.step(a)
+    acts = controller_actions(env, mpc, 0, 20)
+    assert len(acts) == 20 and all(env.action_space.contains(a) for a in acts)
     assert mpc.stats()["fallbacks"] == 0
 
 

@@ -15,6 +15,8 @@ from train.distribution import TRAIN_TERRAIN_SEEDS, sample_training_scenario  # 
 from train.sb3_controller import PolicyFileError, SB3Controller, shipped_policy_path  # noqa: E402
 from train.train import load_hyperparams, main, train  # noqa: E402
 
+from helpers import controller_actions  # noqa: E402
+
 ID = "rollover_gym:SprayerRollover-v0"
 
 
@@ -57,13 +59,9 @@ def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     assert stats["env_steps"] >= 1200 and stats["multiplier_history"]
     assert "lagrangian/multiplier" in (out / "progress.csv").read_text().splitlines()[0]
     env = gym.make(ID, scenario="smoke_uturn")
-    ctl = SB3Controller(env, out / "final_model.zip", out / "obs_norm.npz")
-    obs, info = env.reset(seed=0)
-    ctl.reset(seed=0, env_info=info)
-    for _ in range(5):
-        a = ctl.act(obs, info)
-        assert env.action_space.contains(a)
-        obs, *_, info = env.step(a)
+    acts = controller_actions(env, SB3Controller(env, out / "final_model.zip",
+                                                 out / "obs_norm.npz"), 0, 5)
+    assert len(acts) == 5 and all(env.action_space.contains(a) for a in acts)
 
 
 def test_lagrangian_multiplier_rises_with_cost():
@@ -106,17 +104,7 @@ def test_shipped_policy_loads_and_acts_deterministically():
     runs = []
     for _ in range(2):
         env = gym.make(ID, scenario="smoke_field")
-        ctl = SB3Controller.from_pretrained(env, "ppo")
-        obs, info = env.reset(seed=1001)
-        ctl.reset(seed=1001, env_info=info)
-        acts = []
-        for _ in range(60):
-            a = ctl.act(obs, info)
-            acts.append(a)
-            obs, _, term, trunc, info = env.step(a)
-            if term or trunc:
-                break
-        runs.append(np.array(acts))
+        runs.append(controller_actions(env, SB3Controller.from_pretrained(env, "ppo"), 1001, 60))
     assert np.array_equal(runs[0], runs[1])
 
 

@@ -65,9 +65,10 @@ class CriticWarmupCallback(BaseCallback):
         self.frozen = False
 
     def _actor_params(self):
+        import torch
         pol = self.model.policy
         params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters())
-        if isinstance(getattr(pol, "log_std", None), type(params[0])):
+        if isinstance(getattr(pol, "log_std", None), torch.nn.Parameter):   # Gaussian policy
             params.append(pol.log_std)
         return params
 
