@@ -22,6 +22,8 @@ vel_lat_mps            m/s      lateral velocity at the rear axle (IMU/INS, opti
                                 the corrected estimator uses it)
 bellows_{fl,fr,rl,rr}_m m       air-bellows heights (optional; the corrected estimator
                                 removes the body's own roll and pitch with them)
+boom_tip_{left,right}_m m       boom height above the ground near each wing tip
+                                (ultrasonic boom-height sensors, optional)
 ltr_la_true, ...       -        optional reference channels (strain gauges / simulator)
 =====================  =======  ============================================
 
@@ -42,7 +44,8 @@ REQUIRED_COLUMNS = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2"
                     "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "steer_rad",
                     "cylinder_output_m", "tank_fill")
 OPTIONAL_COLUMNS = ("x_m", "y_m", "vel_lat_mps", "bellows_fl_m", "bellows_fr_m",
-                    "bellows_rl_m", "bellows_rr_m", "ltr_la_true", "ltr_lo_true")
+                    "bellows_rl_m", "bellows_rr_m", "boom_tip_left_m", "boom_tip_right_m",
+                    "ltr_la_true", "ltr_lo_true")
 
 
 class LogFormatError(ValueError):

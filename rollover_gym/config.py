@@ -22,9 +22,13 @@ from .sim import SensorChannel, SensorConfig
 
 @dataclass(frozen=True)
 class SimRates:
+    """Physics/control rates and the boom levelling mode (see :class:`~rollover_gym.sim.SimConfig`)."""
+
     sim_hz: int = 240
     ctrl_hz: int = 20
     solver_iterations: int = 20
+    boom_levelling: str = "locked"
+    tank_model: str = "open"
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ _BASE_OBS = [
     ("curvature_now_1pm", -0.5, 0.5, "1/m"), ("curvature_ahead_1pm", -0.5, 0.5, "1/m"),
     ("curvature_far_1pm", -0.5, 0.5, "1/m"), ("speed_intent_mps", 0.0, 10.0, "m/s"),
     ("tank_fill", 0.0, 1.0, "-"), ("boom_folded", 0.0, 1.0, "-"),
+    ("boom_tip_left_m", 0.0, 5.0, "m"), ("boom_tip_right_m", 0.0, 5.0, "m"),
 ]
 _EST_OBS = [("ltr_la_est", -1.0, 1.0, "-"), ("ltr_lo_est", -1.0, 1.0, "-"),
             ("ltr_pred_max", 0.0, 1.0, "-"), ("beta_est_rad", -1.0, 1.0, "rad"),
@@ -86,12 +87,13 @@ class SprayerRolloverEnv(gym.Env):
     | 16 | driver's speed intent | 0 | 10 | m/s |
     | 17 | tank fill | 0 | 1 | - |
     | 18 | boom folded (0/1) | 0 | 1 | - |
-    | 19-20 | estimated LTR_La, LTR_Lo (``obs_mode != "no_estimator"``) | -1 | 1 | - |
-    | 21 | predicted max abs LTR over the horizon | 0 | 1 | - |
-    | 22 | estimated sideslip | -1 | 1 | rad |
-    | 23 | estimated cornering stiffness / (m g) | 0 | 20 | 1/rad |
-    | 24 | predicted time to the LTR limit (horizon if none) | 0 | 10 | s |
-    | 25-26 | true LTR_La, LTR_Lo (``obs_mode="privileged"`` only) | -1 | 1 | - |
+    | 19-20 | boom height at the left, right wing tip (ultrasonic sensors) | 0 | 5 | m |
+    | 21-22 | estimated LTR_La, LTR_Lo (``obs_mode != "no_estimator"``) | -1 | 1 | - |
+    | 23 | predicted max abs LTR over the horizon | 0 | 1 | - |
+    | 24 | estimated sideslip | -1 | 1 | rad |
+    | 25 | estimated cornering stiffness / (m g) | 0 | 20 | 1/rad |
+    | 26 | predicted time to the LTR limit (horizon if none) | 0 | 10 | s |
+    | 27-28 | true LTR_La, LTR_Lo (``obs_mode="privileged"`` only) | -1 | 1 | - |
 
     ## Rewards
     ``reward = reward_progress + reward_tracking + reward_intent + reward_smoothness``
@@ -120,7 +122,12 @@ class SprayerRolloverEnv(gym.Env):
 
     ## Version History
     * v0: initial version (rollover-gym 0.1); before the first release the tracking term
-      was made to saturate at 2 m off the path (it was unbounded).
+      was made to saturate at 2 m off the path (it was unbounded). 2026-12-16, still v0
+      (no release yet): the boom-tip height sensors were added as observations 19-20
+      (the estimator's entries moved by two; a policy trained on the older layout is
+      fed its own entries by name, see ``train.sb3_controller``), optional active boom
+      levelling (``config.sim.boom_levelling``) and a closed tank
+      (``config.sim.tank_model``); ``info["boom_clearance_m"]`` added.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -163,6 +170,7 @@ class SprayerRolloverEnv(gym.Env):
         return SimConfig(machine=c.machine, terrain=sc.terrain, sensors=sensors,
                          sim_hz=c.sim.sim_hz, ctrl_hz=c.sim.ctrl_hz,
                          solver_iterations=c.sim.solver_iterations, tank_fill=sc.tank_fill,
+                         boom_levelling=c.sim.boom_levelling, tank_model=c.sim.tank_model,
                          boom_folded=sc.boom_folded, boom_height_m=sc.boom_height_m,
                          x_m=sc.x_m, y_m=sc.y_m, heading_rad=sc.heading_rad, settle_s=1.0)
 
@@ -332,7 +340,7 @@ class SprayerRolloverEnv(gym.Env):
                 meas["cylinder_output_m"], *self._driver_action, e_lat, e_head,
                 self._curvature(self._s), self._curvature(self._s + la / 2),
                 self._curvature(self._s + la), sc.speed_at(self._s), meas["tank_fill"],
-                float(sc.boom_folded)]
+                float(sc.boom_folded), meas["boom_tip_left_m"], meas["boom_tip_right_m"]]
         if self.obs_mode != "no_estimator":
             e = self._est
             mg = self.sim.total_mass_kg * 9.81
@@ -351,6 +359,7 @@ class SprayerRolloverEnv(gym.Env):
                 "ltr_abs_max": max(abs(t.ltr_la), abs(t.ltr_lo)),
                 "cost": float(sum(c.values())), "tip_up": t.tip_up, "rollover": t.rollover,
                 "boom_strike": t.boom_strike, "is_success": bool(success),
+                "boom_clearance_m": float(np.min(t.boom_tip_clearance_m)),
                 "speed_mps": t.speed_mps, "boom_height_m": t.boom_height_m,
                 "tank_fill": t.tank_fill, "t_s": t.t_s,
                 "driver_action": self._driver_action.astype(np.float32),

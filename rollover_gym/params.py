@@ -24,10 +24,11 @@ wheel radius, mass                         0.90 m, 350 kg  assumption (380/90R46
 boom mass                                  2x500 + 400 kg  assumption
 chassis                                    9000 kg @       assumption (closes 11800 kg)
                                            (1.9, 0, 1.5) m
-tank                                       centre 1.8 m    assumption
-                                           ahead, bottom
-                                           1.6 m, 1.4 m
-                                           tall
+tank (closed, flared: w0 (1 + 0.6 z/H))     centre 1.8 m    assumption; bottom width
+                                           ahead, bottom   derived so that the volume
+                                           1.6 m, 1.4 m    to the roof is the rated
+                                           tall, 2.6 m     5200 L (seed §2.4.1)
+                                           long
 bellows stiffness / damping (each)         200 kN/m,       assumption (~1.2 Hz, zeta~0.3)
                                            16 kN s/m
 anti-roll stiffness (per axle)             3.0 MN m/rad    assumption (added: DESIGN's bellows
@@ -46,6 +47,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 G_MPS2 = 9.81  # gravitational acceleration used everywhere [m/s^2]
+WATER_DENSITY_KG_PER_M3 = 1000.0  # the rated tank capacity is stated in water
 
 #: Source of every field of :class:`MachineParams` (checked by a test: no field without one).
 PARAMETER_SOURCES: dict[str, str] = {}
@@ -115,6 +117,22 @@ def surface(name: str) -> SurfaceParams:
 
 
 @dataclass(frozen=True)
+class SloshModes:
+    """First sloshing mode along x (fore-aft) and y (lateral) of the closed tank.
+
+    ``frac_*``: sloshing mass / liquid mass; ``omega_*_radps``: natural frequency;
+    ``travel_*_m``: free travel of the slosh mass before the surface meets the roof.
+    """
+
+    frac_x: float
+    omega_x_radps: float
+    travel_x_m: float
+    frac_y: float
+    omega_y_radps: float
+    travel_y_m: float
+
+
+@dataclass(frozen=True)
 class MachineParams:
     """Geometry, masses and actuator limits of the self-propelled sprayer (vehicle frame)."""
 
@@ -149,18 +167,50 @@ class MachineParams:
     boom_lift_rate_mps: float = _p(0.25, "assumption (DESIGN §9)")
     cylinder_mast_offset_m: float = _p(0.6, "assumption: cylinder anchor below the pivot")
     cylinder_arm_offset_m: float = _p(0.8, "assumption: cylinder anchor along the arm")
-    boom_roll_stiffness_nm_per_rad: float = _p(4.0e5, "assumption: trapeze levelling, ~1 Hz")
-    boom_roll_damping_nms_per_rad: float = _p(1.5e5, "assumption: trapeze damper")
+    boom_roll_stiffness_nm_per_rad: float = _p(
+        4.0e5, "assumption: slant lock (boom_levelling='locked', and a folded boom in its "
+               "transport cradles): stiffness to the chassis")
+    boom_roll_damping_nms_per_rad: float = _p(1.5e5, "assumption: slant lock damping")
+    # --- boom levelling (slant joint on the centre frame; DESIGN §3) ---------------------
+    boom_pendulum_length_m: float = _p(
+        0.1, "assumption: the slant pivot sits this far above the boom's CoG (at the lift "
+             "arm's tip; a pendulum suspension of the centre frame would raise it to 0.4-0.8 "
+             "m: passive levelling then hangs faster)")
+    boom_trapeze_damping_nms_per_rad: float = _p(
+        2.0e4, "assumption: trapeze damper (boom_levelling='passive': zeta ~0.3 on the "
+               "unfolded boom's pendulum mode)")
+    boom_slant_range_rad: float = _p(
+        math.radians(12.0), "assumption: slant-cylinder range +/-12 deg (commercial boom "
+                            "levelling systems: +/-10-15 deg)")
+    boom_slant_rate_radps: float = _p(
+        math.radians(10.0), "assumption: slant-cylinder rate 10 deg/s (valve-limited)")
+    boom_levelling_time_constant_s: float = _p(
+        1.0, "assumption: ground-line loop time constant (ultrasonic heights -> boom roll "
+             "reference); the boom's roll is gyro-stabilised faster than this")
+    boom_slant_servo_hz: float = _p(
+        0.5, "assumption: hydraulic compliance of the slant cylinder and its accumulator "
+             "springs as a 0.5 Hz, zeta 0.5 mode of the boom's roll inertia")
+    boom_height_sensor_inset_m: float = _p(
+        1.0, "assumption: ultrasonic height sensors 1 m inboard of each wing tip")
     # --- tank and liquid ------------------------------------------------------------
     tank_x_m: float = _p(1.8, "assumption (DESIGN §9)")
     tank_bottom_z_m: float = _p(1.6, "assumption (DESIGN §9)")
     tank_height_m: float = _p(1.4, "assumption (DESIGN §9)")
     tank_length_m: float = _p(2.6, "assumption: longitudinal inner length")
-    tank_width_m: float = _p(2.2, "assumption: lateral inner width")
-    liquid_mass_full_kg: float = _p(5200.0, "seed §2.4.1: 17000 - 11800 kg")
+    tank_width_m: float = _p(2.2, "assumption: lateral width of the open-tank slosh model "
+                                  "(tank_model='open', the model before the closed tank)")
+    liquid_mass_full_kg: float = _p(
+        5200.0, "seed §2.4.1: 17000 - 11800 kg; the rated capacity is this mass of water "
+                "(5200 L) and fills the closed tank to its roof")
     tank_flare: float = _p(0.6, "derived: tank width grows as w0 (1 + a z/H) so that half the "
                                 "level holds 2300 kg (seed §2.4.1: 14.1 t half-filled)",)
-    slosh_damping_ratio: float = _p(0.10, "assumption: baffled tank")
+    tank_baffles_transverse: float = _p(
+        0.0, "assumption: full-height transverse (anti-surge) baffles; 0 = none. Each "
+             "splits the fore-aft free surface (integer)")
+    tank_baffles_longitudinal: float = _p(
+        0.0, "assumption: full-height longitudinal baffles; 0 = none (integer)")
+    slosh_damping_ratio: float = _p(0.10, "assumption: first-mode damping of a tank with "
+                                          "internal fittings (Abramson SP-106: 0.01-0.1)")
     # --- suspension (air bellows) and tyres -----------------------------------------
     bellows_stiffness_npm: float = _p(2.0e5, "assumption (DESIGN §9)")
     bellows_damping_nspm: float = _p(1.6e4, "assumption (DESIGN §9)")
@@ -193,7 +243,8 @@ class MachineParams:
             lo_open = f.name not in ("boom_nozzle_drop_m", "slosh_damping_ratio",
                                      "low_speed_damping_s_per_m", "tyre_damping_nspm",
                                      "bellows_damping_nspm", "boom_roll_damping_nms_per_rad",
-                                     "boom_pivot_x_m", "knuckle_mass_kg", "tank_flare")
+                                     "boom_pivot_x_m", "knuckle_mass_kg", "tank_flare",
+                                     "tank_baffles_transverse", "tank_baffles_longitudinal")
             lo = 0.0
             if f.name == "boom_pivot_x_m":
                 lo = None
@@ -210,6 +261,14 @@ class MachineParams:
                     f"machine.{name} = {getattr(self, name):g} is out of the parallelogram's "
                     f"reach: allowed ({self.boom_pivot_z_m - self.boom_nozzle_drop_m - 0.99 * reach:g},"
                     f" {self.boom_pivot_z_m - self.boom_nozzle_drop_m + 0.99 * reach:g})")
+        for name in ("tank_baffles_transverse", "tank_baffles_longitudinal"):
+            v = getattr(self, name)
+            if v != int(v) or v > 10:
+                raise ParameterError(f"machine.{name} = {v:g} must be an integer in [0, 10]")
+        if self.boom_slant_range_rad > 0.34:
+            raise ParameterError(f"machine.boom_slant_range_rad = {self.boom_slant_range_rad:g}"
+                                 " is outside the allowed range (0, 0.34] (the slant joint's "
+                                 "travel)")
         if self.knuckle_mass_kg >= self.wheel_mass_kg:
             raise ParameterError("machine.knuckle_mass_kg must be below machine.wheel_mass_kg")
         if self.boom_inner_wing_length_m >= self.wing_length_m:
@@ -230,6 +289,27 @@ class MachineParams:
     @property
     def empty_mass_kg(self) -> float:
         return self.chassis_mass_kg + 4 * self.wheel_mass_kg + self.boom_mass_kg
+
+    @property
+    def tank_capacity_m3(self) -> float:
+        """Rated capacity [m^3]: the full liquid mass as water (5200 L)."""
+        return self.liquid_mass_full_kg / WATER_DENSITY_KG_PER_M3
+
+    @property
+    def tank_bottom_width_m(self) -> float:
+        """Inner width at the tank bottom, w0, such that the closed tank (length L, height
+        H, width w(z) = w0 (1 + a z/H)) holds exactly the rated capacity at fill 1:
+        V = L H w0 (1 + a/2)  =>  w0 = V / (L H (1 + a/2))."""
+        return self.tank_capacity_m3 / (self.tank_length_m * self.tank_height_m
+                                        * (1.0 + 0.5 * self.tank_flare))
+
+    def tank_width_at_m(self, tank_fill: float) -> float:
+        """Inner tank width at the level fraction f (the free-surface width): w0 (1 + a f)."""
+        return self.tank_bottom_width_m * (1.0 + self.tank_flare * tank_fill)
+
+    def liquid_volume_m3(self, tank_fill: float) -> float:
+        """Liquid volume at the level fraction f, integrated over the tank geometry."""
+        return self.tank_capacity_m3 * self.liquid_volume_fraction(tank_fill)
 
     def liquid_volume_fraction(self, tank_fill: float) -> float:
         """Volume fraction at level fraction f of a tank whose width grows linearly with
@@ -314,18 +394,55 @@ class MachineParams:
         r = L / math.tan(steer_rad)
         return math.atan(L / (r - half_t)), math.atan(L / (r + half_t))
 
-    def slosh_model(self, tank_fill: float, tank_length_m: float) -> tuple[float, float]:
-        """First sloshing mode of a rectangular tank (Housner / Abramson, NASA SP-106).
+    def slosh_modes(self, tank_fill: float) -> "SloshModes":
+        """First sloshing modes of the closed, flared tank (equivalent spring-mass model).
 
-        omega^2 = (pi g / L) tanh(pi h / L);  m1 / m = 8 tanh(pi h / L) / (pi^3 h / L).
-        Returns (sloshing-mass fraction, natural frequency [rad/s]) for liquid depth h.
+        Open-tank first mode of a rectangular container of free-surface length D along the
+        slosh direction and depth h (Abramson, NASA SP-106, ch. 6; Ibrahim 2005, §1.3):
+
+            omega^2 = (pi g / D) tanh(pi h / D),   m1 / m = 8 tanh(pi h / D) / (pi^3 h / D),
+
+        applied to the equivalent rectangle of the flared section (free-surface width
+        w(f), depth = area / w(f)). Full-height baffles split D into n = baffles + 1
+        compartments (same formula with D / n, the masses add up).
+
+        The tank is **closed**: the free surface can tilt only until it meets the roof.
+        Quasi-statically the mode's displacement is q = g tan(theta) / omega^2 for a
+        surface tilt theta, and the surface touches the roof at the wall when
+        (D/n) tan(theta) / 2 = ullage, so the slosh mass moves freely only within
+
+            q_max = 2 g u / ((D / n) omega^2),   u = H (1 - f),
+
+        beyond which the liquid moves with the tank (a stiff stop in the simulator). At
+        the rated capacity (f = 1) u = 0: no free surface, the liquid is rigid; the
+        sloshing mass also vanishes with the liquid at very low fill.
         """
+        check_range("tank_fill", tank_fill, 0.0, 1.0)
+        h_level = max(tank_fill * self.tank_height_m, 1e-3)
+        w_s = self.tank_width_at_m(tank_fill)
+        area = self.tank_bottom_width_m * h_level * (1.0 + 0.5 * self.tank_flare * tank_fill)
+        depth = area / w_s                      # depth of the equivalent rectangle
+        ullage = self.tank_height_m * (1.0 - tank_fill)
+        out = []
+        for dim, baffles in ((self.tank_length_m, self.tank_baffles_transverse),
+                             (w_s, self.tank_baffles_longitudinal)):
+            d = dim / (int(baffles) + 1)
+            t = math.tanh(math.pi * depth / d)
+            omega2 = math.pi * G_MPS2 / d * t
+            frac = min(1.0, 8.0 * t / (math.pi ** 3 * depth / d))
+            out.append((frac, math.sqrt(omega2), 2.0 * G_MPS2 * ullage / (d * omega2)))
+        (fx, wx, qx), (fy, wy, qy) = out
+        return SloshModes(fx, wx, qx, fy, wy, qy)
+
+    def open_slosh_model(self, tank_fill: float, tank_length_m: float) -> tuple[float, float]:
+        """The open-tank first mode (``tank_model='open'``): a rectangle of the given length
+        and depth fill x H, no roof (Housner / Abramson, NASA SP-106). Returns (sloshing-
+        mass fraction, natural frequency [rad/s]). Kept as the default until the closed
+        tank's recalibration (docs/simulator.md)."""
         h = max(tank_fill * self.tank_height_m, 1e-3)
-        L = tank_length_m
-        t = math.tanh(math.pi * h / L)
-        omega = math.sqrt(math.pi * G_MPS2 / L * t)
-        frac = min(1.0, 8.0 * t / (math.pi ** 3 * h / L))
-        return frac, omega
+        t = math.tanh(math.pi * h / tank_length_m)
+        omega = math.sqrt(math.pi * G_MPS2 / tank_length_m * t)
+        return min(1.0, 8.0 * t / (math.pi ** 3 * h / tank_length_m)), omega
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)

@@ -30,7 +30,8 @@ from .massprops import static_axle_loads_n
 from .params import G_MPS2, MachineParams, ParameterError, check_range
 from .terrain import Terrain, TerrainConfig
 from .tyre import TyreCoefficients, horizontal_forces, radial_force
-from .urdf import (BOOM_SECTION_M, CORNERS, DUMMY_MASS_KG, box_inertia, chassis_collision_box,
+from .urdf import (BOOM_SECTION_M, CORNERS, DUMMY_MASS_KG, boom_height_sensor_points,
+                   boom_slant_pivot_z_m, boom_truss_z_m, box_inertia, chassis_collision_box,
                    wheel_inertia, wing_sections)
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
@@ -52,6 +53,12 @@ FOLD_2ZW = 2 * 0.7 * FOLD_OMEGA    # at 15 Hz (explicit PD); deflection < 1 mrad
 STEER_OMEGA = 2 * math.pi * 8.0    # steering PD: 8 Hz, zeta 0.7 on the wheel's kingpin inertia
 STEER_W2 = STEER_OMEGA ** 2        # (omega dt = 0.21); the tyre forces act below the kingpin,
 STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
+BOOM_LEVELLING_MODES = ("active", "passive", "locked")
+TANK_MODELS = ("open", "closed")
+SLANT_GYRO_KP = 24.0               # [1/s] active levelling: valve rate per rad of boom roll error
+SLANT_COMPLIANCE_ZETA = 1.0       # damping ratio of the slant cylinder's compliance (assumption)
+SLANT_GYRO_KD = 24.0               # [-] and per rad/s of boom roll rate (assumption, tuned here)
+BOOM_SENSOR_RANGE_M = 5.0          # ultrasonic boom-height sensor range (reads this beyond)
 
 
 class SimulationDivergedError(RuntimeError):
@@ -68,15 +75,26 @@ class SensorChannel:
     noise_std: float = 0.0
     bias: float = 0.0
     rate_hz: float = 100.0
+    resolution: float = 0.0     # quantisation step of the reading (0: none)
 
     def validate(self, name: str) -> None:
         check_range(f"{name}.noise_std", self.noise_std, 0.0, None)
         check_range(f"{name}.bias", self.bias, None, None)
         check_range(f"{name}.rate_hz", self.rate_hz, 0.0, 1000.0, lo_open=True)
+        check_range(f"{name}.resolution", self.resolution, 0.0, 1.0)
+
+    def apply(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Bias, noise N(0, noise_std), then quantisation to the resolution."""
+        out = values + self.bias
+        if self.noise_std > 0:
+            out = out + rng.normal(0.0, self.noise_std, len(values))
+        if self.resolution > 0:
+            out = np.round(out / self.resolution) * self.resolution
+        return out
 
 
-def _ch(std: float = 0.0, bias: float = 0.0, rate: float = 100.0):
-    return field(default_factory=lambda: SensorChannel(std, bias, rate))
+def _ch(std: float = 0.0, bias: float = 0.0, rate: float = 100.0, res: float = 0.0):
+    return field(default_factory=lambda: SensorChannel(std, bias, rate, res))
 
 
 @dataclass(frozen=True)
@@ -96,6 +114,9 @@ class SensorConfig:
     boom_cylinder: SensorChannel = _ch(0.001, 0.0, 100.0)    # m (wire sensor)
     steer_cylinder: SensorChannel = _ch(0.0005, 0.0, 100.0)  # m (wire sensor)
     bellows: SensorChannel = _ch(0.001, 0.0, 100.0)          # m (wire sensor)
+    # ultrasonic boom-height sensors near the wing tips (commercial boom-height control:
+    # ~1 cm noise, a 2 cm reading step, 10 Hz); they also feed the active levelling
+    boom_height: SensorChannel = _ch(0.01, 0.0, 10.0, 0.02)  # m
 
     def __post_init__(self) -> None:
         if not isinstance(self.noise, bool):
@@ -121,6 +142,15 @@ class SimConfig:
     boom_folded              -      wings folded for transport (True) or unfolded (36 m)
     boom_height_m            m      initial boom height (machine's 0.50..3.15)
     slosh                    -      liquid slosh as an equivalent spring-mass (on/off)
+    boom_levelling           -      slant joint: ``"active"`` (levelled to the ground line by
+                                    the two tip height sensors), ``"passive"`` (trapeze
+                                    pendulum with a damper) or ``"locked"`` (held to the
+                                    chassis); a folded boom is always locked. Default
+                                    ``"locked"`` until the estimator is recalibrated
+    tank_model               -      ``"closed"`` (the closed flared tank of the rated
+                                    capacity: the free surface meets the roof, no slosh
+                                    when full) or ``"open"`` (the earlier open-tank model,
+                                    the default until the recalibration)
     spray_rate_l_per_ha      L/ha   consumption while spraying (0 = off; 0..1000)
     liquid_density_kg_per_l  kg/L   spray liquid density (0.8..1.5)
     x_m, y_m, heading_rad    m,rad  initial pose on the terrain
@@ -138,6 +168,8 @@ class SimConfig:
     boom_folded: bool = False
     boom_height_m: float = 1.0
     slosh: bool = True
+    boom_levelling: str = "locked"
+    tank_model: str = "open"
     spray_rate_l_per_ha: float = 0.0
     liquid_density_kg_per_l: float = 1.0
     x_m: float = 0.0
@@ -163,6 +195,12 @@ class SimConfig:
         for name in ("boom_folded", "slosh"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be true or false")
+        if self.boom_levelling not in BOOM_LEVELLING_MODES:
+            raise ParameterError(f"boom_levelling = {self.boom_levelling!r} is unknown; "
+                                 f"allowed: {list(BOOM_LEVELLING_MODES)}")
+        if self.tank_model not in TANK_MODELS:
+            raise ParameterError(f"tank_model = {self.tank_model!r} is unknown; allowed: "
+                                 f"{list(TANK_MODELS)}")
         check_range("spray_rate_l_per_ha", self.spray_rate_l_per_ha, 0.0, 1000.0)
         check_range("liquid_density_kg_per_l", self.liquid_density_kg_per_l, 0.8, 1.5)
         half = 0.5 * self.terrain.size_m - 10.0 if self.terrain.kind == "field" else 1e4
@@ -221,13 +259,16 @@ class Truth:
     tank_fill: float
     total_mass_kg: float
     events: list[tuple[str, float]]
+    boom_tip_clearance_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    #: (2,) left, right wing tip (nozzle line) height above the terrain below it
+    boom_slant_rad: float = 0.0        # slant joint angle, boom relative to the chassis
 
 
 MEASUREMENT_CHANNELS = (
     "t_s", "speed_mps", "vel_lat_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2",
     "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "rtk_x_m", "rtk_y_m", "rtk_z_m",
     "steer_cylinder_m", "steer_rad", "cylinder_output_m", "bellows_fl_m", "bellows_fr_m",
-    "bellows_rl_m", "bellows_rr_m", "tank_fill",
+    "bellows_rl_m", "bellows_rr_m", "tank_fill", "boom_tip_left_m", "boom_tip_right_m",
 )
 
 
@@ -310,6 +351,9 @@ class SprayerSim:
         self._configure_joints()
         self._read_base(finite_difference=False)
         self._update_collision_gating()
+        self._spring_forces()                      # joint states for the levelling
+        self._boom_reading = self._sample_boom_heights()
+        self._boom_roll_desired = self._boom_roll_ref = self._boom_roll_now()
         if cfg.settle_s > 0:
             hold = Command(0.0, 0.0, self.boom_height_m)
             for i in range(int(round(cfg.settle_s * cfg.sim_hz))):
@@ -319,8 +363,6 @@ class SprayerSim:
                     self._update_collision_gating()
         self.t_s = 0.0
         self._read_base(finite_difference=False)
-        if not hasattr(self, "_spring_q"):
-            self._spring_forces()
         self.events: list[tuple[str, float]] = []
         self._tip_up = self._rollover = self._boom_strike = False
         self._update_truth()
@@ -332,6 +374,7 @@ class SprayerSim:
         cid = self._client._client
         self._pb_step = functools.partial(pb.stepSimulation, physicsClientId=cid)
         self._pb_link_states = functools.partial(pb.getLinkStates, physicsClientId=cid)
+        self._pb_link_state = functools.partial(pb.getLinkState, physicsClientId=cid)
         self._pb_rays = functools.partial(pb.rayTestBatch, physicsClientId=cid)
         self._pb_force = functools.partial(pb.applyExternalForce, physicsClientId=cid)
         self._pb_joint_states = functools.partial(pb.getJointStates, physicsClientId=cid)
@@ -355,6 +398,8 @@ class SprayerSim:
                             for c in CORNERS]
         self.boom_links = [self.link[n] for n in ("boom_centre", "wing_inner_l", "wing_outer_l",
                                                   "wing_inner_r", "wing_outer_r")]
+        self._boom_tip_links = [self.link["wing_outer_l"], self.link["wing_outer_r"]]
+        self._boom_centre_link = self.link["boom_centre"]
         # joints driven by forces computed here (no PyBullet servo: each servo is a solver
         # constraint and the five holding servos cost ~8 us of a ~30 us physics step):
         # 0-3 bellows, 4 boom trapeze, 5-6 slosh, 7 liquid level, 8-11 wing folds,
@@ -403,6 +448,18 @@ class SprayerSim:
         self._lifts = [0.0] * 4     # tyre-to-ground gap per wheel [m]
         self._contact_pts = [(0.0, 0.0, 0.0)] * 4
         self._smooth_normals = self.config.terrain.kind == "field"
+        # boom levelling: the slant mode in force (a folded boom rests in its cradles)
+        self._slant_mode = "locked" if cfg.boom_folded else cfg.boom_levelling
+        self._boom_roll_desired = self._boom_roll_ref = 0.0   # set once the machine is placed
+        self._slant_anchor = self._slant_anchor_rate = 0.0
+        self._level_every = max(1, int(round(cfg.sim_hz / cfg.sensors.boom_height.rate_hz)))
+        self._level_count = 0
+        self._boom_rng = self.rng.spawn(1)[0]     # own stream: other sensors' noise unchanged
+        self._boom_sensor_pts = [np.array(q) for q in boom_height_sensor_points(m)]
+        (_, _), (lo, _) = wing_sections(m)
+        self._boom_tip_pts = [np.array((0.0, lo, -m.boom_nozzle_drop_m)),
+                              np.array((0.0, -lo, -m.boom_nozzle_drop_m))]
+        self._sensor_span_m = 2.0 * (0.5 * m.boom_width_m - m.boom_height_sensor_inset_m)
         self._normal_cache = [(math.inf, math.inf, (0.0, 0.0, 1.0))] * 4
         sf = self.terrain.surface
         self._tyre_coeffs = TyreCoefficients(
@@ -450,16 +507,26 @@ class SprayerSim:
         """Liquid mass and CoG follow the fill; slosh as the first sloshing mode (§ slosh)."""
         cfg, m, p = self.config, self.mp, self._client
         m_liq = m.liquid_mass_kg(self.tank_fill)
-        frac, self.slosh_omega_y = m.slosh_model(self.tank_fill, m.tank_width_m)
-        _, self.slosh_omega_x = m.slosh_model(self.tank_fill, m.tank_length_m)
+        # one slosh mass on two prismatic joints: the lateral mode's mass (the one that
+        # matters for LTR_La), each direction with its own frequency and roof-limited travel
+        if cfg.tank_model == "closed":
+            modes = m.slosh_modes(self.tank_fill)
+            frac = modes.frac_y
+            self.slosh_omega_x, self.slosh_omega_y = modes.omega_x_radps, modes.omega_y_radps
+            self.slosh_travel_m = (modes.travel_x_m, modes.travel_y_m)
+            width = m.tank_width_at_m(0.5 * self.tank_fill)
+        else:
+            frac, self.slosh_omega_y = m.open_slosh_model(self.tank_fill, m.tank_width_m)
+            _, self.slosh_omega_x = m.open_slosh_model(self.tank_fill, m.tank_length_m)
+            self.slosh_travel_m = (math.inf, math.inf)
+            width = m.tank_width_m
         if not cfg.slosh:
             frac = 0.0
         m_slosh = max(frac * m_liq, DUMMY_MASS_KG)
         m_rigid = max(m_liq - frac * m_liq, DUMMY_MASS_KG)
         h = max(self.tank_fill * m.tank_height_m, 1e-3)
         p.changeDynamics(self.robot, self.link["liquid"], mass=m_rigid,
-                         localInertiaDiagonal=box_inertia(m_rigid, m.tank_length_m,
-                                                          m.tank_width_m, h))
+                         localInertiaDiagonal=box_inertia(m_rigid, m.tank_length_m, width, h))
         p.changeDynamics(self.robot, self.link["slosh_mass"], mass=m_slosh,
                          localInertiaDiagonal=(1e-6, 1e-6, 1e-6))
         self.m_slosh = m_slosh
@@ -479,8 +546,11 @@ class SprayerSim:
             # start the slosh mass at its static offset on the slope: q = g_axis / omega^2
             _, quat = p.getBasePositionAndOrientation(self.robot)
             g_body = _rotmat(quat).T @ np.array([0.0, 0.0, -G_MPS2])
-            init["slosh_x"] = float(g_body[0]) / self.slosh_omega_x ** 2
-            init["slosh_y"] = float(g_body[1]) / self.slosh_omega_y ** 2
+            for name, g_i, om, travel in (("slosh_x", g_body[0], self.slosh_omega_x,
+                                           self.slosh_travel_m[0]),
+                                          ("slosh_y", g_body[1], self.slosh_omega_y,
+                                           self.slosh_travel_m[1])):
+                init[name] = min(travel, max(-travel, float(g_i) / om ** 2))
         for name, q in init.items():
             p.resetJointState(self.robot, self.joint[name], q, 0.0)
         # wing folds held by PD joint torques (3 Hz, zeta 0.7) on the distal inertia
@@ -490,6 +560,8 @@ class SprayerSim:
         self._fold_targets = [init["wing_inner_l"], init["wing_outer_l"], init["wing_inner_r"],
                               init["wing_outer_r"]]
         self._fold_inertia = [hinge_y, outer_y, hinge_y, outer_y]
+        self._boom_roll_inertia = boom_roll_inertia(m, self.tank_fill, self.boom_height_m,
+                                                    cfg.boom_folded)
         # bellows preload = static sprung corner load (air bellows levelled at the start)
         front, rear = static_axle_loads_n(m, self.tank_fill, self.boom_height_m,
                                           cfg.boom_folded)
@@ -560,6 +632,7 @@ class SprayerSim:
         self._spring_forces()
         self._pb_step()
         self._after_substep()
+        self._level_boom()
 
     def _drive_force_per_wheel(self) -> float | None:
         """Hydrostatic drive: a PI speed loop on the mean wheel speed towards the lagged
@@ -698,13 +771,20 @@ class SprayerSim:
             if over > 0.0:
                 f += m.bump_stop_stiffness_npm * over * (1.0 if q[i] > 0 else -1.0)
             tau.append(-f)      # force on the hub along -z: the bellows push hub and body apart
-        tau.append(-m.boom_roll_stiffness_nm_per_rad * q[4] - m.boom_roll_damping_nms_per_rad * qd[4])
+        tau.append(self._slant_torque(q[4], qd[4]))
         ms = self.m_slosh
         if self.config.slosh:
-            # equivalent spring-mass of the first sloshing mode: k = m1 w^2, c = 2 zeta m1 w
+            # equivalent spring-mass of the first sloshing mode: k = m1 w^2, c = 2 zeta m1 w;
+            # past its free travel the surface meets the roof of the closed tank and the
+            # liquid moves with it (a stiff, well-damped stop: see MachineParams.slosh_modes)
             zeta = m.slosh_damping_ratio
-            for i, om in ((5, self.slosh_omega_x), (6, self.slosh_omega_y)):
-                tau.append(-ms * om * om * q[i] - 2.0 * zeta * ms * om * qd[i])
+            for i, om, travel in ((5, self.slosh_omega_x, self.slosh_travel_m[0]),
+                                  (6, self.slosh_omega_y, self.slosh_travel_m[1])):
+                f = -ms * om * om * q[i] - 2.0 * zeta * ms * om * qd[i]
+                over = abs(q[i]) - travel
+                if over > 0.0:
+                    f -= ms * (HOLD_W2 * math.copysign(over, q[i]) + HOLD_2ZW * qd[i])
+                tau.append(f)
         else:   # slosh off: the (placeholder) slosh mass is held at the centre
             for i in (5, 6):
                 tau.append(-ms * HOLD_W2 * q[i] - ms * HOLD_2ZW * qd[i])
@@ -720,6 +800,117 @@ class SprayerSim:
         tau.append(-steer_i * (STEER_W2 * (q[12] - tl) + STEER_2ZW * qd[12]))
         tau.append(-steer_i * (STEER_W2 * (q[13] - tr) + STEER_2ZW * qd[13]))
         self._pb_joint_control(self.robot, self.spring_joints, pb.TORQUE_CONTROL, forces=tau)
+
+    def _slant_torque(self, q: float, qd: float) -> float:
+        """Torque on the slant (boom_roll) joint, boom relative to the chassis.
+
+        * locked: the transport lock's spring-damper to the chassis;
+        * passive: the trapeze damper only (the pendulum's restoring moment comes from
+          gravity about the raised pivot);
+        * active: a valve-controlled slant cylinder: the hydraulic compliance is a
+          spring-damper (``boom_slant_servo_hz``, zeta 0.5 on the boom's roll inertia)
+          from the boom to the cylinder's anchor angle q_0, and the valve moves q_0 at a
+          rate set by the gyro loop on the boom's own roll (see :meth:`_move_slant_anchor`).
+        Past the slant range (active, passive) the lock's spring acts as an end stop.
+        """
+        m = self.mp
+        mode = self._slant_mode
+        if mode == "locked":
+            return -m.boom_roll_stiffness_nm_per_rad * q - m.boom_roll_damping_nms_per_rad * qd
+        if mode == "active":
+            w = 2.0 * math.pi * m.boom_slant_servo_hz
+            tau = -self._boom_roll_inertia * (w * w * (q - self._slant_anchor) + 2.0
+                                              * SLANT_COMPLIANCE_ZETA * w
+                                              * (qd - self._slant_anchor_rate))
+        else:
+            tau = -m.boom_trapeze_damping_nms_per_rad * qd
+        over = abs(q) - m.boom_slant_range_rad
+        if over > 0.0:
+            tau -= m.boom_roll_stiffness_nm_per_rad * math.copysign(over, q)
+        return tau
+
+    def _move_slant_anchor(self) -> None:
+        """The valve of the active levelling (every physics step): gyro-stabilised.
+
+        q_0' = clip(-K_p (phi_b - phi_ref) - K_d phi_b', +/- slant rate), with phi_b the
+        boom centre frame's roll to gravity and phi_b' its roll rate (its gyro); q_0 stays
+        within the slant range. Holding the boom on phi_ref while the chassis sways on its
+        suspension moves q_0 against the chassis roll, so little torque reaches the boom.
+        """
+        m = self.mp
+        st = self._pb_link_state(self.robot, self._boom_centre_link, computeLinkVelocity=1,
+                                 computeForwardKinematics=1)
+        R = _rotmat(st[5])
+        phi_b = math.atan2(R[2, 1], R[2, 2])
+        w = st[7]
+        rate_b = w[0] * R[0, 0] + w[1] * R[1, 0] + w[2] * R[2, 0]
+        r_max, lim = m.boom_slant_rate_radps, m.boom_slant_range_rad
+        rate = -SLANT_GYRO_KP * (phi_b - self._boom_roll_ref) - SLANT_GYRO_KD * rate_b
+        rate = min(r_max, max(-r_max, rate))
+        q0 = min(lim, max(-lim, self._slant_anchor + rate * self.dt))
+        self._slant_anchor_rate = (q0 - self._slant_anchor) / self.dt
+        self._slant_anchor = q0
+
+    def _level_boom(self) -> None:
+        """Boom-height sensors at their rate; the ground-line loop of the active levelling.
+
+        At each ultrasonic sample the boom's angle to the ground line under it,
+        e = atan((h_L - h_R) / span), gives the desired absolute boom roll
+        phi_d = phi_boom - e; the gyro loop's reference phi_ref follows phi_d as a
+        first-order lag of ``boom_levelling_time_constant_s`` (see :meth:`_slant_torque`).
+        """
+        self._level_count += 1
+        active = self._slant_mode == "active"
+        if self._level_count >= self._level_every:
+            self._level_count = 0
+            self._boom_reading = self._sample_boom_heights()
+            if active:
+                h_l, h_r = self._boom_reading
+                e = math.atan2(h_l - h_r, self._sensor_span_m)
+                self._boom_roll_desired = self._boom_roll_now() - e
+        if active:
+            self._boom_roll_ref += ((self._boom_roll_desired - self._boom_roll_ref)
+                                    * self.dt / self.mp.boom_levelling_time_constant_s)
+            self._move_slant_anchor()
+
+    def _boom_roll_now(self) -> float:
+        """The boom centre frame's roll to gravity [rad] (its gyro/inclinometer)."""
+        st = self._pb_link_state(self.robot, self._boom_centre_link, computeForwardKinematics=1)
+        R = _rotmat(st[5])
+        return math.atan2(R[2, 1], R[2, 2])
+
+    def _boom_sensor_distances(self) -> np.ndarray:
+        """Exact distances [m] from the two ultrasonic sensors to the ground along the
+        boom's -z axis (left, right); ``BOOM_SENSOR_RANGE_M`` when nothing is in range."""
+        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=1)
+        starts, ends = [], []
+        for s_, pt in zip(st, self._boom_sensor_pts):
+            R = _rotmat(s_[5])
+            p0 = np.asarray(s_[4]) + R @ pt
+            starts.append((p0 + 0.5 * R[:, 2]).tolist())      # from 0.5 m above the sensor
+            ends.append((p0 - BOOM_SENSOR_RANGE_M * R[:, 2]).tolist())
+        hits = self._pb_rays(starts, ends, collisionFilterMask=GROUND_GROUP)
+        span = BOOM_SENSOR_RANGE_M + 0.5
+        return np.array([min(BOOM_SENSOR_RANGE_M, max(0.0, h[2] * span - 0.5))
+                         if h[0] >= 0 else BOOM_SENSOR_RANGE_M for h in hits])
+
+    def _sample_boom_heights(self) -> np.ndarray:
+        """One sample of the boom-height sensors (noise, bias, resolution when on)."""
+        d = self._boom_sensor_distances()
+        sc = self.config.sensors
+        if not sc.noise:
+            return d
+        return np.clip(sc.boom_height.apply(d, self._boom_rng), 0.0, BOOM_SENSOR_RANGE_M)
+
+    def boom_tip_clearance_m(self) -> np.ndarray:
+        """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
+        straight below it [m] (negative: the tip is in the ground)."""
+        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=1)
+        out = np.empty(2)
+        for k, (s_, pt) in enumerate(zip(st, self._boom_tip_pts)):
+            p = np.asarray(s_[4]) + _rotmat(s_[5]) @ pt
+            out[k] = p[2] - float(self.terrain.height_m(p[0], p[1]))
+        return out
 
     def _after_substep(self) -> None:
         """Per physics step: the 240 Hz LTR trace; rear-axle kinematics (IMU) at the end
@@ -827,7 +1018,8 @@ class SprayerSim:
             lon_acc_mps2=float(ab[0]), steer_rad=self.steer_rad,
             boom_height_m=self.boom_height_m,
             cylinder_output_m=m.cylinder_output_m(self.boom_height_m), tank_fill=self.tank_fill,
-            total_mass_kg=m.total_mass_kg(self.tank_fill), events=list(self.events))
+            total_mass_kg=m.total_mass_kg(self.tank_fill), events=list(self.events),
+            boom_tip_clearance_m=self.boom_tip_clearance_m(), boom_slant_rad=self._spring_q[4])
 
     def truth(self) -> Truth:
         return self._truth
@@ -843,6 +1035,7 @@ class SprayerSim:
         q = self._spring_q
         bell = [m.bellows_nominal_height_m - qi for qi in q[:4]]
         steer_cyl = m.steer_cylinder_length_m(self.steer_rad)
+        tips = self._boom_sensor_distances()
         return {
             "t_s": self.t_s, "speed_mps": float(vb[0]), "vel_lat_mps": float(vb[1]),
             "acc_x_mps2": float(f[0]), "acc_y_mps2": float(f[1]), "acc_z_mps2": float(f[2]),
@@ -854,6 +1047,7 @@ class SprayerSim:
             "bellows_fl_m": float(bell[0]), "bellows_fr_m": float(bell[1]),
             "bellows_rl_m": float(bell[2]), "bellows_rr_m": float(bell[3]),
             "tank_fill": self.tank_fill,
+            "boom_tip_left_m": float(tips[0]), "boom_tip_right_m": float(tips[1]),
         }
 
     _GROUPS = {
@@ -878,13 +1072,13 @@ class SprayerSim:
             ch: SensorChannel = getattr(sc, group)
             last = self._sensor_hold.get(group)
             if last is None or self.t_s - last[0] >= 1.0 / ch.rate_hz - 1e-9:
-                vals = np.array([exact[k] for k in keys]) + ch.bias
-                if ch.noise_std > 0:
-                    vals = vals + self.rng.normal(0.0, ch.noise_std, len(keys))
+                vals = ch.apply(np.array([exact[k] for k in keys]), self.rng)
                 last = (self.t_s, vals)
                 self._sensor_hold[group] = last
             for k, v in zip(keys, last[1]):
                 out[k] = float(v)
+        # the boom-height sensors: the levelling controller's own samples (same sensors)
+        out["boom_tip_left_m"], out["boom_tip_right_m"] = (float(v) for v in self._boom_reading)
         out["steer_rad"] = self.mp.steer_from_cylinder_rad(out["steer_cylinder_m"])
         return out
 
@@ -1001,12 +1195,34 @@ def _box_samples(size, centre, step_m: float = 1.0) -> np.ndarray:
 def collision_sample_points(m: MachineParams, link: dict[str, int]) -> dict[int, np.ndarray]:
     """Sample points of every collision shape, keyed by link index (URDF geometry)."""
     dx, dz = BOOM_SECTION_M
-    zc = -m.boom_nozzle_drop_m + 0.5 * dz
+    zc = boom_truss_z_m(m)
     size, centre = chassis_collision_box(m)
     out = {link["chassis"]: _box_samples(size, centre),
-           link["boom_centre"]: _box_samples((dx, m.boom_centre_width_m, dz), (0, 0, zc))}
+           link["boom_centre"]: _box_samples((dx, m.boom_centre_width_m, dz),
+                                             (0, 0, zc - boom_slant_pivot_z_m(m)))}
     (li, _), (lo, _) = wing_sections(m)
     for side, sgn in (("l", 1.0), ("r", -1.0)):
         for name, length in ((f"wing_inner_{side}", li), (f"wing_outer_{side}", lo)):
             out[link[name]] = _box_samples((0.8 * dx, length, 0.8 * dz), (0, sgn * 0.5 * length, zc))
     return out
+
+
+def boom_roll_inertia(m: MachineParams, tank_fill: float, boom_height_m: float,
+                      boom_folded: bool) -> float:
+    """Roll inertia [kg m^2] of the boom (centre + wings) about the slant pivot axis
+    (parallel axes over the parts of :func:`~rollover_gym.massprops.point_masses`, each
+    with its own box inertia about x)."""
+    from .massprops import point_masses
+    dx, dz = BOOM_SECTION_M
+    _, tz = m.boom_tip_position_m(boom_height_m)
+    z_pivot = tz + boom_slant_pivot_z_m(m)
+    (li, _), (lo, _) = wing_sections(m)
+    own_y = {"boom_centre": m.boom_centre_width_m, "wing_inner_l": li, "wing_inner_r": li,
+             "wing_outer_l": lo, "wing_outer_r": lo}
+    inertia = 0.0
+    for pm in point_masses(m, tank_fill, boom_height_m, boom_folded):
+        if pm.name in own_y:
+            _, y, z = pm.position_m
+            ly = 0.0 if boom_folded and pm.name != "boom_centre" else own_y[pm.name]
+            inertia += pm.mass_kg * (y * y + (z - z_pivot) ** 2 + (ly * ly + dz * dz) / 12.0)
+    return inertia

@@ -12,7 +12,7 @@ Kinematic tree (parent -> joint(type) -> child)::
             -> slosh_y(prismatic y) -> slosh_mass
     chassis -> boom_lift(revolute y, parallelogram arm) -> lift_arm
             -> boom_level(revolute y, keeps the frame level) -> boom_frame
-            -> boom_roll(revolute x, trapeze levelling) -> boom_centre
+            -> boom_roll(revolute x, slant: levelling) -> boom_centre
             -> wing_inner_{l,r}(revolute z, fold) -> wing_inner_{l,r}
             -> wing_outer_{l,r}(revolute z, fold) -> wing_outer_{l,r}
 
@@ -75,6 +75,25 @@ def wing_sections(p: MachineParams) -> tuple[tuple[float, float], tuple[float, f
 
 
 BOOM_SECTION_M = (0.6, 0.4)  # boom truss cross-section (depth x, height z) [m], assumption
+
+
+def boom_truss_z_m(p: MachineParams) -> float:
+    """Height of the boom truss centre (= the boom's CoG) above the arm tip: the truss
+    bottom is on the nozzle line."""
+    return -p.boom_nozzle_drop_m + 0.5 * BOOM_SECTION_M[1]
+
+
+def boom_slant_pivot_z_m(p: MachineParams) -> float:
+    """Height of the slant (boom_roll) pivot above the arm tip (boom_frame origin)."""
+    return round(boom_truss_z_m(p) + p.boom_pendulum_length_m, 9) + 0.0   # exact 0 at 0.1 m
+
+
+def boom_height_sensor_points(p: MachineParams) -> tuple[tuple[float, float, float], ...]:
+    """Ultrasonic height sensors (left, right) in the wing_outer_{l,r} link frames: on the
+    nozzle line, ``boom_height_sensor_inset_m`` inboard of each tip."""
+    (_, _), (lo, _) = wing_sections(p)
+    y = lo - p.boom_height_sensor_inset_m
+    return ((0.0, y, -p.boom_nozzle_drop_m), (0.0, -y, -p.boom_nozzle_drop_m))
 
 
 def _inertial(link: ET.Element, mass: float, cog, inertia) -> None:
@@ -203,11 +222,15 @@ def build_urdf(p: MachineParams) -> str:
            -1.4, 1.4)
     bf = ET.SubElement(robot, "link", name="boom_frame")
     _inertial(bf, DUMMY_MASS_KG, (0, 0, 0), (1e-6, 1e-6, 1e-6))
-    _joint(robot, "boom_roll", "revolute", "boom_frame", "boom_centre", (0, 0, 0), (1, 0, 0),
-           -0.35, 0.35)
+    # slant joint: the pivot sits boom_pendulum_length_m above the boom's CoG, so the
+    # boom centre frame hangs as a pendulum (the passive trapeze; the active slant
+    # cylinder and the transport lock act on this joint too)
+    z_pivot = boom_slant_pivot_z_m(p)
+    _joint(robot, "boom_roll", "revolute", "boom_frame", "boom_centre", (0, 0, z_pivot),
+           (1, 0, 0), -0.35, 0.35)
     bc = ET.SubElement(robot, "link", name="boom_centre")
     dx, dz = BOOM_SECTION_M
-    zc = -p.boom_nozzle_drop_m + 0.5 * dz  # truss bottom on the nozzle line
+    zc = boom_truss_z_m(p) - z_pivot      # truss centre in the boom_centre frame
     mc = p.boom_centre_mass_kg
     _inertial(bc, mc, (0, 0, zc), box_inertia(mc, dx, p.boom_centre_width_m, dz))
     _shape(bc, "collision", "box", (dx, p.boom_centre_width_m, dz), (0, 0, zc))
@@ -216,7 +239,8 @@ def build_urdf(p: MachineParams) -> str:
     for side, sgn in (("l", 1.0), ("r", -1.0)):
         inner, outer = f"wing_inner_{side}", f"wing_outer_{side}"
         _joint(robot, inner, "revolute", "boom_centre", inner,
-               (0, sgn * 0.5 * p.boom_centre_width_m, 0), (0, 0, 1), -math.pi, math.pi)
+               (0, sgn * 0.5 * p.boom_centre_width_m, 0.0 - z_pivot + 0.0), (0, 0, 1), -math.pi, math.pi)
+        zc = boom_truss_z_m(p)                # wing frames sit on the boom_frame's level
         for name, length, mass in ((inner, li, mi), (outer, lo, mo)):
             link = ET.SubElement(robot, "link", name=name)
             cy = sgn * 0.5 * length

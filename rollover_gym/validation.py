@@ -138,3 +138,53 @@ def steady_turn(cfg: SimConfig, speed_mps: float, steer_rad: float, duration_s: 
         return TurnResult(vm, r, float(np.mean(ay)), vm * vm / r, float(np.mean(ltr)), lift, tip)
     finally:
         sim.close()
+
+
+@dataclass(frozen=True)
+class Mode:
+    freq_hz: float
+    damping_ratio: float
+    amplitude: float           # initial amplitude of this mode in the signal
+
+
+def damped_modes(x: np.ndarray, dt: float, order: int = 6) -> list[Mode]:
+    """Damped oscillatory modes of a free response by Prony's method.
+
+    An AR(order) model x[n] = sum a_k x[n-k] + b fitted by least squares gives the poles z_k
+    (roots of its characteristic polynomial); the complex amplitudes follow from the
+    Vandermonde least squares x[n] = sum c_k z_k^n. Each conjugate pair is one mode:
+    f = |arg z| / (2 pi dt), zeta = -ln|z| / |ln z|, amplitude 2|c|. Sorted by amplitude.
+    """
+    x = np.asarray(x, float)
+    n = len(x)
+    # affine AR: the constant absorbs the (unknown) equilibrium of the free response
+    A = np.column_stack([x[order - k - 1:n - k - 1] for k in range(order)]
+                        + [np.ones(n - order)])
+    a = np.linalg.lstsq(A, x[order:], rcond=None)[0][:order]
+    z = np.roots(np.r_[1.0, -a])
+    V = np.column_stack([np.vander(z, n, increasing=True).T, np.ones(n)])
+    c = np.linalg.lstsq(V, x.astype(complex), rcond=None)[0][:order]
+    modes = []
+    for zk, ck in zip(z, c):
+        if zk.imag <= 1e-9:         # one of each conjugate pair; real poles are no oscillation
+            continue
+        s = np.log(zk) / dt
+        modes.append(Mode(float(abs(s.imag) / (2 * math.pi)), float(-s.real / abs(s)),
+                          float(2 * abs(ck))))
+    return sorted(modes, key=lambda m_: -m_.amplitude)
+
+
+def roll_release_modes(cfg: SimConfig, tilt_deg: float = 5.0, record_s: float = 8.0
+                       ) -> list[Mode]:
+    """Roll release test: hold the platform at ``tilt_deg``, release it to level at once,
+    and identify the modes of the body roll's free response (20 Hz samples)."""
+    sim = SprayerSim(cfg.replace(settle_s=0.0))
+    try:
+        sim.set_platform_tilt(math.radians(tilt_deg))
+        for _ in range(int(5.0 * cfg.ctrl_hz)):
+            sim.step(_hold(sim))
+        sim.set_platform_tilt(0.0)
+        roll = [sim.step(_hold(sim)).roll_rad for _ in range(int(record_s * cfg.ctrl_hz))]
+    finally:
+        sim.close()
+    return damped_modes(np.array(roll), 1.0 / cfg.ctrl_hz)

@@ -113,7 +113,7 @@ def test_imitation_then_fine_tuning(tmp_path):
     PPO policy whose imitation loss falls; PPO fine-tunes from it."""
     from train.imitation import collect, main as bc_main
     X, Y, meta = collect(1, seed=3, workers=1)
-    assert X.shape[0] == Y.shape[0] > 50 and X.shape[1] == 25 and Y.shape[1] == 3
+    assert X.shape[0] == Y.shape[0] > 50 and X.shape[1] == 27 and Y.shape[1] == 3
     out = tmp_path / "bc"
     assert bc_main(["--episodes", "1", "--workers", "1", "--epochs", "30", "--seed", "3",
                     "--dagger-iterations", "1", "--out", str(out)]) == 0

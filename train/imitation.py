@@ -26,6 +26,18 @@ import numpy as np
 ENV_ID = "rollover_gym:SprayerRollover-v0"
 
 
+def _env_obs_names() -> list[str]:
+    """The observation layout the imitation learner sees (the default env's)."""
+    import gymnasium as gym
+
+    import rollover_gym  # noqa: F401
+    env = gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")
+    try:
+        return list(env.unwrapped.obs_names)
+    finally:
+        env.close()
+
+
 def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     seed, draw, learner, beta = args
     import gymnasium as gym
@@ -126,6 +138,8 @@ def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1
 def _save(d: Path, model, mean, var) -> None:
     d.mkdir(parents=True, exist_ok=True)
     model.save(d / "final_model.zip")
+    from .sb3_controller import write_obs_names
+    write_obs_names(d, _env_obs_names())
     np.savez(d / "obs_norm.npz", mean=mean, var=var, clip_obs=np.float64(10.0),
              epsilon=np.float64(1e-8))
 
