@@ -27,8 +27,8 @@ class SimRates:
     sim_hz: int = 240
     ctrl_hz: int = 20
     solver_iterations: int = 20
-    boom_levelling: str = "locked"
-    tank_model: str = "open"
+    boom_levelling: str = "active"
+    tank_model: str = "closed"
 
 
 @dataclass(frozen=True)

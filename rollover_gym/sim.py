@@ -25,14 +25,13 @@ import numpy as np
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
 
-from .paths import urdf_path
 from .massprops import static_axle_loads_n
 from .params import G_MPS2, MachineParams, ParameterError, check_range
 from .terrain import Terrain, TerrainConfig
 from .tyre import TyreCoefficients, horizontal_forces, radial_force
 from .urdf import (BOOM_SECTION_M, CORNERS, DUMMY_MASS_KG, boom_height_sensor_points,
                    boom_slant_pivot_z_m, boom_truss_z_m, box_inertia, chassis_collision_box,
-                   wheel_inertia, wing_sections)
+                   machine_urdf_path, wheel_inertia, wing_sections)
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
 ROLLOVER_TILT_RAD = math.radians(45.0)   # rollover: tilt relative to the terrain > 45 deg
@@ -146,11 +145,11 @@ class SimConfig:
                                     the two tip height sensors), ``"passive"`` (trapeze
                                     pendulum with a damper) or ``"locked"`` (held to the
                                     chassis); a folded boom is always locked. Default
-                                    ``"locked"`` until the estimator is recalibrated
-    tank_model               -      ``"closed"`` (the closed flared tank of the rated
-                                    capacity: the free surface meets the roof, no slosh
-                                    when full) or ``"open"`` (the earlier open-tank model,
-                                    the default until the recalibration)
+                                    ``"active"`` (``"locked"``: the model before 2026-12-16)
+    tank_model               -      ``"closed"`` (default: the closed flared tank of the
+                                    rated capacity, the free surface meets the roof, no
+                                    slosh when full) or ``"open"`` (the earlier open-tank
+                                    model, kept for comparison)
     spray_rate_l_per_ha      L/ha   consumption while spraying (0 = off; 0..1000)
     liquid_density_kg_per_l  kg/L   spray liquid density (0.8..1.5)
     x_m, y_m, heading_rad    m,rad  initial pose on the terrain
@@ -168,8 +167,8 @@ class SimConfig:
     boom_folded: bool = False
     boom_height_m: float = 1.0
     slosh: bool = True
-    boom_levelling: str = "locked"
-    tank_model: str = "open"
+    boom_levelling: str = "active"
+    tank_model: str = "closed"
     spray_rate_l_per_ha: float = 0.0
     liquid_density_kg_per_l: float = 1.0
     x_m: float = 0.0
@@ -342,7 +341,7 @@ class SprayerSim:
             self.terrain = Terrain(cfg.terrain)
             self.ground = self.terrain.build(p)
             self._terrain_cfg = cfg.terrain
-        self.robot = p.loadURDF(str(urdf_path()), (0, 0, 3), (0, 0, 0, 1),
+        self.robot = p.loadURDF(str(machine_urdf_path(self.mp)), (0, 0, 3), (0, 0, 0, 1),
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
         self._index_model()
         self._init_state()
@@ -351,7 +350,14 @@ class SprayerSim:
         self._configure_joints()
         self._read_base(finite_difference=False)
         self._update_collision_gating()
-        self._spring_forces()                      # joint states for the levelling
+        # the link frames of the levelling and the truth are read without PyBullet's forward
+        # kinematics (FK=1 rewrites the colliders' transforms, which perturbs the next
+        # contact solve at 1e-5): the collision gating just above has run FK once after
+        # the reset, and every physics step updates the frames
+        self._fk = 0
+        # joint states for the levelling: read only (setting joint torques here would add
+        # them to the first physics step's: PyBullet accumulates TORQUE_CONTROL forces)
+        self._spring_q = [s_[0] for s_ in self._pb_joint_states(self.robot, self.spring_joints)]
         self._boom_reading = self._sample_boom_heights()
         self._boom_roll_desired = self._boom_roll_ref = self._boom_roll_now()
         if cfg.settle_s > 0:
@@ -839,7 +845,7 @@ class SprayerSim:
         """
         m = self.mp
         st = self._pb_link_state(self.robot, self._boom_centre_link, computeLinkVelocity=1,
-                                 computeForwardKinematics=1)
+                                 computeForwardKinematics=self._fk)
         R = _rotmat(st[5])
         phi_b = math.atan2(R[2, 1], R[2, 2])
         w = st[7]
@@ -875,14 +881,14 @@ class SprayerSim:
 
     def _boom_roll_now(self) -> float:
         """The boom centre frame's roll to gravity [rad] (its gyro/inclinometer)."""
-        st = self._pb_link_state(self.robot, self._boom_centre_link, computeForwardKinematics=1)
+        st = self._pb_link_state(self.robot, self._boom_centre_link, computeForwardKinematics=self._fk)
         R = _rotmat(st[5])
         return math.atan2(R[2, 1], R[2, 2])
 
     def _boom_sensor_distances(self) -> np.ndarray:
         """Exact distances [m] from the two ultrasonic sensors to the ground along the
         boom's -z axis (left, right); ``BOOM_SENSOR_RANGE_M`` when nothing is in range."""
-        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=1)
+        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=self._fk)
         starts, ends = [], []
         for s_, pt in zip(st, self._boom_sensor_pts):
             R = _rotmat(s_[5])
@@ -905,7 +911,7 @@ class SprayerSim:
     def boom_tip_clearance_m(self) -> np.ndarray:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
         straight below it [m] (negative: the tip is in the ground)."""
-        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=1)
+        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=self._fk)
         out = np.empty(2)
         for k, (s_, pt) in enumerate(zip(st, self._boom_tip_pts)):
             p = np.asarray(s_[4]) + _rotmat(s_[5]) @ pt

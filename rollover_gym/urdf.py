@@ -23,7 +23,11 @@ chassis, boom centre and wings collide with the ground.
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import math
+import os
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -261,6 +265,28 @@ def build_urdf(p: MachineParams) -> str:
 def default_urdf_path() -> Path:
     """The repository's ``assets/sprayer.urdf`` (source tree location, for the generator)."""
     return Path(__file__).resolve().parent.parent / "assets" / "sprayer.urdf"
+
+
+@functools.lru_cache(maxsize=16)
+def machine_urdf_path(p: MachineParams) -> Path:
+    """The URDF of the machine ``p``: the packaged file for the default table, else one
+    generated from ``p`` (so that a geometry override such as ``boom_pendulum_length_m``
+    reaches the multibody, not only the Python-side models). Generated files live in the
+    temp folder under the hash of their text and are written atomically (parallel
+    workers may build the same machine)."""
+    from .paths import urdf_path
+    if p == MachineParams():
+        return urdf_path()
+    text = build_urdf(p)
+    folder = Path(tempfile.gettempdir()) / "rollover_gym_urdf"
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / f"sprayer_{hashlib.sha1(text.encode()).hexdigest()[:16]}.urdf"
+    if not out.is_file() or out.read_text() != text:
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".urdf.tmp")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, out)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -123,20 +123,20 @@ def accident():
          "bump_amplitude_m": 0.03, "bump_wavelength_m": 8.0}
     return [
         scenario("acc_road_uturn_25kmh_full_high", "accident",
-                 "U-turn R 9 m at road speed 25 km/h, full tank, folded boom raised high",
+                 "U-turn R 8 m at road speed 25 km/h, full tank, folded boom raised high",
                  "§2.4.2 on-road U-turn taken at the high speed on a tight radius", 1.0, True,
-                 3.15, ROAD, [{"straight": 40.0}, {"uturn": {"radius_m": 9.0,
+                 3.15, ROAD, [{"straight": 40.0}, {"uturn": {"radius_m": 8.0,
                                                              "direction": "left"}},
                               {"straight": 20.0}], 25.0, 20.0,
-                 danger="a_y = v^2/R = 5.4 m/s^2 exceeds the static stability factor "
+                 danger="a_y = v^2/R = 6.0 m/s^2 exceeds the static stability factor "
                         "(~0.54 g) of the full machine with the boom high",
                  mechanism=["lateral", "speed", "boom_height"]),
         scenario("acc_road_90deg_25kmh_full", "accident",
-                 "90 deg road junction R 8 m at 25 km/h, full tank, boom folded at 2 m",
+                 "90 deg road junction R 7 m at 25 km/h, full tank, boom folded at 2 m",
                  "§2.4.2 L track 90 deg turn at 25 km/h on too tight a radius", 1.0, True, 2.0,
-                 ROAD, [{"straight": 40.0}, {"arc": {"radius_m": 8.0, "angle_deg": 90.0}},
+                 ROAD, [{"straight": 40.0}, {"arc": {"radius_m": 7.0, "angle_deg": 90.0}},
                         {"straight": 20.0}], 25.0, 15.0,
-                 danger="a junction taken without slowing: a_y ~6 m/s^2",
+                 danger="a junction taken without slowing: a_y ~6.9 m/s^2",
                  mechanism=["lateral", "speed"]),
         scenario("acc_swerve_25kmh_half", "accident",
                  "evasive double lane change at 25 km/h, half tank (largest slosh), boom "
@@ -148,13 +148,13 @@ def accident():
                         "by the liquid sloshing back",
                  mechanism=["lateral", "slosh", "speed"]),
         scenario("acc_field_uturn_downhill_cross30", "accident",
-                 "headland U-turn R 7 m at 16 km/h on a 30 % cross-slope, turning towards "
+                 "headland U-turn R 7 m at 18 km/h on a 30 % cross-slope, turning towards "
                  "the downhill side, full tank, boom unfolded at 3 m", "§2.4.2 off-road "
                  "U-turn on a steep headland", 1.0, False, 3.0,
                  {**F, "cross_slope_pct": 30.0}, [{"straight": 20.0},
                                                   {"uturn": {"radius_m": 7.0,
                                                              "direction": "right"}},
-                                                  {"straight": 20.0}], 16.0, 25.0,
+                                                  {"straight": 20.0}], 18.0, 25.0,
                  start={"x_m": -30.0, "y_m": 20.0, "heading_deg": 0.0},
                  danger="the centrifugal load adds to the slope's in the half of the turn "
                         "that faces downhill",
@@ -172,10 +172,10 @@ def accident():
                         "uphill wheels does the rest",
                  mechanism=["lateral", "slope", "bump"]),
         scenario("acc_boom_raised_turn_cross25", "accident",
-                 "U-turn R 7 m at 16 km/h on a 25 % cross-slope while the boom rises from "
+                 "U-turn R 6 m at 16 km/h on a 25 % cross-slope while the boom rises from "
                  "1.5 to 3.15 m, full tank", "§2.4.2 off-road, boom moving", 1.0, False, 1.5,
                  {**F, "cross_slope_pct": 25.0}, [{"straight": 15.0},
-                                                  {"uturn": {"radius_m": 7.0,
+                                                  {"uturn": {"radius_m": 6.0,
                                                              "direction": "right"}},
                                                   {"straight": 20.0}], 16.0, 25.0,
                  start={"x_m": -30.0, "y_m": 20.0, "heading_deg": 0.0},
@@ -205,11 +205,11 @@ def accident():
                  start={"x_m": -30.0, "y_m": -20.0, "heading_deg": 0.0},
                  danger="a tight headland turn at full working speed with a full tank",
                  mechanism=["lateral", "speed", "boom_height"]),
-        scenario("acc_slalom_20kmh_full_high", "accident",
-                 "slalom of R 10 m arcs at 20 km/h, full tank, folded boom high",
+        scenario("acc_slalom_23kmh_full_high", "accident",
+                 "slalom of R 10 m arcs at 23 km/h, full tank, folded boom high",
                  "road manoeuvres at speed", 1.0, True, 3.15, ROAD,
                  [{"straight": 20.0}] + [{"arc": {"radius_m": 10.0, "angle_deg": a}}
-                                         for a in (35, -70, 70, -70, 70, -35)], 20.0, 20.0,
+                                         for a in (35, -70, 70, -70, 70, -35)], 23.0, 20.0,
                  danger="each reversal swings the load transfer through the roll and slosh "
                         "modes",
                  mechanism=["lateral", "slosh", "speed"]),

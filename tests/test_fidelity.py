@@ -179,7 +179,10 @@ def test_roll_release_at_full_fill_shows_one_dominant_mode():
                                                        sensors=QUIET, tank_model="closed"))
              if m_.amplitude > 1e-4]
     assert 0.6 < modes[0].freq_hz < 1.1
-    assert all(m_.amplitude < 0.1 * modes[0].amplitude for m_ in modes[1:]), modes
+    # a slosh mode would be a lightly damped oscillation (zeta ~0.1) near 0.5 Hz; what
+    # else the fit finds is an overdamped decay of the release (zeta > 0.5)
+    oscillating = [m_ for m_ in modes[1:] if m_.damping_ratio < 0.5]
+    assert all(m_.amplitude < 0.1 * modes[0].amplitude for m_ in oscillating), modes
 
 
 def test_damped_modes_recovers_a_known_signal():

@@ -246,9 +246,15 @@ def test_standstill_on_slope_holds():
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(slope_pct=20.0), sensors=QUIET,
                                settle_s=2.0))
     x0 = sim.truth().position_m.copy()
+    z = []
     for _ in range(100):
         tr = sim.step(hold(sim))
-    assert np.linalg.norm(tr.position_m - x0) < 0.01      # relaxation springs hold: no creep
+        z.append(tr.position_m[2])
+    # relaxation springs hold: no creep down the slope (horizontal displacement); the
+    # pitch on the bellows may still settle by ~2 cm in the first second (a full closed
+    # tank on a 20 % slope), then oscillates by a few mm about its level (no drift)
+    assert np.linalg.norm(tr.position_m[:2] - x0[:2]) < 0.01
+    assert np.ptp(z[40:]) < 0.01
     sim.close()
 
 
