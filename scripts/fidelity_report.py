@@ -4,8 +4,9 @@ Run: ``python scripts/fidelity_report.py`` (about 2 min on 2 cores). Prints mark
 tables: the boom's clearance parked on a bumpy 20 % cross-slope and driving a 15 %
 cross-slope at 12 km/h over 10 cm bumps (with the levelling lag), the closed tank's
 free-surface effect on a 30 % cross-slope, tilt lift angles, roll release modes and a
-steady turn. ``--before`` runs the subset that the code before issue 12 also has (for the
-before/after table, with the old checkout on PYTHONPATH).
+steady turn. ``locked`` levelling and the ``open`` tank are the models before issue 12
+(the "before" columns); ``passive-0.6`` is the pendulum with its pivot raised to 0.6 m
+(a machine with its own generated URDF).
 """
 
 from __future__ import annotations
@@ -16,11 +17,20 @@ import math
 import numpy as np
 
 from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
+from rollover_gym.params import MachineParams
 from rollover_gym.sim import SensorConfig
 from rollover_gym.urdf import wing_sections
 from rollover_gym.validation import lift_angle_deg, roll_release_modes, steady_turn, tilt_test
 
 QUIET = SensorConfig(noise=False)
+LEVELLING = ("active", "passive", "passive-0.6", "locked")
+
+
+def levelling_kw(levelling: str) -> dict:
+    if levelling == "passive-0.6":
+        return {"boom_levelling": "passive",
+                "machine": MachineParams(boom_pendulum_length_m=0.6)}
+    return {"boom_levelling": levelling}
 
 
 def tip_points(sim: SprayerSim) -> np.ndarray:
@@ -40,8 +50,8 @@ def clearance(sim: SprayerSim) -> np.ndarray:
     return p[:, 2] - sim.terrain.height_m(p[:, 0], p[:, 1])
 
 
-def parked(levelling: str | None, seed: int) -> tuple[list, float, float]:
-    kw = {} if levelling is None else {"boom_levelling": levelling}
+def parked(levelling: str, seed: int) -> tuple[list, float, float]:
+    kw = levelling_kw(levelling)
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(
         kind="field", cross_slope_pct=20, bump_amplitude_m=0.05, surface="natural_soil",
         seed=seed), tank_fill=0.5, boom_folded=False, boom_height_m=1.0, settle_s=2.0, **kw))
@@ -52,9 +62,9 @@ def parked(levelling: str | None, seed: int) -> tuple[list, float, float]:
     return tr.events, float(c[0]), float(c[1])
 
 
-def driving(levelling: str | None) -> dict:
+def driving(levelling: str) -> dict:
     """15 % cross-slope, 12 km/h, 10 cm bumps, boom 1.0 m: clearance and levelling lag."""
-    kw = {} if levelling is None else {"boom_levelling": levelling}
+    kw = levelling_kw(levelling)
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(
         kind="field", cross_slope_pct=15, bump_amplitude_m=0.10, surface="natural_soil",
         seed=4), x_m=-80.0, tank_fill=0.5, boom_folded=False, boom_height_m=1.0,
@@ -79,9 +89,10 @@ def driving(levelling: str | None) -> dict:
             "lag_s": float(lags[int(np.argmax(xc))]) / 20.0}
 
 
-def slope_ltr(fill: float, slosh: bool) -> float:
+def slope_ltr(fill: float, slosh: bool, tank_model: str) -> float:
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(cross_slope_pct=30), tank_fill=fill,
-                               boom_folded=True, slosh=slosh, settle_s=3.0, sensors=QUIET))
+                               boom_folded=True, slosh=slosh, settle_s=3.0, sensors=QUIET,
+                               tank_model=tank_model))
     # parked on a 30 % slope the machine rocks slowly on its tyres' brush deflections
     # (a ~4 s settling): average the last 5 s of 20 s
     ltr = [sim.step(Command(0.0, 0.0, sim.boom_height_m)).ltr_la for _ in range(400)]
@@ -91,46 +102,53 @@ def slope_ltr(fill: float, slosh: bool) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--before", action="store_true", help="only what the old code has")
-    args = ap.parse_args()
-    modes = (None,) if args.before else ("active", "passive", "locked")
+    ap.parse_args()
+    modes = LEVELLING
     print("| levelling | seed | events | clearance left m | right m | left − right m |")
     print("|---|---|---|---|---|---|")
     for lev in modes:
         for seed in (1, 2, 3):
             ev, cl, cr = parked(lev, seed)
-            print(f"| {lev or 'before'} | {seed} | {ev or '—'} | {cl:.3f} | {cr:.3f} | {cl - cr:+.3f} |")
+            print(f"| {lev} | {seed} | {ev or '—'} | {cl:.3f} | {cr:.3f} | {cl - cr:+.3f} |")
     print()
     print("| levelling | events | min clearance m | boom-to-ground-line RMS ° | ground line std ° | lag s |")
     print("|---|---|---|---|---|---|")
     for lev in modes:
         d = driving(lev)
-        print(f"| {lev or 'before'} | {d['events'] or '—'} | {d['min_clearance_m']:.3f} | "
+        print(f"| {lev} | {d['events'] or '—'} | {d['min_clearance_m']:.3f} | "
               f"{d['rms_error_deg']:.2f} | {d['ground_std_deg']:.2f} | {d['lag_s']:.2f} |")
     print()
-    print("| tank fill | LTR_La 30 % slope, slosh on | off | on − off |")
-    print("|---|---|---|---|")
-    for fill in (0.25, 0.5, 0.75, 0.9, 1.0):
-        on, off = slope_ltr(fill, True), slope_ltr(fill, False)
-        print(f"| {fill:.0%} | {on:.4f} | {off:.4f} | {on - off:+.4f} |")
-    print()
-    print("| full tank, boom folded 1 m | slosh | lift angle ° | LTR_La at 20° tilt | roll modes (f Hz, ζ, amplitude rad) |")
+    print("| tank | fill | LTR_La 30 % slope, slosh on | off | on − off |")
     print("|---|---|---|---|---|")
-    for slosh in (True, False):
-        cfg = SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=1.0, slosh=slosh,
-                        sensors=QUIET)
-        pt = tilt_test(cfg, [20.0], settle_s=8.0)[0]
-        ms = roll_release_modes(cfg)
-        txt = "; ".join(f"{m.freq_hz:.2f}, {m.damping_ratio:.3f}, {m.amplitude:.4f}"
-                        for m in ms if m.amplitude > 1e-4)
-        print(f"| | {'on' if slosh else 'off'} | {lift_angle_deg(cfg):.2f} | {pt.ltr_la:.4f} | {txt} |")
-    half = roll_release_modes(SimConfig(tank_fill=0.5, boom_folded=True, sensors=QUIET))
-    print("\nhalf tank, slosh on, roll modes: " + "; ".join(
-        f"{m.freq_hz:.2f} Hz ζ {m.damping_ratio:.3f} amplitude {m.amplitude:.4f}"
-        for m in half if m.amplitude > 1e-4))
-    r = steady_turn(SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=1.0, sensors=QUIET),
-                    25 / 3.6, math.radians(10), duration_s=20.0, measure_s=5.0)
-    print(f"steady turn full tank 25 km/h 10°: a_y {r.lat_acc_mps2:.2f} m/s², LTR_La {r.ltr_la:.3f}")
+    for tank in ("closed", "open"):
+        for fill in (0.25, 0.5, 0.75, 0.9, 1.0):
+            on, off = slope_ltr(fill, True, tank), slope_ltr(fill, False, tank)
+            print(f"| {tank} | {fill:.0%} | {on:.4f} | {off:.4f} | {on - off:+.4f} |")
+    print()
+    print("| tank | full, boom folded 1 m: slosh | lift angle ° | LTR_La at 20° tilt | roll modes (f Hz, ζ, amplitude rad) |")
+    print("|---|---|---|---|---|")
+    for tank in ("closed", "open"):
+        for slosh in (True, False):
+            cfg = SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=1.0, slosh=slosh,
+                            sensors=QUIET, tank_model=tank)
+            pt = tilt_test(cfg, [20.0], settle_s=8.0)[0]
+            ms = roll_release_modes(cfg)
+            txt = "; ".join(f"{m.freq_hz:.2f}, {m.damping_ratio:.3f}, {m.amplitude:.4f}"
+                            for m in ms if m.amplitude > 1e-4)
+            print(f"| {tank} | {'on' if slosh else 'off'} | {lift_angle_deg(cfg):.2f} | "
+                  f"{pt.ltr_la:.4f} | {txt} |")
+    print()
+    for tank in ("closed", "open"):
+        half = roll_release_modes(SimConfig(tank_fill=0.5, boom_folded=True, sensors=QUIET,
+                                            tank_model=tank))
+        print(f"{tank} tank, half, slosh on, roll modes: " + "; ".join(
+            f"{m.freq_hz:.2f} Hz ζ {m.damping_ratio:.3f} amplitude {m.amplitude:.4f}"
+            for m in half if m.amplitude > 1e-4))
+        r = steady_turn(SimConfig(tank_fill=1.0, boom_folded=True, boom_height_m=1.0,
+                                  sensors=QUIET, tank_model=tank),
+                        25 / 3.6, math.radians(10), duration_s=20.0, measure_s=5.0)
+        print(f"{tank} tank, full, steady turn 25 km/h 10°: a_y {r.lat_acc_mps2:.2f} m/s², "
+              f"LTR_La {r.ltr_la:.3f}")
 
 
 if __name__ == "__main__":

@@ -195,3 +195,21 @@ def test_damped_modes_recovers_a_known_signal():
     assert modes[0].freq_hz == pytest.approx(0.8, rel=0.01)
     assert modes[0].damping_ratio == pytest.approx(0.05, rel=0.05)
     assert modes[1].freq_hz == pytest.approx(2.0, rel=0.01)
+
+
+def test_a_geometry_override_reaches_the_multibody():
+    # MachineParams(boom_pendulum_length_m=0.6) must move the slant pivot in the loaded
+    # multibody (a generated URDF), not only in the Python-side models; the default table
+    # loads the packaged file
+    from rollover_gym.paths import urdf_path
+    from rollover_gym.urdf import boom_slant_pivot_z_m, machine_urdf_path
+    assert machine_urdf_path(MachineParams()) == urdf_path()
+    mp = MachineParams(boom_pendulum_length_m=0.6)
+    path = machine_urdf_path(mp)
+    assert path != urdf_path() and path.is_file()
+    sim = SprayerSim(SimConfig(tank_fill=0.5, boom_folded=False, settle_s=0.0, sensors=QUIET,
+                               machine=mp))
+    info = sim.client.getJointInfo(sim.robot, sim.joint["boom_roll"])
+    assert info[14][2] == pytest.approx(boom_slant_pivot_z_m(mp), abs=1e-9)   # parentFramePos z
+    assert boom_slant_pivot_z_m(mp) == pytest.approx(0.5, abs=1e-9)
+    sim.close()
