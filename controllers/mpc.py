@@ -30,8 +30,16 @@ controller's action, so the filter changes it only as much as the constraint req
 Solver: ipopt (exact Hessian, warm-started from the shifted primal and dual solution;
 the default, see docs/controllers.md for the comparison) or ``solver="sqp"`` (CasADi
 ``sqpmethod`` with ``qrqp``; ``max_iter=1`` is a real-time iteration). On failure: the
-shifted previous plan, then a safe stop with the driver's steering; never an exception
-out of ``act``; counted in ``stats()["fallbacks"]``.
+shifted previous plan (at most ``max_plan_reuse`` steps in a row), then a **safe stop**:
+the speed command ramps down at the machine's braking limit (3 m/s^2), the boom goes
+to ``safe_boom_height_m`` (never raised by the stop), the steering is the driver's (who
+follows the path). Never an exception out of
+``act``; counted in ``stats()["fallbacks"]`` and ``stats()["safe_stop_steps"]``.
+
+Inputs are sanitised before they reach CasADi: a non-finite observation entry or
+``info`` value (``ltr_la``, ``ltr_lo``, ``driver_action``) is replaced by its last finite
+value (counted in ``stats()["sanitised_steps"]``), so one NaN cannot poison the
+offset-free estimate or the warm start.
 """
 
 from __future__ import annotations
@@ -93,6 +101,8 @@ class MPCController(TimedController):
     disturbance_feedback -     add the estimator-minus-model LTR offset (offset-free MPC)
     bias_max            -      bound of that offset (0..1)
     tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
+    safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
+    max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
     ==================  =====  =========================================================
     """
@@ -102,7 +112,8 @@ class MPCController(TimedController):
                  max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
                  tighten_max: float = 0.25, qpsol: str = "osqp",
-                 ipopt_options: dict | None = None, wrap=None):
+                 ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
+                 max_plan_reuse: int = 5, wrap=None):
         super().__init__(env)
         check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
         check_range("mpc.dt_s", dt_s, 0.05, 0.5)
@@ -122,6 +133,10 @@ class MPCController(TimedController):
         self.wrap = wrap
         u = env.unwrapped
         self.mp = u.sim.mp if u.sim is not None else u.cfg.machine
+        check_range("mpc.safe_boom_height_m", safe_boom_height_m, self.mp.boom_height_min_m,
+                    self.mp.boom_height_max_m)
+        check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
+        self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = u.cfg.cost.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N = max(2, int(round(horizon_s / dt_s)))
@@ -138,6 +153,8 @@ class MPCController(TimedController):
         self._resid: list[np.ndarray] = []
         self.tighten_max = tighten_max
         self._last_v_cmd = 0.0
+        self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
+        self._last_good: dict = {}
         self._idx = {n: i for i, n in enumerate(u.obs_names)}
         self._build(max_iter)
         self._warm = None
@@ -293,6 +310,9 @@ class MPCController(TimedController):
         self._bias = np.zeros(2)
         self._resid = []
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
+        self._failed_in_row = 0
+        self.safe_stop_steps = self.sanitised_steps = 0
+        self._last_good = {}
         # warm the solver on the initial state (not timed, not counted): the first timed
         # step then starts from a converged plan instead of a cold guess
         env = self.env.unwrapped
@@ -302,6 +322,8 @@ class MPCController(TimedController):
             self._solve(P)
             self._iters, self.fallbacks = [], 0
             self._bias, self._resid = np.zeros(2), []
+            self._failed_in_row = 0
+            self._remember(obs, env_info)
 
     def _reference(self, obs, info) -> np.ndarray:
         """The command to follow at the first step, absolute and normalised: the driver's,
@@ -416,27 +438,92 @@ class MPCController(TimedController):
             if not ok or not np.all(np.isfinite(z)):
                 raise RuntimeError(self.last_status or "solver failed")
             self._warm = (self._shift(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
+            self._failed_in_row = 0
             return z
         except Exception:  # never out of act(): fall back, count it
             self.fallbacks += 1
-            if self._warm is not None:
+            self._failed_in_row += 1
+            if self._warm is not None and self._failed_in_row <= self.max_plan_reuse:
                 z = self._warm[0]
                 self._warm = (self._shift(z), {})
                 return z
+            self._warm = None          # the next solve starts cold from the measured state
             return None
 
+    # ---- bad input and the safe stop ------------------------------------------------------
+    _INFO_KEYS = ("ltr_la", "ltr_lo", "driver_action")
+
+    def _remember(self, obs, info) -> None:
+        """Keep the last finite value of every input the MPC reads."""
+        obs = np.asarray(obs, dtype=float)
+        if "obs" not in self._last_good:
+            self._last_good["obs"] = np.where(np.isfinite(obs), obs, 0.0)
+        good = self._last_good["obs"]
+        ok = np.isfinite(obs)
+        good[ok] = obs[ok]
+        for k in self._INFO_KEYS:
+            v = np.asarray(info.get(k, np.nan), dtype=float)
+            if np.all(np.isfinite(v)):
+                self._last_good[k] = v
+
+    def _sanitise(self, obs, info):
+        """obs and info with every non-finite input replaced by its last finite value."""
+        obs = np.asarray(obs, dtype=float)
+        bad = not np.all(np.isfinite(obs))
+        self._remember(obs, info)
+        clean = dict(info)
+        for k in self._INFO_KEYS:
+            v = np.asarray(info.get(k, np.nan), dtype=float)
+            if not np.all(np.isfinite(v)):
+                bad = True
+                fallback = np.zeros(3) if k == "driver_action" else 0.0
+                clean[k] = self._last_good.get(k, fallback)
+        if bad:
+            self.sanitised_steps += 1
+        return (self._last_good["obs"].copy() if bad else obs), clean
+
+    def _safe_stop(self, info) -> tuple[float, float, float]:
+        """(speed, steering, boom) commands of the safe stop: brake at the machine's limit
+        from the last command, steer as the reference (the driver's on the path), lower
+        the boom to the safe height (a boom below it stays where it is)."""
+        m = self.mp
+        self.safe_stop_steps += 1
+        dt_ctrl = 1.0 / self.env.unwrapped.cfg.sim.ctrl_hz
+        vc = max(0.0, self._last_v_cmd - m.brake_decel_max_mps2 * dt_ctrl)
+        ref = np.asarray(info.get("driver_action", np.zeros(3)), dtype=float)
+        dc = float(np.clip(ref[1], -1.0, 1.0)) * m.steer_max_rad
+        ix = self._idx
+        obs = self._last_good.get("obs")
+        h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
+                 if obs is not None else self.safe_boom_height_m)
+        return vc, dc, min(h_now, self.safe_boom_height_m)
+
     def _act(self, obs, info):
-        env = self.env.unwrapped
-        P, v_max = self._params(obs, info)
+        obs, info = self._sanitise(obs, info)
+        try:
+            return self._plan_action(obs, info)
+        except Exception:  # never out of act(): a safe stop, counted
+            self.fallbacks += 1
+            self.last_plan = (None, None)
+            return self._command(*self._safe_stop(info), info)
+
+    def _plan_action(self, obs, info):
+        P, _ = self._params(obs, info)
         z = self._solve(P)
         self.last_plan = (z, P)
-        m, X = self.mp, self._X
-        if z is None:          # safe stop with the reference steering
-            vc, dc, hc = 0.0, P[self._P.slices["d_ref"]][0], P[self._P.slices["x0"]][2]
+        X = self._X
+        if z is None:
+            vc, dc, hc = self._safe_stop(info)
         else:
             vc, dc, hc = (z[X.slices[n]][0] for n in ("vc", "dc", "hc"))
             if z[X.slices["s"]].max() > 1e-4 or z[X.slices["vc"]][0] < P[self._P.slices["v_ref"]][0] - 0.05:
                 self.constraint_active_steps += 1
+        return self._command(vc, dc, hc, info)
+
+    def _command(self, vc: float, dc: float, hc: float, info) -> np.ndarray:
+        """Physical commands as the env's action (normalised; residual to the driver)."""
+        env, m = self.env.unwrapped, self.mp
+        v_max = env.cfg.speed_max_kmh / 3.6
         self._last_v_cmd = float(vc)
         a = np.array([2 * vc / v_max - 1, dc / m.steer_max_rad,
                       2 * (hc - m.boom_height_min_m) / (m.boom_height_max_m - m.boom_height_min_m) - 1])
@@ -449,7 +536,9 @@ class MPCController(TimedController):
         out = super().stats()
         it = np.asarray(self._iters) if self._iters else np.zeros(1)
         out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()),
-                   constraint_active_steps=int(self.constraint_active_steps))
+                   constraint_active_steps=int(self.constraint_active_steps),
+                   safe_stop_steps=int(self.safe_stop_steps),
+                   sanitised_steps=int(self.sanitised_steps))
         return out
 
     def _shift(self, z: np.ndarray) -> np.ndarray:

@@ -35,10 +35,11 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_writer
 
 REQUIRED_COLUMNS = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2",
                     "yaw_rate_radps", "roll_rad", "pitch_rad", "yaw_rad", "steer_rad",
@@ -63,22 +64,16 @@ def write_log(path: str | os.PathLike, columns: dict[str, np.ndarray]) -> Path:
 
 def write_csv_atomic(path: str | os.PathLike, names: list[str], columns) -> Path:
     """A numeric CSV written to a temporary file and renamed into place (never half
-    written); floats as ``repr`` so that reading them back is exact."""
+    written, never through a link: :mod:`estimator.atomic`); floats as ``repr`` so that
+    reading them back is exact."""
     data = np.column_stack([np.asarray(c, dtype=float) for c in columns])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(names)
-            for row in data:
-                w.writerow([repr(float(v)) for v in row])
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_writer(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for row in data:
+            w.writerow([repr(float(v)) for v in row])
     return path
 
 

@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from estimator.atomic import (atomic_write_text, atomic_writer, check_writable_dir, real_dir,
+                              save_figure)
+
 ENV_ID = "rollover_gym:SprayerRollover-v0"
 DEFAULT_SUITES = ("campaign", "accident")
 BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo")
@@ -230,7 +233,8 @@ def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
             if user:
                 cols["user_ltr_la"], cols["user_ltr_lo"] = np.array(user).T
             Path(trace_dir).mkdir(parents=True, exist_ok=True)
-            np.savez_compressed(Path(trace_dir) / trace_name(job), **cols)
+            with atomic_writer(Path(trace_dir) / trace_name(job), "wb") as f:
+                np.savez_compressed(f, **cols)
     except Exception as e:  # reported, never swallowed: the command exits non-zero
         row["error"] = f"{type(e).__name__}: {e}".replace("\n", " ")[:500]
         row["traceback"] = traceback.format_exc()
@@ -246,6 +250,24 @@ def trace_name(job: Job) -> str:
     if len(safe) > 80:      # a long run-directory path: its tail and a stable digest
         safe = safe[-60:] + "_" + hashlib.sha1(job.controller.encode()).hexdigest()[:10]
     return f"{job.scenario}__{safe}__s{job.seed}.npz"
+
+
+def _stat_columns(stats: Any) -> dict[str, float]:
+    """The controller's optional ``stats()`` keys as columns: a missing or non-numeric
+    key is a blank (NaN) cell, never a failed episode."""
+    stats = stats if isinstance(stats, dict) else {}
+    out = {}
+    for key in ("step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks"):
+        try:
+            out[key] = float(stats[key])
+        except (KeyError, TypeError, ValueError):
+            out[key] = float("nan")
+    return out
+
+
+def count_total(values) -> int:
+    """Sum of a count column, blanks (NaN) skipped."""
+    return int(sum(v for v in (float(x) for x in values) if math.isfinite(v)))
 
 
 def _metrics(env, trace, user, stats) -> dict[str, Any]:
@@ -268,8 +290,7 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
            "mean_speed_mps": float(np.mean([t["speed_mps"] for t in trace])),
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),
-           "step_ms_p50": stats["step_ms_p50"], "step_ms_p95": stats["step_ms_p95"],
-           "step_ms_max": stats["step_ms_max"], "fallbacks": int(stats["fallbacks"])}
+           **_stat_columns(stats)}
     if user:
         u = np.array(user)
         out["user_est_rmse_la"] = float(np.sqrt(np.mean((u[:, 0] - la) ** 2)))
@@ -347,9 +368,7 @@ def write_csv(rows: list[dict], path: Path) -> None:
     w.writeheader()
     for r in rows:
         w.writerow({k: _fmt(r.get(k)) for k in COLUMNS})
-    tmp = path.with_suffix(".csv.tmp")
-    tmp.write_text(buf.getvalue())
-    tmp.replace(path)
+    atomic_write_text(path, buf.getvalue())
 
 
 def _fmt(v):
@@ -410,7 +429,7 @@ def summarise(rows: list[dict]) -> str:
                 f"{sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
                 + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
                 + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
-                f"| {mc('step_ms_p95')} | {sum(int(r['fallbacks']) for r in ok)} |"
+                f"| {mc('step_ms_p95')} | {count_total(r['fallbacks'] for r in ok)} |"
                 + (f" {mc('user_est_rmse_la', '{:.3f}')} |" if user else ""))
         out.append("")
     errs = [r for r in rows if r["error"]]
@@ -432,7 +451,7 @@ def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path) -> list[Path]
     from .scenarios import load
     from .terrain import Terrain
     written = []
-    out_dir.mkdir(parents=True, exist_ok=True)
+    real_dir(out_dir)
     ok = [r for r in rows if not r["error"]]
     scenarios = list(dict.fromkeys((r["suite"], r["scenario"]) for r in ok))
     for suite, name in scenarios:
@@ -456,7 +475,7 @@ def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path) -> list[Path]
         axs[1].set_xlabel("t [s]")
         fig.tight_layout()
         p = out_dir / f"ltr_{name}.png"
-        fig.savefig(p, dpi=90)
+        save_figure(fig, p, dpi=90)
         plt.close(fig)
         written.append(p)
         sc = load(name)
@@ -476,7 +495,7 @@ def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path) -> list[Path]
         ax.set_title(f"{name}: trajectories", fontsize=9)
         fig.tight_layout()
         p = out_dir / f"trajectory_{name}.png"
-        fig.savefig(p, dpi=90)
+        save_figure(fig, p, dpi=90)
         plt.close(fig)
         written.append(p)
         if suite == "accident":
@@ -493,7 +512,7 @@ def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path) -> list[Path]
             ax.grid(alpha=0.3)
             fig.tight_layout()
             p = out_dir / f"accident_{name}.png"
-            fig.savefig(p, dpi=90)
+            save_figure(fig, p, dpi=90)
             plt.close(fig)
             written.append(p)
     return written
@@ -531,18 +550,21 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     if backend not in ("process", "ray"):
         raise BenchError(f"backend {backend!r} is unknown; allowed: ['process', 'ray']")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:             # before any episode runs: an unwritable folder loses nothing
+        check_writable_dir(out)
+    except OSError as e:
+        raise BenchError(str(e)) from e
     t0 = time.perf_counter()
     jobs = make_jobs(suites, controllers, seeds, estimator, quick)
-    trace_dir = out / "traces"
+    trace_dir = real_dir(out / "traces")
     rows = run_jobs(jobs, workers, backend, str(trace_dir), progress)
     write_csv(rows, out / "episodes.csv")
     summary = summarise(rows)
-    (out / "summary.md").write_text(f"# rollover_gym benchmark\n\n{summary}\n")
+    atomic_write_text(out / "summary.md", f"# rollover_gym benchmark\n\n{summary}\n")
     if plots:
         plot_outputs(rows, trace_dir, out / "plots")
     args = dict(suites=list(suites), controllers=controllers, seeds=list(seeds),
                 workers=workers, backend=backend, quick=quick, estimator=estimator)
-    (out / "manifest.json").write_text(json.dumps(manifest(args, jobs, time.perf_counter() - t0),
-                                                  indent=2))
+    atomic_write_text(out / "manifest.json",
+                      json.dumps(manifest(args, jobs, time.perf_counter() - t0), indent=2))
     return rows, out

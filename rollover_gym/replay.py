@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator import LTREstimator, ParamMaps
+from estimator.atomic import real_dir, save_figure
 from estimator.logformat import LogFormatError, read_log, write_csv_atomic
 
 from .sim import Command, SimConfig, SprayerSim
@@ -98,7 +99,7 @@ def write_replay(res: dict[str, np.ndarray], out_dir: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    out_dir.mkdir(parents=True, exist_ok=True)
+    real_dir(out_dir)
     names = list(res)
     paths = [write_csv_atomic(out_dir / "replay.csv", names, [res[k] for k in names])]
     fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -113,7 +114,7 @@ def write_replay(res: dict[str, np.ndarray], out_dir: Path) -> list[Path]:
     axs[1].set_xlabel("t [s]")
     fig.tight_layout()
     p = out_dir / "ltr_replay.png"
-    fig.savefig(p, dpi=90)
+    save_figure(fig, p, dpi=90)
     plt.close(fig)
     paths.append(p)
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -124,7 +125,7 @@ def write_replay(res: dict[str, np.ndarray], out_dir: Path) -> list[Path]:
     ax.set_title("replayed trajectory")
     fig.tight_layout()
     p = out_dir / "trajectory_replay.png"
-    fig.savefig(p, dpi=90)
+    save_figure(fig, p, dpi=90)
     plt.close(fig)
     paths.append(p)
     return paths

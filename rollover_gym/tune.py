@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .bench import make_jobs, mean_ci, run_jobs
+from .bench import count_total, make_jobs, mean_ci, run_jobs
 
 
 def grid(horizons, margins, steer_weights, solvers) -> list[str]:
@@ -51,5 +51,5 @@ def table(rows: list[dict], specs: list[str], ltr_limit: float) -> str:
             f"{sum(w > ltr_limit + 0.05 for w in worst)} | {m:.3f}"
             + ("" if math.isnan(h) else f" ± {h:.3f}")
             + f" | {sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
-            f"{p50:.1f} / {p95:.1f} / {mx:.0f} | {sum(int(r['fallbacks']) for r in ok)} |")
+            f"{p50:.1f} / {p95:.1f} / {mx:.0f} | {count_total(r['fallbacks'] for r in ok)} |")
     return "\n".join(out)

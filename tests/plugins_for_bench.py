@@ -31,3 +31,19 @@ class ZeroEstimator:
     def update(self, meas: dict):
         self.calls += 1
         return {"ltr_la": 0.0, "ltr_lo": 0.0}
+
+
+class NoStats:
+    """A minimal user controller: the driver, and ``stats()`` with no keys at all."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def reset(self, *, seed=None, env_info=None):
+        pass
+
+    def act(self, obs, info):
+        return np.asarray(info["driver_action"], dtype=np.float32)
+
+    def stats(self):
+        return {}

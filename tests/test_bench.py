@@ -3,7 +3,9 @@
 import csv
 import json
 import math
+import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -138,3 +140,62 @@ def test_sb3_run_directory_as_controller(tmp_path):
     for a, b in zip(ppo, mine):
         assert a["max_abs_ltr_la_true"] == b["max_abs_ltr_la_true"]
         assert a["episode_time_s"] == b["episode_time_s"]
+
+
+def test_a_controller_without_stats_keys_gets_blank_columns(tmp_path):
+    """issue 17.3: stats() returning {} used to fail every episode (KeyError)."""
+    out = tmp_path / "b"
+    rc = quick_smoke_bench(main, out, "driver,plugins_for_bench:NoStats")
+    assert rc == 0
+    rows = [r for r in _rows(out / "episodes.csv") if r["controller"].endswith("NoStats")]
+    assert rows and all(r["error"] == "" and r["step_ms_p95"] in ("", "nan") and
+                        r["fallbacks"] in ("", "nan") for r in rows)
+    assert "NoStats" in (out / "summary.md").read_text()
+
+
+def test_an_unwritable_out_fails_before_any_episode(tmp_path, capsys):
+    """issue 17.6: checked up front (exit 2 naming the folder), not after every episode:
+    a read-only folder (not for root, who writes anyway), /proc, a file."""
+    unwritable = [Path("/proc/rollover_gym_out")] if Path("/proc").is_dir() else []
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    if os.geteuid() != 0:
+        ro.chmod(0o500)
+        unwritable.append(ro / "b")
+    try:
+        for out in unwritable:
+            t0 = time.perf_counter()
+            rc = quick_smoke_bench(main, out, "driver")
+            assert rc == 2 and time.perf_counter() - t0 < 5.0
+            err = capsys.readouterr().err
+            assert "not writable" in err and str(out) in err
+    finally:
+        ro.chmod(0o700)
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert quick_smoke_bench(main, f, "driver") == 2
+    assert "not a folder" in capsys.readouterr().err
+
+
+def test_links_inside_out_are_replaced_not_followed(tmp_path):
+    """issue 17.8: pre-existing links at the output names (summary.md, manifest.json,
+    episodes.csv, a trace, a plot) and a linked traces/ folder must not have their
+    targets overwritten."""
+    out, victim = tmp_path / "b", tmp_path / "victim"
+    victim.mkdir()
+    (out / "plots").mkdir(parents=True)
+    targets = {}
+    for rel in ("summary.md", "manifest.json", "episodes.csv",
+                "plots/ltr_smoke_field.png"):
+        t = victim / rel.replace("/", "_")
+        t.write_text("keep")
+        (out / rel).symlink_to(t)
+        targets[rel] = t
+    (victim / "traces").mkdir()
+    (out / "traces").symlink_to(victim / "traces")
+    assert quick_smoke_bench(main, out, "driver") == 0
+    assert all(t.read_text() == "keep" for t in targets.values())
+    assert not any((victim / "traces").iterdir())
+    for rel in targets:
+        assert (out / rel).is_file() and not (out / rel).is_symlink()
+    assert not (out / "traces").is_symlink() and any((out / "traces").iterdir())

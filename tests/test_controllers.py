@@ -80,8 +80,97 @@ def test_mpc_solver_failure_is_caught_counted_and_safe():
     mpc._solver = mpc._solver_cold = None  # the warm-up solve at reset fails too
     mpc.reset(seed=0, env_info=info)
     a = mpc.act(obs, info)                 # no previous plan: a safe stop
-    assert a[0] == -1.0 and env.action_space.contains(a)
+    v_max = env.unwrapped.cfg.speed_max_kmh / 3.6
+    v_expect = max(0.0, info["speed_mps"] - 3.0 * 0.05)    # braking limit from the speed
+    assert (a[0] + 1) / 2 * v_max == pytest.approx(v_expect, abs=1e-5)
+    assert env.action_space.contains(a) and mpc.stats()["safe_stop_steps"] == 1
     assert np.all(np.isfinite(a_ok))
+
+
+def _mpc_actions(scenario, n, poison=None, seed=0):
+    """(actions, stats) of the MPC over n steps; poison(k, obs, info) may corrupt inputs."""
+    from controllers import MPCController
+    env = gym.make(ID, scenario=scenario)
+    mpc = MPCController(env)
+    obs, info = env.reset(seed=seed)
+    mpc.reset(seed=seed, env_info=info)
+    acts = []
+    for k in range(n):
+        o, i = (obs, dict(info)) if poison is None else poison(k, obs.copy(), dict(info))
+        a = mpc.act(o, i)
+        acts.append(a)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    env.close()
+    return np.array(acts), mpc.stats()
+
+
+def test_mpc_survives_one_nan_in_its_inputs():
+    """issue 17.1: one NaN in info["ltr_la"] used to poison the offset-free estimate and
+    fail every later solve (the command froze). Sanitised: no fallback, the commands
+    stay with the clean run's."""
+    clean, _ = _mpc_actions("smoke_uturn", 60)
+
+    def nan_ltr(k, obs, info):
+        if k == 10:
+            info["ltr_la"] = float("nan")
+        return obs, info
+    acts, st = _mpc_actions("smoke_uturn", 60, nan_ltr)
+    assert np.all(np.isfinite(acts)) and st["fallbacks"] == 0 and st["sanitised_steps"] == 1
+    assert np.abs(acts - clean).max() < 0.05
+
+
+def test_mpc_act_never_raises_on_a_nan_observation():
+    """issue 17.2: a NaN in any observation entry (tank_fill, speed, ...) is an action,
+    not an exception."""
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_field")
+    mpc = MPCController(env)
+    obs, info = env.reset(seed=0)
+    mpc.reset(seed=0, env_info=info)
+    names = env.unwrapped.obs_names
+    for name in ("tank_fill", "speed_mps", "cylinder_output_m", "roll_rad", "lateral_error_m"):
+        bad = obs.copy()
+        bad[names.index(name)] = np.nan
+        a = mpc.act(bad, info)
+        assert env.action_space.contains(a), name
+    bad = np.full_like(obs, np.nan)
+    assert env.action_space.contains(mpc.act(bad, {**info, "driver_action": [np.nan] * 3}))
+    assert mpc.stats()["sanitised_steps"] == 6
+    env.close()
+
+
+def test_mpc_persistent_failure_is_a_real_safe_stop():
+    """issue 17.1: with every solve failing, the shifted plan serves max_plan_reuse steps,
+    then the machine brakes at <= 3 m/s^2 to a stop, the boom goes down to the safe
+    height and the steering is the driver's."""
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_field")
+    mpc = MPCController(env, max_plan_reuse=3)
+    obs, info = env.reset(seed=0)
+    mpc.reset(seed=0, env_info=info)
+    mpc._solver = mpc._solver_cold = None
+    u, m = env.unwrapped, mpc.mp
+    v_max = u.cfg.speed_max_kmh / 3.6
+    cmds, speeds = [], []
+    for _ in range(80):
+        a = mpc.act(obs, info)
+        cmds.append(((a[0] + 1) / 2 * v_max, a[1], a[2], info["driver_action"][1]))
+        obs, _, term, trunc, info = env.step(a)
+        speeds.append(info["speed_mps"])
+        if term or trunc:
+            break
+    c = np.array(cmds)
+    st = mpc.stats()
+    assert st["fallbacks"] == len(c) and st["safe_stop_steps"] == len(c) - 3
+    stop = c[3:]
+    assert np.all(np.diff(stop[:, 0]) >= -3.0 * 0.05 - 1e-6) and stop[-1, 0] == 0.0
+    np.testing.assert_allclose(stop[:, 1], stop[:, 3], atol=1e-6)     # the driver's steering
+    h_cmd = m.boom_height_min_m + (stop[:, 2] + 1) / 2 * (m.boom_height_max_m - m.boom_height_min_m)
+    assert np.all(h_cmd <= mpc.safe_boom_height_m + 1e-6)
+    assert speeds[-1] < 0.3 and not info["tip_up"]
+    env.close()
 
 
 def test_mpc_infeasible_start_still_acts():
