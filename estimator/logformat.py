@@ -81,13 +81,18 @@ def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read and validate a log; raises :class:`LogFormatError` naming column and row."""
     path = Path(path)
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except OSError as e:
         raise LogFormatError(f"{path}: cannot read ({e.strerror})") from None
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise LogFormatError(f"{path}: not a UTF-8 CSV text file ({e})") from None
     if not rows:
         raise LogFormatError(f"{path}: empty file (expected a header row)")
     header = [h.strip() for h in rows[0]]
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:
+        raise LogFormatError(f"{path}: duplicated column(s) {dup} in the header")
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise LogFormatError(f"{path}: missing column(s) {missing}")

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import save_figure
 from .logformat import read_log, write_csv_atomic, write_log
-from .ltr import LTREstimator
+from .ltr import LTREstimator, MeasurementError
 from .params import ParamMaps
 
 OUTPUT_COLUMNS = ("t_s", "ltr_la", "ltr_lo", "roll_phi", "beta", "lateral_force",
@@ -31,7 +32,10 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
     n = len(cols["t_s"])
     out = {k: np.empty(n) for k in OUTPUT_COLUMNS}
     for i in range(n):
-        e = est.update({k: cols[k][i] for k in names})
+        try:
+            e = est.update({k: cols[k][i] for k in names})
+        except MeasurementError as err:   # name the data row (line i + 2: after the header)
+            raise MeasurementError(f"data row {i + 1} (line {i + 2}): {err}") from None
         for k in OUTPUT_COLUMNS:
             out[k][i] = getattr(e, k)
     for k in ("ltr_la_true", "ltr_lo_true"):
@@ -90,7 +94,7 @@ def plot_estimate(result: dict[str, np.ndarray], out_png: Path, title: str = "")
         fig.suptitle(title)
     fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=100)
+    save_figure(fig, out_png, dpi=100)
     plt.close(fig)
 
 

@@ -129,15 +129,40 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | None:
+    """What is wrong with the estimate command's paths, checked before any work."""
+    if out.is_dir():
+        return f"--out {str(out)!r} is a folder; give the CSV file to write"
+    if log.exists() and out.exists() and log.resolve() == out.resolve():
+        return f"--out {str(out)!r} is the input log; refusing to overwrite it"
+    if plot is not None:
+        if plot.suffix.lower() not in PLOT_SUFFIXES:
+            return (f"--plot {str(plot)!r}: unknown image type {plot.suffix!r}; allowed: "
+                    f"{list(PLOT_SUFFIXES)}")
+        if plot.is_dir() or (log.exists() and plot.exists() and plot.resolve() == log.resolve()):
+            return f"--plot {str(plot)!r} is a folder or the input log"
+    return None
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     from estimator.logformat import LogFormatError
     from estimator.offline import estimate_log, plot_estimate, write_estimate
+    from estimator.ltr import MeasurementError
     from estimator.params import ParamMaps, ParameterFileError
+    problem = _estimate_paths_problem(Path(args.log), Path(args.out),
+                                      Path(args.plot) if args.plot else None)
+    if problem:
+        print(f"rollover-gym estimate: error: {problem}", file=sys.stderr)
+        return 2
     try:
         maps = ParamMaps.load(args.params)
         result = estimate_log(args.log, maps, boom_folded=args.boom_folded, variant=args.variant)
-    except (LogFormatError, ParameterFileError) as e:
-        print(f"rollover-gym estimate: error: {e}", file=sys.stderr)
+    except (LogFormatError, ParameterFileError, MeasurementError) as e:
+        print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
+              else f"rollover-gym estimate: error: {e}", file=sys.stderr)
         return 2
     write_estimate(args.out, result)
     print(f"wrote {args.out} ({len(result['t_s'])} rows)")

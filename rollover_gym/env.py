@@ -161,6 +161,7 @@ class SprayerRolloverEnv(gym.Env):
         self._horizon = self.cfg.estimator.horizon_s
         self._maps = ParamMaps.load()
         self.sim: SprayerSim | None = None
+        self._done = False
         self._fig = None
 
     # ---- episode ----------------------------------------------------------------------
@@ -181,23 +182,35 @@ class SprayerRolloverEnv(gym.Env):
         if unknown:
             raise ValueError(f"reset options: unknown key(s) {sorted(unknown)}; allowed: "
                              "['config', 'scenario']")
+        # atomic: the new config and scenario are checked and the simulator reset before
+        # any of them is kept; a failure leaves the env as it was (a plain reset works)
+        new_cfg, new_scenario = self.cfg, self.scenario
         if "config" in options:
-            new = load_config(options["config"], base=self.cfg)
-            if new.estimator.horizon_s != self._horizon:
+            new_cfg = load_config(options["config"], base=self.cfg)
+            if new_cfg.estimator.horizon_s != self._horizon:
                 raise ParameterError("config.estimator.horizon_s cannot change after "
                                      "construction: it bounds the observation space")
-            if new.sim.ctrl_hz != self.cfg.sim.ctrl_hz:
+            if new_cfg.sim.ctrl_hz != self.cfg.sim.ctrl_hz:
                 raise ParameterError("config.sim.ctrl_hz cannot change after construction: "
                                      "it sets render_fps and the step length")
-            self.cfg = new
         if "scenario" in options:
-            self.scenario = load(options["scenario"])
+            new_scenario = load(options["scenario"])
         sim_seed = int(self.np_random.integers(0, 2 ** 31 - 1))
-        cfg = self._sim_config()
-        if self.sim is None:
-            self.sim = SprayerSim(cfg, seed=sim_seed)
-        else:
-            self.sim.reset(cfg, seed=sim_seed)
+        old = (self.cfg, self.scenario)
+        self.cfg, self.scenario = new_cfg, new_scenario
+        try:
+            cfg = self._sim_config()
+            if self.sim is None:
+                self.sim = SprayerSim(cfg, seed=sim_seed)
+            else:
+                self.sim.reset(cfg, seed=sim_seed)
+        except Exception:
+            self.cfg, self.scenario = old
+            if self.sim is not None:      # a half-reset world is not reused
+                self.sim.close()
+                self.sim = None
+            raise
+        self._done = False
         m = self.sim.mp
         self._v_max = self.cfg.speed_max_kmh / 3.6
         self.route = self.scenario.route()
@@ -246,6 +259,9 @@ class SprayerRolloverEnv(gym.Env):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode has ended (terminated or truncated); call "
+                               "reset() before step()")
         a = np.clip(a, -1.0, 1.0)
         driver = self._driver_action
         applied = np.clip(driver + a, -1.0, 1.0) if self.action_mode == "residual" else a
@@ -271,6 +287,7 @@ class SprayerRolloverEnv(gym.Env):
         terminated = bool(truth.rollover or success)
         truncated = bool(not terminated and self.sim.t_s >= self.scenario.duration_s - 1e-9)
         info = self._info(r, c, success)
+        self._done = terminated or truncated
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, terminated, truncated, info

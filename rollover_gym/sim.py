@@ -61,7 +61,14 @@ BOOM_SENSOR_RANGE_M = 5.0          # ultrasonic boom-height sensor range (reads 
 
 
 class SimulationDivergedError(RuntimeError):
-    """The physics produced a non-finite state; the episode cannot continue."""
+    """The physics produced a non-finite or impossible state (a chassis faster than
+    ``DIVERGED_SPEED_MPS`` or spinning faster than ``DIVERGED_RATE_RADPS``); the episode
+    cannot continue."""
+
+
+SIM_HZ_MIN = 160             # measured: 60-140 Hz blow up within 0.1 s (unfolded boom)
+DIVERGED_SPEED_MPS = 50.0    # 4x the machine's top speed; a tumbling chassis stays < 15
+DIVERGED_RATE_RADPS = 30.0   # a rolling-over chassis turns at 2-5 rad/s
 
 
 # --------------------------------------------------------------------------------------
@@ -135,7 +142,9 @@ class SimConfig:
     =======================  =====  ===========================================================
     field                    unit   meaning (allowed range)
     =======================  =====  ===========================================================
-    sim_hz                   Hz     physics rate (60..2000), a multiple of ``ctrl_hz``
+    sim_hz                   Hz     physics rate (160..2000), a multiple of ``ctrl_hz``:
+                                    below 160 Hz the liquid-level and wing-fold holding
+                                    loops (tuned for 240 Hz) diverge
     ctrl_hz                  Hz     control rate (1..sim_hz)
     tank_fill                -      liquid fill fraction (0..1)
     boom_folded              -      wings folded for transport (True) or unfolded (36 m)
@@ -182,7 +191,7 @@ class SimConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ParameterError(f"{name} = {v!r} must be an integer")
-        check_range("sim_hz", self.sim_hz, 60, 2000)
+        check_range("sim_hz", self.sim_hz, SIM_HZ_MIN, 2000)
         check_range("ctrl_hz", self.ctrl_hz, 1, self.sim_hz)
         if self.sim_hz % self.ctrl_hz:
             raise ParameterError(f"sim_hz = {self.sim_hz} must be a multiple of ctrl_hz = "
@@ -937,6 +946,12 @@ class SprayerSim:
         v_axle = np.asarray(v_com) + np.cross(w, -r)
         if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(v_axle))):
             raise SimulationDivergedError(f"non-finite chassis state at t = {self.t_s:.3f} s")
+        speed, rate = float(np.linalg.norm(v_axle)), float(np.linalg.norm(w))
+        if speed > DIVERGED_SPEED_MPS or rate > DIVERGED_RATE_RADPS:
+            raise SimulationDivergedError(
+                f"the simulation diverged at t = {self.t_s:.3f} s: chassis speed {speed:.1f} "
+                f"m/s (bound {DIVERGED_SPEED_MPS:g}), rate {rate:.1f} rad/s (bound "
+                f"{DIVERGED_RATE_RADPS:g}); check sim_hz and the machine parameters")
         if finite_difference and self._prev_axle_vel is not None:
             # the IMU's acceleration: the mean over its sample interval (one control
             # period), as its anti-aliasing filter gives; a one-physics-step difference

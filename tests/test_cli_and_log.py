@@ -85,3 +85,47 @@ def read_log_columns(path):
     with open(path) as f:
         rows = list(csv.DictReader(f))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _demo_log(tmp_path):
+    log = tmp_path / "demo.csv"
+    assert main(["demo", "--out", str(tmp_path / "demo.png"), "--log", str(log)]) == 0
+    return log
+
+
+def test_estimate_refuses_bad_paths_before_any_work(tmp_path, capsys):
+    """issue 17.15 and the small ones: --out = the input log (it used to be overwritten),
+    --out a folder, --plot with a non-image suffix: exit 2, the log untouched."""
+    log = _demo_log(tmp_path)
+    before = log.read_bytes()
+    capsys.readouterr()
+    for argv, needle in (
+            (["--out", str(log)], "is the input log"),
+            (["--out", str(tmp_path / "." / log.name)], "is the input log"),
+            (["--out", str(tmp_path)], "is a folder"),
+            (["--out", str(tmp_path / "e.csv"), "--plot", str(tmp_path / "x.csv")],
+             "unknown image type")):
+        assert main(["estimate", str(log), *argv]) == 2
+        assert needle in capsys.readouterr().err
+    assert log.read_bytes() == before
+
+
+def test_estimate_reports_bad_files_with_exit_2(tmp_path, capsys):
+    """issue 17.16: binary input and out-of-range values name the file (and the row), no
+    traceback; a duplicated header column is an error, not a silent winner."""
+    binary = tmp_path / "bin.csv"
+    binary.write_bytes(bytes(range(256)) * 4)
+    assert main(["estimate", str(binary), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "not a UTF-8 CSV" in capsys.readouterr().err
+    p = tmp_path / "a.csv"
+    c = _cols(5)
+    c["roll_rad"] = np.array([0.0, 0.0, 2.0, 0.0, 0.0])      # 2 rad: outside the range
+    write_log(p, c)
+    assert main(["estimate", str(p), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "data row 3" in err and "roll_rad" in err and "Traceback" not in err
+    text = p.read_text().splitlines()
+    text[0] = text[0].replace("yaw_rad", "roll_rad")
+    p.write_text("\n".join(text) + "\n")
+    with pytest.raises(LogFormatError, match=r"duplicated column\(s\) \['roll_rad'\]"):
+        read_log(p)

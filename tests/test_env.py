@@ -137,6 +137,31 @@ def test_forced_rollover_terminates_and_time_limit_truncates():
         if term or trunc:
             break
     assert trunc and not term and n == 100                  # 5 s at 20 Hz
+    # issue 17.12: an ended episode is not stepped on silently (Gymnasium leaves it
+    # undefined; here a clear error, for terminated and truncated alike)
+    with pytest.raises(RuntimeError, match="episode has ended"):
+        env.step(np.zeros(3, np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(3, np.float32))                       # a reset starts a new one
+
+
+def test_a_failed_reset_changes_nothing():
+    """issue 17.11: reset is atomic; a failing option (unknown scenario, an invalid sim
+    rate) keeps the previous config and scenario, and a plain reset works after it."""
+    env = make(scenario="smoke_uturn")
+    env.reset(seed=0)
+    limit, name = env.unwrapped.cfg.cost.ltr_limit, env.unwrapped.scenario.name
+    with pytest.raises(Exception, match="nope"):
+        env.reset(options={"config": {"cost": {"ltr_limit": 0.7}}, "scenario": "nope"})
+    assert env.unwrapped.cfg.cost.ltr_limit == limit and env.unwrapped.scenario.name == name
+    with pytest.raises(ParameterError, match="sim_hz"):
+        env.reset(options={"config": {"sim": {"sim_hz": 50}}})
+    assert env.unwrapped.cfg.sim.sim_hz == 240
+    obs, info = env.reset(seed=0)
+    ref_obs, _ = make(scenario="smoke_uturn").reset(seed=0)
+    np.testing.assert_array_equal(obs, ref_obs)            # as if nothing had happened
+    env.step(np.zeros(3, np.float32))
+    env.close()
 
 
 def test_bad_actions_and_unknown_scenario():

@@ -267,6 +267,8 @@ def test_standstill_on_slope_holds():
     (dict(boom_height_m=4.0), r"boom_height_m = 4 is outside the allowed range \[0.5, 3.15\]"),
     (dict(sim_hz=240, ctrl_hz=7), "sim_hz = 240 must be a multiple of ctrl_hz = 7"),
     (dict(settle_s=-1.0), "settle_s"),
+    # issue 17.9: 60-140 Hz were in the documented range but blow up (measured)
+    (dict(sim_hz=100, ctrl_hz=20), r"sim_hz = 100 is outside the allowed range \[160, 2000\]"),
 ])
 def test_bad_config_raises_value_error(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
@@ -297,6 +299,17 @@ def test_non_finite_state_raises_dedicated_error():
     with pytest.raises(SimulationDivergedError):
         sim.step(Command(0.0, 0.0, 1.0))
     sim.close()
+
+
+def test_an_impossible_state_raises_instead_of_returning_garbage():
+    """issue 17.9: a chassis at 200 m/s or spinning at 100 rad/s is a diverged
+    simulation, reported as such (the finite garbage used to come back silently)."""
+    for lin, ang in (([200.0, 0, 0], [0, 0, 0]), ([0, 0, 0], [100.0, 0, 0])):
+        sim = SprayerSim(SimConfig(settle_s=0.0))
+        sim.client.resetBaseVelocity(sim.robot, lin, ang)
+        with pytest.raises(SimulationDivergedError, match="diverged"):
+            sim.step(Command(0.0, 0.0, 1.0))
+        sim.close()
 
 
 def test_terrain_fast_paths_agree_with_the_analytic_surface():
