@@ -115,39 +115,23 @@ class MPCController(TimedController):
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
                  max_plan_reuse: int = 5, wrap=None):
         super().__init__(env)
-        check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
-        check_range("mpc.dt_s", dt_s, 0.05, 0.5)
-        check_range("mpc.margin", margin, 0.0, env.unwrapped.cfg.cost.ltr_limit, hi_open=True)
-        check_range("mpc.max_iter", max_iter, 1, 1000)
-        if solver not in SOLVERS:
-            raise ParameterError(f"mpc.solver = {solver!r} is unknown; allowed: {list(SOLVERS)}")
-        if isinstance(weights, dict):
-            unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
-            if unknown:
-                raise ParameterError(f"mpc.weights: unknown key(s) {sorted(unknown)}; allowed: "
-                                     f"{sorted(MPCWeights.__dataclass_fields__)}")
-            weights = MPCWeights(**weights)
-        self.weights = weights or MPCWeights()
-        for k, v in asdict(self.weights).items():
-            check_range(f"mpc.weights.{k}", v, 0.0, 1e8)
-        self.wrap = wrap
         u = env.unwrapped
         self.mp = u.sim.mp if u.sim is not None else u.cfg.machine
-        check_range("mpc.safe_boom_height_m", safe_boom_height_m, self.mp.boom_height_min_m,
-                    self.mp.boom_height_max_m)
-        check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
+        self.weights = self.check_options(
+            u.cfg.cost.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
+            weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
+            tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
+            max_plan_reuse=max_plan_reuse)
+        self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = u.cfg.cost.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N = max(2, int(round(horizon_s / dt_s)))
         self.dt = dt_s
         self.solver_name = solver
-        if qpsol not in QPSOLS:
-            raise ParameterError(f"mpc.qpsol = {qpsol!r} is unknown; allowed: {list(QPSOLS)}")
         self.qpsol = qpsol
         self.ipopt_options = dict(ipopt_options or {})
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
-        check_range("mpc.bias_max", bias_max, 0.0, 1.0)
         self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
         self._bias = np.zeros(2)
         self._resid: list[np.ndarray] = []
@@ -297,6 +281,37 @@ class MPCController(TimedController):
         for k, sl in X.slices.items():
             lb[sl], ub[sl] = box[k]
         self._lbz, self._ubz = lb, ub
+
+    @staticmethod
+    def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
+                      weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
+                      tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
+                      max_plan_reuse=5, **_flags) -> MPCWeights:
+        """Every option's range (the table above), without building the solver: the
+        bench checks a spec with it before any episode runs. Returns the weights."""
+        check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
+        check_range("mpc.dt_s", dt_s, 0.05, 0.5)
+        check_range("mpc.margin", margin, 0.0, ltr_limit, hi_open=True)
+        check_range("mpc.max_iter", max_iter, 1, 1000)
+        if solver not in SOLVERS:
+            raise ParameterError(f"mpc.solver = {solver!r} is unknown; allowed: {list(SOLVERS)}")
+        if qpsol not in QPSOLS:
+            raise ParameterError(f"mpc.qpsol = {qpsol!r} is unknown; allowed: {list(QPSOLS)}")
+        if isinstance(weights, dict):
+            unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
+            if unknown:
+                raise ParameterError(f"mpc.weights: unknown key(s) {sorted(unknown)}; allowed: "
+                                     f"{sorted(MPCWeights.__dataclass_fields__)}")
+            weights = MPCWeights(**weights)
+        weights = weights or MPCWeights()
+        for k, v in asdict(weights).items():
+            check_range(f"mpc.weights.{k}", v, 0.0, 1e8)
+        check_range("mpc.bias_max", bias_max, 0.0, 1.0)
+        check_range("mpc.tighten_max", tighten_max, 0.0, 1.0)
+        check_range("mpc.safe_boom_height_m", safe_boom_height_m, machine.boom_height_min_m,
+                    machine.boom_height_max_m)
+        check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
+        return weights
 
     # ---- per step -------------------------------------------------------------------------
     def reset(self, *, seed=None, env_info=None) -> None:

@@ -148,9 +148,16 @@ def check_controller(spec: str) -> None:
                              "(pip install 'rollover_gym[train]')")
         return
     if "(" in spec:
-        name, _ = parse_mpc_spec(spec)
+        name, kw = parse_mpc_spec(spec)
         if name not in ("mpc", "mpc_filter"):
             raise BenchError(f"controller {spec!r}: parameters are for mpc / mpc_filter only")
+        from controllers.mpc import MPCController
+        from .config import EnvConfig
+        from .params import MachineParams
+        try:     # the ranges, before any episode (the run's config may change the limit)
+            MPCController.check_options(EnvConfig().cost.ltr_limit, MachineParams(), **kw)
+        except ValueError as e:
+            raise BenchError(f"controller {spec!r}: {e}") from None
         return
     if spec in BUILTIN_CONTROLLERS:
         if spec not in available_controllers():

@@ -220,8 +220,11 @@ def plot_scenario(sc, out_png: Path) -> None:
     plt.close(fig)
 
 
+MAX_SEEDS = 10_000      # a sweep larger than this is a mistake (a 1e8 range took 2.2 GB)
+
+
 def _seeds(text: str) -> list[int]:
-    """'0-2' -> [0, 1, 2]; '0,3,5' -> [0, 3, 5]."""
+    """'0-2' -> [0, 1, 2]; '0,3,5' -> [0, 3, 5]; at most MAX_SEEDS seeds."""
     out = []
     try:
         for part in text.split(","):
@@ -229,6 +232,9 @@ def _seeds(text: str) -> list[int]:
                 a, b = part.split("-")
                 if int(b) < int(a):
                     raise ValueError
+                if int(b) - int(a) + 1 + len(out) > MAX_SEEDS:
+                    raise argparse.ArgumentTypeError(
+                        f"--seeds {text!r}: at most {MAX_SEEDS} seeds per run")
                 out += list(range(int(a), int(b) + 1))
             else:
                 out.append(int(part))
@@ -237,12 +243,17 @@ def _seeds(text: str) -> list[int]:
                                          "(non-negative integers)") from None
     if any(s < 0 for s in out):
         raise argparse.ArgumentTypeError(f"--seeds {text!r}: seeds must be >= 0")
+    if len(out) > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: at most {MAX_SEEDS} seeds per run")
     return out
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import BenchError, bench, summarise
     suites = [s for s in args.suite.split(",") if s]
+    if not suites:
+        print(f"rollover-gym bench: error: --suite {args.suite!r} names no suite", file=sys.stderr)
+        return 2
     controllers = [c for c in args.controllers.split(",") if c] if args.controllers else None
     try:
         rows, out = bench(suites, controllers, args.seeds, args.workers, args.backend, args.out,

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from .params import MachineParams, ParameterError, check_range
+from .params import MachineParams, ParameterError, check_range, read_yaml_text
 from .sim import SensorChannel, SensorConfig
 
 
@@ -201,9 +201,7 @@ def load_config(config: EnvConfig | dict | str | Path | None,
     if isinstance(config, (str, Path)):
         p = Path(config)
         try:
-            data = yaml.safe_load(p.read_text())
-        except OSError as e:
-            raise ParameterError(f"config file {p}: cannot read ({e.strerror})") from None
+            data = yaml.safe_load(read_yaml_text(p, "config file"))
         except yaml.YAMLError as e:
             raise ParameterError(f"config file {p}: invalid YAML ({e})") from None
         data = data or {}

@@ -251,7 +251,11 @@ class SprayerRolloverEnv(gym.Env):
 
     # ---- step ---------------------------------------------------------------------------
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be 3 numbers (speed, steering, boom) in [-1, 1], "
+                             f"got {type(action).__name__}: {action!r}"[:300]) from None
         if a.shape != (3,):
             raise ValueError(f"action must have shape (3,) (speed, steering, boom), got "
                              f"{a.shape}")

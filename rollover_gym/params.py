@@ -62,6 +62,28 @@ class ParameterError(ValueError):
     """A configuration value is invalid; the message names the field and the allowed range."""
 
 
+MAX_YAML_BYTES = 1_000_000      # a scenario or config file is a few kB
+
+
+def read_yaml_text(path, what: str, max_bytes: int = MAX_YAML_BYTES) -> str:
+    """The text of a small YAML file, read at most ``max_bytes`` (``/dev/zero`` or a
+    multi-GB file is an error, not a ``MemoryError``); ``OSError`` and non-UTF-8
+    content raise :class:`ParameterError` naming ``what`` and the path."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as e:
+        raise ParameterError(f"{what} {path}: cannot read ({e.strerror})") from None
+    if len(raw) > max_bytes:
+        raise ParameterError(f"{what} {path}: larger than {max_bytes} bytes; not a "
+                             f"{what}")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ParameterError(f"{what} {path}: not UTF-8 text ({e.reason} at byte "
+                             f"{e.start})") from None
+
+
 def check_range(name: str, value: Any, lo: float | None = None, hi: float | None = None,
                 *, lo_open: bool = False, hi_open: bool = False) -> float:
     """Validate that ``value`` is a finite real number in the range; return it as float.

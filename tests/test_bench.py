@@ -52,6 +52,10 @@ def test_quick_bench_writes_all_outputs(tmp_path):
     ["bench", "--workers", "0"],
     ["bench", "--backend", "spark"],
     ["bench", "--controllers", "nosuchpkg.mod:Cls"],
+    # issue 17 small ones: no suite, an out-of-range MPC option, a huge seed range
+    ["bench", "--suite", ""],
+    ["bench", "--controllers", "mpc(horizon_s=100)"],
+    ["bench", "--seeds", "0-100000000"],
     ["bench", "--controllers", "sb3(no/such/run)"],
     ["bench", "--controllers", "sb3()"],
 ])

@@ -2,6 +2,7 @@
 
 import multiprocessing as mp
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -171,6 +172,8 @@ def test_bad_actions_and_unknown_scenario():
         env.step(np.array([0.0, np.nan, 0.0], np.float32))
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         env.step(np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match="action must be 3 numbers"):
+        env.step({"speed": 1.0})                         # not a raw TypeError
     with pytest.raises(ScenarioError, match="unknown scenario 'nowhere'; available: .*smoke_uturn"):
         make(scenario="nowhere")
 
@@ -215,6 +218,15 @@ def test_config_dict_yaml_and_errors(tmp_path):
         load_config({"cost": {"ltr_limit": 1.5}})
     with pytest.raises(ParameterError, match=r"config.machine.track_m"):
         load_config({"machine": {"track_m": -2.0}})
+    # issue 17 small ones: /dev/zero used to be read until MemoryError; binary content
+    if Path("/dev/zero").exists():
+        with pytest.raises(ParameterError, match="larger than 1000000 bytes"):
+            load_config("/dev/zero")
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ParameterError, match="not UTF-8"):
+        load_config(tmp_path / "bin.yaml")
+    with pytest.raises(ParameterError, match="cannot read"):
+        load_config(tmp_path / "missing.yaml")
 
 
 def test_reset_options_change_config_and_scenario():
@@ -247,6 +259,7 @@ def test_suites_sizes():
      "below the machine's turning radius"),
     (lambda d: d["terrain"].update(surface="ice"), "terrain"),
     (lambda d: d.update(speed_kmh=80), "speed_kmh"),
+    (lambda d: d.update(boom={"schedule": 5}), "boom.schedule: must be a non-empty list"),
 ])
 def test_malformed_scenario_names_file_and_field(tmp_path, mutate, needle):
     data = yaml.safe_load(open(load("smoke_uturn").source))

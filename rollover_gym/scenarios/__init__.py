@@ -40,7 +40,7 @@ import yaml
 
 from ..driver import Path as RoutePath
 from ..driver import Segment
-from ..params import MachineParams, ParameterError
+from ..params import MachineParams, ParameterError, read_yaml_text
 from ..terrain import TerrainConfig
 
 SUITES = ("static", "campaign", "accident", "smoke", "train")   # train: generated, not shipped
@@ -265,6 +265,9 @@ def _boom(src, b, mp: MachineParams) -> tuple[tuple, tuple]:
                     _num(src, "boom.cycle.high_m", c["high_m"], lo_h, hi_h),
                     _num(src, "boom.cycle.period_s", c["period_s"], 1.0, 600.0))
     pts = []
+    if not isinstance(b["schedule"], list) or not b["schedule"]:
+        raise _err(src, "boom.schedule", f"must be a non-empty list of {{t_s, height_m}} "
+                                         f"points, got {b['schedule']!r}")
     for i, p in enumerate(b["schedule"]):
         _keys(src, f"boom.schedule[{i}]", p, {"t_s", "height_m"}, {"t_s", "height_m"})
         pts.append((_num(src, f"boom.schedule[{i}].t_s", p["t_s"], 0.0),
@@ -308,9 +311,9 @@ def list_scenarios(suite: str | None = None) -> list[str]:
 def load_file(path: str | Path) -> Scenario:
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise ScenarioError(f"{p}: cannot read ({e.strerror})") from None
+        data = yaml.safe_load(read_yaml_text(p, "scenario file"))
+    except ParameterError as e:
+        raise ScenarioError(str(e)) from None
     except yaml.YAMLError as e:
         raise ScenarioError(f"{p}: invalid YAML ({e})") from None
     sc = parse(data, str(p))
