@@ -20,13 +20,14 @@ import importlib
 import importlib.util
 import json
 import math
+import os
 import platform
 import re
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -47,6 +48,20 @@ TRACE_KEYS = ("t_s", "x_m", "y_m", "ltr_la_true", "ltr_lo_true", "ltr_la", "ltr_
 
 class BenchError(ValueError):
     """A bad benchmark request (unknown controller, suite, estimator...)."""
+
+
+class BenchInterrupted(Exception):
+    """The run was interrupted (Ctrl-C); the finished episodes are written and the
+    manifest says ``interrupted``: ``rollover-gym bench --resume DIR`` completes it."""
+
+    def __init__(self, out: Path, finished: int, total: int):
+        super().__init__(f"interrupted: {finished} of {total} episodes finished and written "
+                         f"to {out}; complete the run with: rollover-gym bench --resume {out}")
+        self.out, self.finished, self.total = out, finished, total
+
+
+PARTIAL = "episodes.partial.jsonl"   # one JSON row per finished episode, appended as it ends
+OWNED_FILES = ("episodes.csv", "summary.md", "manifest.json", PARTIAL)
 
 
 @dataclass(frozen=True)
@@ -320,39 +335,88 @@ def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=No
     return jobs
 
 
+def _worker_init(parent_pid: int) -> None:
+    """In each worker: Ctrl-C is the parent's to handle (it stops the workers), and a
+    worker whose parent died (SIGKILL) exits within a second instead of running on."""
+    import os
+    import signal
+    import threading
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
 def run_jobs(jobs: list[Job], workers: int = 1, backend: str = "process",
-             trace_dir: str | None = None, progress: bool = True) -> list[dict]:
-    """Rows in the order of ``jobs`` (whatever the order of completion)."""
+             trace_dir: str | None = None, progress: bool = True,
+             on_row: Callable[[int, dict], None] | None = None) -> list[dict]:
+    """Rows in the order of ``jobs`` (whatever the order of completion); ``on_row(i, row)``
+    is called as each episode finishes. On Ctrl-C the workers are stopped at once (queued
+    jobs cancelled, running ones terminated) and ``KeyboardInterrupt`` propagates."""
     bar = _progress(len(jobs), progress)
     rows: list[dict | None] = [None] * len(jobs)
-    if backend == "ray":
-        import ray
-        started = not ray.is_initialized()
-        if started:
-            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(run_job)
-        refs = {remote.remote(j, trace_dir): i for i, j in enumerate(jobs)}
-        pending = list(refs)
+
+    def done(i: int, row: dict) -> None:
+        rows[i] = row
+        if on_row is not None:
+            on_row(i, row)
+        bar.update(1)
+    try:
+        if backend == "ray":
+            _run_ray(jobs, workers, trace_dir, done)
+        elif workers <= 1:
+            for i, j in enumerate(jobs):
+                done(i, run_job(j, trace_dir))
+        else:
+            _run_pool(jobs, workers, trace_dir, done)
+    finally:
+        bar.close()
+    return rows  # type: ignore[return-value]
+
+
+def _run_pool(jobs, workers, trace_dir, done) -> None:
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                             initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        futs = {ex.submit(run_job, j, trace_dir): i for i, j in enumerate(jobs)}
+        for f in as_completed(futs):
+            done(futs[f], f.result())
+    except BaseException:
+        for f in futs:
+            f.cancel()
+        for proc in list(getattr(ex, "_processes", {}).values()):   # running episodes
+            proc.terminate()
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _run_ray(jobs, workers, trace_dir, done) -> None:
+    import ray
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(run_job)
+    refs = {remote.remote(j, trace_dir): i for i, j in enumerate(jobs)}
+    pending = list(refs)
+    try:
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            rows[refs[done[0]]] = ray.get(done[0])
-            bar.update(1)
+            ready, pending = ray.wait(pending, num_returns=1)
+            done(refs[ready[0]], ray.get(ready[0]))
+    except BaseException:
+        for r in pending:
+            ray.cancel(r, force=True)
+        raise
+    finally:
         if started:
             ray.shutdown()
-    elif workers <= 1:
-        for i, j in enumerate(jobs):
-            rows[i] = run_job(j, trace_dir)
-            bar.update(1)
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(run_job, j, trace_dir): i for i, j in enumerate(jobs)}
-            for f in as_completed(futs):
-                rows[futs[f]] = f.result()
-                bar.update(1)
-    bar.close()
-    return rows  # type: ignore[return-value]
 
 
 def _progress(total: int, enabled: bool):
@@ -541,10 +605,70 @@ def manifest(args: dict, jobs: list[Job], duration_s: float) -> dict:
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "duration_s": round(duration_s, 1)}
 
 
+def _job_key(j: Job | dict) -> tuple:
+    get = j.get if isinstance(j, dict) else lambda k: getattr(j, k)
+    return (get("controller"), get("suite"), get("scenario"), int(get("seed")))
+
+
+def clear_owned(out: Path) -> None:
+    """Remove what an earlier run wrote into ``out`` (the files named in OWNED_FILES, its
+    traces and plots), so that a fresh run never mixes with old results; nothing else in
+    the folder is touched and links are removed, not followed."""
+    for name in OWNED_FILES:
+        p = out / name
+        if p.is_symlink() or p.is_file():
+            p.unlink()
+    for sub, pattern in (("traces", "*.npz"), ("plots", "*.png")):
+        d = out / sub
+        if d.is_dir() and not d.is_symlink():
+            for p in d.glob(pattern):
+                if p.is_symlink() or p.is_file():
+                    p.unlink()
+
+
+def read_partial(out: Path) -> list[dict]:
+    """The rows of the finished episodes of an interrupted or killed run (a line cut by
+    a kill mid-write is skipped: that episode runs again)."""
+    rows = []
+    p = out / PARTIAL
+    if not p.is_file():
+        return rows
+    for line in p.read_text(encoding="utf-8").splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+def _resume_state(out: Path, args: dict) -> list[dict]:
+    """Check that ``out`` holds a run with the same options; its finished rows."""
+    try:
+        old = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        raise BenchError(f"--resume {str(out)!r}: no readable manifest.json of an earlier "
+                         "run there") from None
+    keys = ("suites", "controllers", "seeds", "quick", "estimator")
+    old_args = old.get("arguments", {})
+    diff = [k for k in keys if old_args.get(k) != args.get(k)]
+    if diff:
+        raise BenchError(f"--resume {str(out)!r}: the run there had other options "
+                         f"({', '.join(f'{k}={old_args.get(k)!r}' for k in diff)}); "
+                         "resume with the same suites, controllers, seeds, quick, estimator")
+    return read_partial(out)
+
+
 def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
           out_dir="out/bench", quick=False, estimator=None, progress=True,
-          plots=True) -> tuple[list[dict], Path]:
-    """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json."""
+          plots=True, resume=False) -> tuple[list[dict], Path]:
+    """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json.
+
+    Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
+    stops the workers at once, writes ``episodes.csv``/``summary.md`` of the finished
+    episodes and a manifest with ``"status": "interrupted"``, then raises
+    :class:`BenchInterrupted`. ``resume=True`` runs only the episodes missing from the
+    run in ``out_dir`` (same options, else :class:`BenchError`); a fresh run first
+    clears what an earlier run wrote there (:func:`clear_owned`)."""
     from .scenarios import SUITES
     for s in suites:
         if s not in SUITES:
@@ -563,15 +687,45 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
         raise BenchError(str(e)) from e
     t0 = time.perf_counter()
     jobs = make_jobs(suites, controllers, seeds, estimator, quick)
+    args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
+                workers=workers, backend=backend, quick=quick, estimator=estimator)
+    if resume:
+        finished = {_job_key(r): r for r in _resume_state(out, args)}
+    else:
+        clear_owned(out)
+        finished = {}
+    _write_manifest(out, args, jobs, t0, "running")
     trace_dir = real_dir(out / "traces")
-    rows = run_jobs(jobs, workers, backend, str(trace_dir), progress)
-    write_csv(rows, out / "episodes.csv")
-    summary = summarise(rows)
-    atomic_write_text(out / "summary.md", f"# rollover_gym benchmark\n\n{summary}\n")
+    todo = [j for j in jobs if _job_key(j) not in finished]
+    fd = os.open(out / PARTIAL, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    with os.fdopen(fd, "a", encoding="utf-8") as partial:
+        def keep(i: int, row: dict) -> None:
+            finished[_job_key(todo[i])] = row
+            partial.write(json.dumps(row) + "\n")
+            partial.flush()
+        try:
+            run_jobs(todo, workers, backend, str(trace_dir), progress, on_row=keep)
+        except KeyboardInterrupt:
+            rows = [finished[_job_key(j)] for j in jobs if _job_key(j) in finished]
+            _write_tables(out, rows)
+            _write_manifest(out, args, jobs, t0, "interrupted", len(rows))
+            raise BenchInterrupted(out, len(rows), len(jobs)) from None
+    rows = [finished[_job_key(j)] for j in jobs]
+    _write_tables(out, rows)
     if plots:
         plot_outputs(rows, trace_dir, out / "plots")
-    args = dict(suites=list(suites), controllers=controllers, seeds=list(seeds),
-                workers=workers, backend=backend, quick=quick, estimator=estimator)
-    atomic_write_text(out / "manifest.json",
-                      json.dumps(manifest(args, jobs, time.perf_counter() - t0), indent=2))
+    _write_manifest(out, args, jobs, t0, "complete", len(rows))
+    (out / PARTIAL).unlink()
     return rows, out
+
+
+def _write_tables(out: Path, rows: list[dict]) -> None:
+    write_csv(rows, out / "episodes.csv")
+    atomic_write_text(out / "summary.md", f"# rollover_gym benchmark\n\n{summarise(rows)}\n")
+
+
+def _write_manifest(out: Path, args: dict, jobs: list[Job], t0: float, status: str,
+                    finished: int = 0) -> None:
+    m = manifest(args, jobs, time.perf_counter() - t0)
+    m.update(status=status, finished=finished)
+    atomic_write_text(out / "manifest.json", json.dumps(m, indent=2))

@@ -248,19 +248,41 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import BenchError, bench, summarise
-    suites = [s for s in args.suite.split(",") if s]
-    if not suites:
-        print(f"rollover-gym bench: error: --suite {args.suite!r} names no suite", file=sys.stderr)
-        return 2
-    controllers = [c for c in args.controllers.split(",") if c] if args.controllers else None
+def _resume_arguments(folder: str) -> dict:
+    """The options of the run recorded in ``folder/manifest.json`` (for --resume)."""
+    import json
+
+    from .bench import BenchError
     try:
-        rows, out = bench(suites, controllers, args.seeds, args.workers, args.backend, args.out,
-                          args.quick, args.estimator, progress=not args.no_progress)
+        return json.loads((Path(folder) / "manifest.json").read_text(encoding="utf-8"))["arguments"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise BenchError(f"--resume {folder!r}: no readable manifest.json of an earlier run "
+                         "there") from None
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import BenchError, BenchInterrupted, bench, summarise
+    try:
+        if args.resume:        # the recorded run's options; --workers/--backend may change
+            old = _resume_arguments(args.resume)
+            suites, controllers, seeds = old["suites"], old["controllers"], old["seeds"]
+            quick, estimator, out_dir = old["quick"], old["estimator"], args.resume
+        else:
+            suites = [s for s in args.suite.split(",") if s]
+            if not suites:
+                raise BenchError(f"--suite {args.suite!r} names no suite")
+            controllers = ([c for c in args.controllers.split(",") if c] if args.controllers
+                           else None)
+            seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
+        rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
+                          quick, estimator, progress=not args.no_progress,
+                          resume=bool(args.resume))
     except BenchError as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
+    except BenchInterrupted as e:
+        print(f"rollover-gym bench: {e}", file=sys.stderr)
+        return 130
     print(summarise(rows))
     print(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
     errors = [r for r in rows if r["error"]]
@@ -377,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--estimator", default=None,
                    help="package.module:Class, your LTR estimator scored against the truth")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.add_argument("--resume", default=None, metavar="DIR",
+                   help="complete an interrupted or killed run in DIR (its recorded options; "
+                        "only the missing episodes run)")
     b.set_defaults(func=cmd_bench)
     t = sub.add_parser("tune-mpc", help="sweep MPC horizon, weights, LTR limit, solver")
     t.add_argument("--suite", default="accident")

@@ -203,3 +203,108 @@ def test_links_inside_out_are_replaced_not_followed(tmp_path):
     for rel in targets:
         assert (out / rel).is_file() and not (out / rel).is_symlink()
     assert not (out / "traces").is_symlink() and any((out / "traces").iterdir())
+
+
+# ---- interrupts, kills and resume (issue 17.4-5) -----------------------------------------
+BENCH_CMD = [sys.executable, "-c", "import sys; from rollover_gym.cli import main; "
+             "sys.exit(main(sys.argv[1:]))", "bench", "--suite", "smoke", "--controllers",
+             "driver,speed_limiter", "--seeds", "0-1", "--workers", "2", "--no-progress"]
+N_JOBS = 3 * 2 * 2                    # smoke scenarios x controllers x seeds
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _start_and_wait_for_a_row(out: Path):
+    import subprocess
+    proc = subprocess.Popen(BENCH_CMD + ["--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent)
+    partial = out / "episodes.partial.jsonl"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 300:
+        if partial.is_file() and partial.read_text().count("\n") >= 1:
+            break
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    workers = _children(proc.pid)
+    assert workers, "the bench runs its episodes in worker processes"
+    return proc, workers
+
+
+def _rows_by_key(path):
+    return {(r["controller"], r["scenario"], r["seed"]): r for r in _rows(path)}
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_ctrl_c_stops_within_seconds_and_resume_completes(tmp_path):
+    import signal
+    out = tmp_path / "b"
+    proc, workers = _start_and_wait_for_a_row(out)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and time.monotonic() - t0 < 20, err
+    assert "--resume" in err and "Traceback" not in err
+    time.sleep(1.0)
+    assert not [w for w in workers if _alive(w)]              # no orphan keeps running
+    man = json.loads((out / "manifest.json").read_text())
+    done = _rows(out / "episodes.csv")
+    assert man["status"] == "interrupted" and man["finished"] == len(done)
+    assert 1 <= len(done) < N_JOBS
+    assert main(["bench", "--resume", str(out), "--workers", "2", "--no-progress"]) == 0
+    rows = _rows_by_key(out / "episodes.csv")
+    assert len(rows) == N_JOBS and all(r["error"] == "" for r in rows.values())
+    for r in done:                                           # finished episodes kept, not rerun
+        assert rows[(r["controller"], r["scenario"], r["seed"])]["step_ms_p50"] == r["step_ms_p50"]
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    assert not (out / "episodes.partial.jsonl").exists()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_sigkill_leaves_no_orphans_and_the_finished_episodes(tmp_path):
+    out = tmp_path / "b"
+    proc, workers = _start_and_wait_for_a_row(out)
+    proc.kill()
+    proc.communicate(timeout=30)
+    t0 = time.monotonic()
+    while [w for w in workers if _alive(w)] and time.monotonic() - t0 < 10:
+        time.sleep(0.2)
+    assert not [w for w in workers if _alive(w)], "workers outlived a killed bench"
+    n_done = (out / "episodes.partial.jsonl").read_text().count("\n")
+    assert n_done >= 1
+    assert main(["bench", "--resume", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert len(_rows_by_key(out / "episodes.csv")) == N_JOBS
+
+
+def test_resume_refuses_other_options_and_a_fresh_run_clears_old_results(tmp_path, capsys):
+    out = tmp_path / "b"
+    assert quick_smoke_bench(main, out, "driver") == 0
+    assert main(["bench", "--resume", str(tmp_path / "nothing"), "--no-progress"]) == 2
+    assert "no readable manifest" in capsys.readouterr().err
+    from rollover_gym.bench import BenchError, bench
+    with pytest.raises(BenchError, match="other options"):
+        bench(["smoke"], ["speed_limiter"], out_dir=str(out), quick=True, progress=False,
+              plots=False, resume=True)
+    stale = out / "traces" / "stale__driver__s9.npz"
+    stale.write_bytes(b"old")
+    (out / "mine.txt").write_text("not the bench's")
+    assert quick_smoke_bench(main, out, "speed_limiter") == 0
+    assert not stale.exists() and (out / "mine.txt").exists()    # only what it owns
+    assert {r["controller"] for r in _rows(out / "episodes.csv")} == {"speed_limiter"}
