@@ -15,6 +15,7 @@ is constructed as ``Class(env)`` and fed every step's sensor readings
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.util
@@ -72,6 +73,46 @@ class Job:
     seed: int
     estimator: str | None = None
     config: dict = field(default_factory=dict)
+    episode_timeout_s: float | None = None   # wall clock for the whole episode
+    step_timeout_s: float | None = None      # wall clock for one controller.act
+
+
+class EpisodeTimeout(Exception):
+    """An episode (or one controller step) ran past its wall-clock budget."""
+
+
+@contextlib.contextmanager
+def _episode_alarm(seconds: float | None):
+    """Raise :class:`EpisodeTimeout` in this thread after ``seconds`` of wall clock
+    (SIGALRM: the main thread of a Unix process, as the process backend's workers and a
+    serial run are; elsewhere no alarm, the step budget still applies)."""
+    import signal
+    import threading
+    usable = (seconds is not None and hasattr(signal, "setitimer")
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield
+        return
+
+    def fire(signum, frame):
+        raise EpisodeTimeout(f"the episode ran past --episode-timeout {seconds:g} s")
+    old = signal.signal(signal.SIGALRM, fire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _timed_act(ctl, obs, info, budget_s: float | None):
+    t0 = time.perf_counter()
+    a = ctl.act(obs, info)
+    dt = time.perf_counter() - t0
+    if budget_s is not None and dt > budget_s:
+        raise EpisodeTimeout(f"one controller step took {dt:.2f} s, past --step-timeout "
+                             f"{budget_s:g} s")
+    return a
 
 
 def _import(spec: str, what: str):
@@ -221,49 +262,61 @@ def _est_value(out, key):
 
 
 def run_job(job: Job, trace_dir: str | None = None) -> dict[str, Any]:
-    """Run one episode; returns its row (the ``error`` column set if it raised)."""
-    import gymnasium as gym
-
-    import rollover_gym  # noqa: F401  (registers the env)
+    """Run one episode; returns its row (the ``error`` column set if it raised or ran
+    past its time budget: ``timeout: ...``)."""
     row: dict[str, Any] = {k: float("nan") for k in COLUMNS}
     row.update(controller=job.controller, suite=job.suite, scenario=job.scenario,
                seed=job.seed, error="")
-    env = None
+    envs: list = []
     try:
-        env = gym.make(ENV_ID, scenario=job.scenario, config=job.config or None)
-        ctl = make_controller(job.controller, env)
-        user_est = _import(job.estimator, "estimator")(env) if job.estimator else None
-        obs, info = env.reset(seed=job.seed)
-        ctl.reset(seed=job.seed, env_info=info)
-        if user_est is not None and hasattr(user_est, "reset"):
-            user_est.reset()
-        trace, user = [info], []
-        if user_est is not None:
-            out = user_est.update(dict(env.unwrapped.last_measurement))
-            user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
-        while True:
-            obs, _, term, trunc, info = env.step(ctl.act(obs, info))
-            trace.append(info)
-            if user_est is not None:
-                out = user_est.update(dict(env.unwrapped.last_measurement))
-                user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
-            if term or trunc:
-                break
-        row.update(_metrics(env.unwrapped, trace, user, ctl.stats()))
-        if trace_dir is not None:
-            cols = {k: np.array([t[k] for t in trace], dtype=float) for k in TRACE_KEYS}
-            if user:
-                cols["user_ltr_la"], cols["user_ltr_lo"] = np.array(user).T
-            Path(trace_dir).mkdir(parents=True, exist_ok=True)
-            with atomic_writer(Path(trace_dir) / trace_name(job), "wb") as f:
-                np.savez_compressed(f, **cols)
+        with _episode_alarm(job.episode_timeout_s):
+            row.update(_run_episode(job, trace_dir, envs))
+    except EpisodeTimeout as e:
+        row["error"] = f"timeout: {e}"
     except Exception as e:  # reported, never swallowed: the command exits non-zero
         row["error"] = f"{type(e).__name__}: {e}".replace("\n", " ")[:500]
         row["traceback"] = traceback.format_exc()
     finally:
-        if env is not None:
+        for env in envs:
             env.close()
     return row
+
+
+def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
+    """The episode's metrics (and its trace file); the env is put in ``envs`` for the
+    caller to close whatever happens."""
+    import gymnasium as gym
+
+    import rollover_gym  # noqa: F401  (registers the env)
+    env = gym.make(ENV_ID, scenario=job.scenario, config=job.config or None)
+    envs.append(env)
+    ctl = make_controller(job.controller, env)
+    user_est = _import(job.estimator, "estimator")(env) if job.estimator else None
+    obs, info = env.reset(seed=job.seed)
+    ctl.reset(seed=job.seed, env_info=info)
+    if user_est is not None and hasattr(user_est, "reset"):
+        user_est.reset()
+    trace, user = [info], []
+    if user_est is not None:
+        out = user_est.update(dict(env.unwrapped.last_measurement))
+        user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
+    while True:
+        obs, _, term, trunc, info = env.step(_timed_act(ctl, obs, info, job.step_timeout_s))
+        trace.append(info)
+        if user_est is not None:
+            out = user_est.update(dict(env.unwrapped.last_measurement))
+            user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
+        if term or trunc:
+            break
+    metrics = _metrics(env.unwrapped, trace, user, ctl.stats())
+    if trace_dir is not None:
+        cols = {k: np.array([t[k] for t in trace], dtype=float) for k in TRACE_KEYS}
+        if user:
+            cols["user_ltr_la"], cols["user_ltr_lo"] = np.array(user).T
+        Path(trace_dir).mkdir(parents=True, exist_ok=True)
+        with atomic_writer(Path(trace_dir) / trace_name(job), "wb") as f:
+            np.savez_compressed(f, **cols)
+    return metrics
 
 
 def trace_name(job: Job) -> str:
@@ -321,7 +374,8 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
 
 
 # ---- running many jobs --------------------------------------------------------------------
-def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=None) -> list[Job]:
+def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=None,
+              episode_timeout_s=None, step_timeout_s=None) -> list[Job]:
     from .scenarios import list_scenarios
     jobs = []
     for suite in suites:
@@ -331,7 +385,8 @@ def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=No
         for name in names:
             for ctl in controllers:
                 for seed in seeds:
-                    jobs.append(Job(ctl, suite, name, int(seed), estimator, dict(config or {})))
+                    jobs.append(Job(ctl, suite, name, int(seed), estimator, dict(config or {}),
+                                    episode_timeout_s, step_timeout_s))
     return jobs
 
 
@@ -660,7 +715,8 @@ def _resume_state(out: Path, args: dict) -> list[dict]:
 
 def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
           out_dir="out/bench", quick=False, estimator=None, progress=True,
-          plots=True, resume=False) -> tuple[list[dict], Path]:
+          plots=True, resume=False, episode_timeout_s=None,
+          step_timeout_s=None) -> tuple[list[dict], Path]:
     """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json.
 
     Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
@@ -686,9 +742,14 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     except OSError as e:
         raise BenchError(str(e)) from e
     t0 = time.perf_counter()
-    jobs = make_jobs(suites, controllers, seeds, estimator, quick)
+    for name, v in (("--episode-timeout", episode_timeout_s), ("--step-timeout", step_timeout_s)):
+        if v is not None and not (isinstance(v, (int, float)) and 0 < v < 1e6):
+            raise BenchError(f"{name} = {v!r}: a number of seconds in (0, 1e6)")
+    jobs = make_jobs(suites, controllers, seeds, estimator, quick,
+                     episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
     args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
-                workers=workers, backend=backend, quick=quick, estimator=estimator)
+                workers=workers, backend=backend, quick=quick, estimator=estimator,
+                episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
     if resume:
         finished = {_job_key(r): r for r in _resume_state(out, args)}
     else:

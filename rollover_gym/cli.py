@@ -267,6 +267,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             old = _resume_arguments(args.resume)
             suites, controllers, seeds = old["suites"], old["controllers"], old["seeds"]
             quick, estimator, out_dir = old["quick"], old["estimator"], args.resume
+            ep_to, step_to = old.get("episode_timeout_s"), old.get("step_timeout_s")
         else:
             suites = [s for s in args.suite.split(",") if s]
             if not suites:
@@ -274,9 +275,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             controllers = ([c for c in args.controllers.split(",") if c] if args.controllers
                            else None)
             seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
+            ep_to, step_to = args.episode_timeout, args.step_timeout
         rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
                           quick, estimator, progress=not args.no_progress,
-                          resume=bool(args.resume))
+                          resume=bool(args.resume), episode_timeout_s=ep_to,
+                          step_timeout_s=step_to)
     except BenchError as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
@@ -399,6 +402,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--estimator", default=None,
                    help="package.module:Class, your LTR estimator scored against the truth")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.add_argument("--episode-timeout", type=float, default=None, metavar="S",
+                   help="wall-clock seconds per episode; past it the episode's row says "
+                        "'timeout' (default: none)")
+    b.add_argument("--step-timeout", type=float, default=None, metavar="S",
+                   help="wall-clock seconds per controller step (default: none)")
     b.add_argument("--resume", default=None, metavar="DIR",
                    help="complete an interrupted or killed run in DIR (its recorded options; "
                         "only the missing episodes run)")

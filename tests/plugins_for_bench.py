@@ -47,3 +47,12 @@ class NoStats:
 
     def stats(self):
         return {}
+
+
+class Sleepy(TimedController):
+    """A plug-in that blocks: 5 s per step."""
+
+    def _act(self, obs, info):
+        import time
+        time.sleep(5.0)
+        return np.asarray(info["driver_action"], dtype=float)

@@ -308,3 +308,17 @@ def test_resume_refuses_other_options_and_a_fresh_run_clears_old_results(tmp_pat
     assert quick_smoke_bench(main, out, "speed_limiter") == 0
     assert not stale.exists() and (out / "mine.txt").exists()    # only what it owns
     assert {r["controller"] for r in _rows(out / "episodes.csv")} == {"speed_limiter"}
+
+
+@pytest.mark.parametrize("flag,budget", [("--episode-timeout", "10"), ("--step-timeout", "1.5")])
+def test_a_hanging_controller_gets_a_timeout_row(tmp_path, flag, budget):
+    """issue 17.7: a plug-in that sleeps 5 s per step used to block the run; with a
+    budget its episodes end with a 'timeout' error row and the others complete."""
+    out = tmp_path / "b"
+    t0 = time.perf_counter()
+    rc = quick_smoke_bench(main, out, "driver,plugins_for_bench:Sleepy", flag, budget)
+    assert rc == 1 and time.perf_counter() - t0 < 120      # two Sleepy episodes, cut
+    rows = _rows(out / "episodes.csv")
+    slow = [r for r in rows if r["controller"].endswith("Sleepy")]
+    assert slow and all(r["error"].startswith("timeout:") for r in slow)
+    assert all(r["error"] == "" for r in rows if r["controller"] == "driver")
