@@ -42,6 +42,7 @@ COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover",
            "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
            "completion_time_s", "reached_end", "episode_time_s", "path_rms_m", "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
+           "user_est_invalid",
            "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "error")
 TRACE_KEYS = ("t_s", "x_m", "y_m", "ltr_la_true", "ltr_lo_true", "ltr_la", "ltr_lo",
               "speed_mps", "boom_height_m")
@@ -368,8 +369,12 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
            **_stat_columns(stats)}
     if user:
         u = np.array(user)
-        out["user_est_rmse_la"] = float(np.sqrt(np.mean((u[:, 0] - la) ** 2)))
-        out["user_est_rmse_lo"] = float(np.sqrt(np.mean((u[:, 1] - lo) ** 2)))
+        # a non-finite output is counted, not hidden: the RMSE is over the finite ones
+        ok = np.isfinite(u)
+        out["user_est_invalid"] = int(np.sum(~ok.all(axis=1)))
+        for k, col, true in ((0, "user_est_rmse_la", la), (1, "user_est_rmse_lo", lo)):
+            e = (u[:, k] - true)[ok[:, k]]
+            out[col] = float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
     return out
 
 
@@ -520,13 +525,29 @@ def mean_ci(values) -> tuple[float, float]:
     return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(len(v)))
 
 
+def _is_number(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _invalid_note(rows: list[dict]) -> str:
+    n = count_total(r.get("user_est_invalid", float("nan")) for r in rows)
+    return f" ({n} non-finite outputs)" if n else ""
+
+
+def invalid_user_outputs(rows: list[dict]) -> int:
+    """Steps at which the user's estimator returned a non-finite LTR, over all rows."""
+    return count_total(r.get("user_est_invalid", float("nan")) for r in rows)
+
+
 def summarise(rows: list[dict]) -> str:
     """Markdown: one table per suite, one line per controller (mean +- 95 % CI)."""
     out = []
     suites = list(dict.fromkeys(r["suite"] for r in rows))
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
-    user = any(isinstance(r.get("user_est_rmse_la"), float)
-               and not math.isnan(r["user_est_rmse_la"]) for r in rows)
+    user = any(_is_number(r.get("user_est_invalid")) for r in rows)
     for suite in suites:
         base = {(r["scenario"], r["seed"]): r for r in rows
                 if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
@@ -556,7 +577,7 @@ def summarise(rows: list[dict]) -> str:
                 + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
                 + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
                 f"| {mc('step_ms_p95')} | {count_total(r['fallbacks'] for r in ok)} |"
-                + (f" {mc('user_est_rmse_la', '{:.3f}')} |" if user else ""))
+                + (f" {mc('user_est_rmse_la', '{:.3f}')}{_invalid_note(ok)} |" if user else ""))
         out.append("")
     errs = [r for r in rows if r["error"]]
     if errs:

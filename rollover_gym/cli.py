@@ -261,7 +261,7 @@ def _resume_arguments(folder: str) -> dict:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import BenchError, BenchInterrupted, bench, summarise
+    from .bench import BenchError, BenchInterrupted, bench, invalid_user_outputs, summarise
     try:
         if args.resume:        # the recorded run's options; --workers/--backend may change
             old = _resume_arguments(args.resume)
@@ -289,13 +289,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(summarise(rows))
     print(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
     errors = [r for r in rows if r["error"]]
+    bad_est = invalid_user_outputs(rows)
+    if bad_est:
+        print(f"rollover-gym bench: your estimator returned a non-finite LTR at {bad_est} "
+              "step(s); see the user_est_invalid column", file=sys.stderr)
     if errors:
         print(f"rollover-gym bench: {len(errors)} episode(s) raised; see the error column",
               file=sys.stderr)
         for r in errors[:3]:
             print(r.get("traceback", r["error"]), file=sys.stderr)
-        return 1
-    return 0
+    return 1 if errors or bad_est else 0
 
 
 def _floats(text: str) -> list[float]:

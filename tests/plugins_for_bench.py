@@ -56,3 +56,15 @@ class Sleepy(TimedController):
         import time
         time.sleep(5.0)
         return np.asarray(info["driver_action"], dtype=float)
+
+
+class SometimesNaNEstimator:
+    """A user's estimator that fails every 10th update (returns NaN)."""
+
+    def __init__(self, env):
+        self.calls = 0
+
+    def update(self, meas: dict):
+        self.calls += 1
+        bad = self.calls % 10 == 0
+        return {"ltr_la": float("nan") if bad else 0.0, "ltr_lo": 0.0}

@@ -322,3 +322,17 @@ def test_a_hanging_controller_gets_a_timeout_row(tmp_path, flag, budget):
     slow = [r for r in rows if r["controller"].endswith("Sleepy")]
     assert slow and all(r["error"].startswith("timeout:") for r in slow)
     assert all(r["error"] == "" for r in rows if r["controller"] == "driver")
+
+
+def test_a_user_estimator_returning_nan_is_counted_and_fails_the_command(tmp_path, capsys):
+    """issue 17.19: NaN outputs used to give exit 0, a blank RMSE and no column."""
+    out = tmp_path / "b"
+    rc = quick_smoke_bench(main, out, "driver", "--estimator",
+                           "plugins_for_bench:SometimesNaNEstimator")
+    assert rc == 1
+    assert "non-finite LTR" in capsys.readouterr().err
+    rows = _rows(out / "episodes.csv")
+    for r in rows:
+        assert int(float(r["user_est_invalid"])) > 0
+        assert float(r["user_est_rmse_la"]) > 0                 # over the finite outputs
+    assert "non-finite outputs" in (out / "summary.md").read_text()

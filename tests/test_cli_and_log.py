@@ -129,3 +129,16 @@ def test_estimate_reports_bad_files_with_exit_2(tmp_path, capsys):
     p.write_text("\n".join(text) + "\n")
     with pytest.raises(LogFormatError, match=r"duplicated column\(s\) \['roll_rad'\]"):
         read_log(p)
+
+
+def test_outputs_get_the_umask_mode_not_0600(tmp_path):
+    """issue 17 small ones: mkstemp alone makes 0600 files; outputs follow the umask."""
+    import os
+    from estimator.logformat import write_csv_atomic
+    old = os.umask(0o022)
+    try:
+        p = write_csv_atomic(tmp_path / "o.csv", ["a"], [np.arange(3.0)])
+    finally:
+        os.umask(old)
+    assert (p.stat().st_mode & 0o777) == 0o644
+    assert not [q for q in tmp_path.iterdir() if q.name.endswith(".tmp")]   # no temp left
