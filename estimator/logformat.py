@@ -77,8 +77,18 @@ def write_csv_atomic(path: str | os.PathLike, names: list[str], columns) -> Path
     return path
 
 
+def missing_samples(cols: dict[str, np.ndarray]) -> dict[str, int]:
+    """Per optional column, the number of samples that dropped out (NaN)."""
+    return {k: int(np.sum(np.isnan(v))) for k, v in cols.items()
+            if k not in REQUIRED_COLUMNS and np.isnan(v).any()}
+
+
 def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read and validate a log; raises :class:`LogFormatError` naming column and row."""
+    """Read and validate a log; raises :class:`LogFormatError` naming column and row.
+
+    Required columns must be finite numbers; an optional channel may drop out (an empty
+    cell, ``nan`` or ``inf``: stored as NaN, see :func:`missing_samples`): the estimator
+    then works without that channel for those samples."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8") as f:
@@ -104,14 +114,20 @@ def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
             raise LogFormatError(f"{path}: row {i} has {len(row)} fields, header has "
                                  f"{len(header)}")
         for j, cell in enumerate(row):
+            optional = header[j] not in REQUIRED_COLUMNS
+            if optional and cell.strip() == "":
+                out[i - 2, j] = math.nan       # a sensor dropout: an empty optional cell
+                continue
             try:
                 v = float(cell)
             except ValueError:
                 raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: {cell!r} is "
                                      "not a number") from None
             if not math.isfinite(v):
-                raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: non-finite "
-                                     f"value {cell!r}")
+                if not optional:
+                    raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: non-finite "
+                                         f"value {cell!r}")
+                v = math.nan                   # optional channels may drop out (NaN burst)
             out[i - 2, j] = v
     cols = {h: out[:, j] for j, h in enumerate(header)}
     t = cols["t_s"]

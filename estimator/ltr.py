@@ -148,6 +148,7 @@ class LTREstimator:
         self._steer_prev = None
         self._steer_d = 0.0
         self._vy = None
+        self.dropout_samples = 0     # updates with an optional channel dropped out (NaN)
         self.last: Estimate | None = None
 
     def vehicle_params(self, tank_fill: float, cylinder_x_m: float) -> VehicleParams:
@@ -177,18 +178,26 @@ class LTREstimator:
         if self._t is not None and out["t_s"] <= self._t:
             raise MeasurementError(f"measurement field 't_s' = {out['t_s']:g} is not after the "
                                    f"previous update ({self._t:g})")
+        # optional channels: a non-finite value is a dropout, the channel is not used for
+        # this sample (the estimator falls back as if it were absent; counted)
+        dropped = False
         if "vel_lat_mps" in meas:
             v = float(meas["vel_lat_mps"])
-            if not math.isfinite(v) or abs(v) > 30.0:
-                raise MeasurementError(f"measurement field 'vel_lat_mps' = {v!r} must be finite "
-                                       "and within [-30, 30]")
-            out["vel_lat_mps"] = v
+            if not math.isfinite(v):
+                dropped = True
+            elif abs(v) > 30.0:
+                raise MeasurementError(f"measurement field 'vel_lat_mps' = {v!r} is outside "
+                                       "the allowed range [-30, 30]")
+            else:
+                out["vel_lat_mps"] = v
         bell = [meas.get(f"bellows_{c}_m") for c in ("fl", "fr", "rl", "rr")]
         if all(b is not None for b in bell):
             bell = [float(b) for b in bell]
-            if not all(math.isfinite(b) for b in bell):
-                raise MeasurementError("measurement bellows heights must be finite")
-            out["bellows"] = bell
+            if all(math.isfinite(b) for b in bell):
+                out["bellows"] = bell
+            else:
+                dropped = True
+        self.dropout_samples += dropped
         return out
 
     def _bank_angles(self, z: dict, p: VehicleParams) -> tuple[float, float]:

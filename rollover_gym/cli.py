@@ -148,8 +148,8 @@ def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | No
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    from estimator.logformat import LogFormatError
-    from estimator.offline import estimate_log, plot_estimate, write_estimate
+    from estimator.logformat import LogFormatError, missing_samples, read_log
+    from estimator.offline import estimate_columns, plot_estimate, write_estimate
     from estimator.ltr import MeasurementError
     from estimator.params import ParamMaps, ParameterFileError
     problem = _estimate_paths_problem(Path(args.log), Path(args.out),
@@ -159,13 +159,19 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         return 2
     try:
         maps = ParamMaps.load(args.params)
-        result = estimate_log(args.log, maps, boom_folded=args.boom_folded, variant=args.variant)
+        cols = read_log(args.log)
+        result = estimate_columns(cols, maps, boom_folded=args.boom_folded, variant=args.variant)
     except (LogFormatError, ParameterFileError, MeasurementError) as e:
         print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
               else f"rollover-gym estimate: error: {e}", file=sys.stderr)
         return 2
     write_estimate(args.out, result)
     print(f"wrote {args.out} ({len(result['t_s'])} rows)")
+    dropped = missing_samples(cols)
+    if dropped:        # tolerated, not hidden: the estimator ran without those channels
+        print("optional channels dropped out (samples): " + ", ".join(
+            f"{k} {n}" for k, n in dropped.items()) + "; the estimator used its fallback "
+            "for those samples", file=sys.stderr)
     if args.plot:
         plot_estimate(result, Path(args.plot))
         print(f"wrote {args.plot}")

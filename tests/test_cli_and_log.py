@@ -142,3 +142,39 @@ def test_outputs_get_the_umask_mode_not_0600(tmp_path):
         os.umask(old)
     assert (p.stat().st_mode & 0o777) == 0o644
     assert not [q for q in tmp_path.iterdir() if q.name.endswith(".tmp")]   # no temp left
+
+
+def test_a_nan_burst_in_an_optional_channel_is_tolerated_and_reported(tmp_path, capsys):
+    """issue 17.18: a dropout of vel_lat_mps and the bellows (empty cells, nan) used to
+    reject the whole log; now those samples run without the channel, the output stays
+    finite and close to the full log's, and the dropout is reported."""
+    log = _demo_log(tmp_path)
+    lines = log.read_text().splitlines()
+    header = lines[0].split(",")
+    drop = [header.index(c) for c in ("vel_lat_mps", "bellows_fl_m", "bellows_fr_m",
+                                      "bellows_rl_m", "bellows_rr_m")]
+    for i in range(100, 130):                                # a 0.3 s burst at 100 Hz
+        cells = lines[i].split(",")
+        for j in drop:
+            cells[j] = "" if i % 2 else "nan"
+        lines[i] = ",".join(cells)
+    bad = tmp_path / "burst.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    assert main(["estimate", str(log), "--out", str(tmp_path / "full.csv")]) == 0
+    assert main(["estimate", str(bad), "--out", str(tmp_path / "burst_est.csv")]) == 0
+    assert "vel_lat_mps 30" in capsys.readouterr().err
+    import csv
+
+    def col(p):
+        with open(p) as f:
+            return np.array([float(r["ltr_la"]) for r in csv.DictReader(f)])
+    a, b = {"ltr_la": col(tmp_path / "full.csv")}, {"ltr_la": col(tmp_path / "burst_est.csv")}
+    assert np.all(np.isfinite(b["ltr_la"]))
+    assert np.max(np.abs(a["ltr_la"] - b["ltr_la"])) < 0.1
+    with pytest.raises(LogFormatError, match="column 'speed_mps'"):   # required: still strict
+        cells = lines[1].split(",")
+        cells[header.index("speed_mps")] = "nan"
+        lines[1] = ",".join(cells)
+        bad.write_text("\n".join(lines) + "\n")
+        read_log(bad)
