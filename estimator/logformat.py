@@ -88,51 +88,93 @@ def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
     Required columns must be finite numbers; an optional channel may drop out (an empty
     cell, ``nan`` or ``inf``: stored as NaN, see :func:`missing_samples`): the estimator
-    then works without that channel for those samples."""
+    then works without that channel for those samples. For logs too large for memory,
+    :func:`iter_log` yields the same columns chunk by chunk."""
+    chunks = list(iter_log(path))
+    return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+
+
+def iter_log(path: str | os.PathLike, chunk_rows: int = 50_000):
+    """The validated log in chunks of at most ``chunk_rows`` rows (dicts of column
+    arrays), in constant memory; the same checks and messages as :func:`read_log`, row
+    numbers counted over the whole file, time stamps checked across chunks."""
     path = Path(path)
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
+        f = open(path, newline="", encoding="utf-8")
     except OSError as e:
         raise LogFormatError(f"{path}: cannot read ({e.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as e:
-        raise LogFormatError(f"{path}: not a UTF-8 CSV text file ({e})") from None
-    if not rows:
-        raise LogFormatError(f"{path}: empty file (expected a header row)")
-    header = [h.strip() for h in rows[0]]
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader, [])]
+            if not header:
+                raise LogFormatError(f"{path}: empty file (expected a header row)")
+            _check_header(path, header)
+            optional = [h not in REQUIRED_COLUMNS for h in header]
+            t_prev, line, n_rows = None, 1, 0
+            buf: list[list[float]] = []
+            for row in reader:
+                line += 1
+                buf.append(_parse_row(path, header, optional, row, line))
+                if len(buf) >= chunk_rows:
+                    t_prev = _check_time(path, buf, line - len(buf) + 1, t_prev, header)
+                    n_rows += len(buf)
+                    yield _columns(header, buf)
+                    buf = []
+        except (UnicodeDecodeError, csv.Error) as e:
+            raise LogFormatError(f"{path}: not a UTF-8 CSV text file ({e})") from None
+        if buf:
+            _check_time(path, buf, line - len(buf) + 1, t_prev, header)
+            n_rows += len(buf)
+            yield _columns(header, buf)
+        if n_rows == 0:
+            raise LogFormatError(f"{path}: no data rows")
+
+
+def _check_header(path, header: list[str]) -> None:
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
         raise LogFormatError(f"{path}: duplicated column(s) {dup} in the header")
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise LogFormatError(f"{path}: missing column(s) {missing}")
-    if len(rows) < 2:
-        raise LogFormatError(f"{path}: no data rows")
-    out = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise LogFormatError(f"{path}: row {i} has {len(row)} fields, header has "
-                                 f"{len(header)}")
-        for j, cell in enumerate(row):
-            optional = header[j] not in REQUIRED_COLUMNS
-            if optional and cell.strip() == "":
-                out[i - 2, j] = math.nan       # a sensor dropout: an empty optional cell
-                continue
-            try:
-                v = float(cell)
-            except ValueError:
-                raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: {cell!r} is "
-                                     "not a number") from None
-            if not math.isfinite(v):
-                if not optional:
-                    raise LogFormatError(f"{path}: column {header[j]!r}, row {i}: non-finite "
-                                         f"value {cell!r}")
-                v = math.nan                   # optional channels may drop out (NaN burst)
-            out[i - 2, j] = v
-    cols = {h: out[:, j] for j, h in enumerate(header)}
-    t = cols["t_s"]
+
+
+def _parse_row(path, header, optional, row, line: int) -> list[float]:
+    if len(row) != len(header):
+        raise LogFormatError(f"{path}: row {line} has {len(row)} fields, header has "
+                             f"{len(header)}")
+    out = []
+    for j, cell in enumerate(row):
+        if optional[j] and cell.strip() == "":
+            out.append(math.nan)           # a sensor dropout: an empty optional cell
+            continue
+        try:
+            v = float(cell)
+        except ValueError:
+            raise LogFormatError(f"{path}: column {header[j]!r}, row {line}: {cell!r} is "
+                                 "not a number") from None
+        if not math.isfinite(v):
+            if not optional[j]:
+                raise LogFormatError(f"{path}: column {header[j]!r}, row {line}: non-finite "
+                                     f"value {cell!r}")
+            v = math.nan                   # optional channels may drop out (NaN burst)
+        out.append(v)
+    return out
+
+
+def _check_time(path, buf, first_line: int, t_prev, header) -> float:
+    t = np.array([r[header.index("t_s")] for r in buf])
+    if t_prev is not None:
+        t = np.r_[t_prev, t]
+        first_line -= 1
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if len(bad):
-        raise LogFormatError(f"{path}: column 't_s', row {bad[0] + 3}: time stamp "
-                             f"{t[bad[0] + 1]!r} is not after {t[bad[0]]!r}")
-    return cols
+        raise LogFormatError(f"{path}: column 't_s', row {first_line + bad[0] + 1}: time "
+                             f"stamp {t[bad[0] + 1]!r} is not after {t[bad[0]]!r}")
+    return float(t[-1])
+
+
+def _columns(header, buf) -> dict[str, np.ndarray]:
+    arr = np.array(buf, dtype=float).reshape(len(buf), len(header))
+    return {h: arr[:, j].copy() for j, h in enumerate(header)}

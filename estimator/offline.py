@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import save_figure
-from .logformat import read_log, write_csv_atomic, write_log
+from .atomic import atomic_writer, save_figure
+from .logformat import iter_log, missing_samples, read_log, write_csv_atomic, write_log
 from .ltr import LTREstimator, MeasurementError
 from .params import ParamMaps
 
@@ -25,7 +26,8 @@ def estimate_log(path, maps: ParamMaps | None = None, boom_folded: bool = False,
 
 def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
                      boom_folded: bool = False, variant: str = "corrected",
-                     estimator: LTREstimator | None = None) -> dict[str, np.ndarray]:
+                     estimator: LTREstimator | None = None,
+                     row_offset: int = 0) -> dict[str, np.ndarray]:
     est = estimator or LTREstimator(maps if maps is not None else ParamMaps.load(),
                                     boom_folded=boom_folded, variant=variant)
     names = list(cols)
@@ -35,13 +37,45 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
         try:
             e = est.update({k: cols[k][i] for k in names})
         except MeasurementError as err:   # name the data row (line i + 2: after the header)
-            raise MeasurementError(f"data row {i + 1} (line {i + 2}): {err}") from None
+            k = row_offset + i
+            raise MeasurementError(f"data row {k + 1} (line {k + 2}): {err}") from None
         for k in OUTPUT_COLUMNS:
             out[k][i] = getattr(e, k)
     for k in ("ltr_la_true", "ltr_lo_true"):
         if k in cols:
             out[k] = cols[k]
     return out
+
+
+def estimate_to_csv(path, out, maps: ParamMaps | None = None, boom_folded: bool = False,
+                    variant: str = "corrected", keep: bool = False, chunk_rows: int = 50_000,
+                    on_chunk=None) -> tuple[int, dict[str, int], dict[str, np.ndarray] | None]:
+    """Stream a log through the estimator into ``out`` (CSV, written atomically), in
+    constant memory: chunks of ``chunk_rows`` rows (:func:`~.logformat.iter_log`).
+    Returns (rows, dropped samples per optional channel, the whole result if ``keep``
+    (for a plot) else None); ``on_chunk(rows_so_far)`` reports progress."""
+    est = LTREstimator(maps if maps is not None else ParamMaps.load(),
+                       boom_folded=boom_folded, variant=variant)
+    n, dropped, kept = 0, {}, []
+    with atomic_writer(out, "w", newline="") as f:
+        w = csv.writer(f)
+        names = None
+        for cols in iter_log(path, chunk_rows):
+            res = estimate_columns(cols, estimator=est, row_offset=n)
+            if names is None:
+                names = list(res)
+                w.writerow(names)
+            data = np.column_stack([np.where(np.isinf(res[k]), -1.0, res[k]) for k in names])
+            w.writerows([repr(float(v)) for v in row] for row in data)
+            for k, c in missing_samples(cols).items():
+                dropped[k] = dropped.get(k, 0) + c
+            n += len(cols["t_s"])
+            if keep:
+                kept.append(res)
+            if on_chunk is not None:
+                on_chunk(n)
+    result = {k: np.concatenate([r[k] for r in kept]) for k in kept[0]} if keep else None
+    return n, dropped, result
 
 
 def write_estimate(path, result: dict[str, np.ndarray]) -> Path:

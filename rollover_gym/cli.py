@@ -132,6 +132,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
+class _row_progress:
+    """A tqdm bar over the log's rows (estimated from its size), or nothing."""
+
+    def __init__(self, log: Path, enabled: bool):
+        self.enabled, self.log, self.bar, self.done = enabled, log, None, 0
+
+    def __enter__(self):
+        if self.enabled:
+            from tqdm import tqdm
+            try:
+                rows = max(1, self.log.stat().st_size // 250)     # ~250 bytes per row
+            except OSError:
+                rows = None
+            self.bar = tqdm(total=rows, unit="row", desc="estimate", unit_scale=True)
+        return self
+
+    def __call__(self, rows_so_far: int) -> None:
+        if self.bar is not None:
+            self.bar.update(rows_so_far - self.done)
+        self.done = rows_so_far
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False
+
+
 def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | None:
     """What is wrong with the estimate command's paths, checked before any work."""
     if out.is_dir():
@@ -148,8 +175,10 @@ def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | No
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    from estimator.logformat import LogFormatError, missing_samples, read_log
-    from estimator.offline import estimate_columns, plot_estimate, write_estimate
+    import time
+
+    from estimator.logformat import LogFormatError
+    from estimator.offline import estimate_to_csv, plot_estimate
     from estimator.ltr import MeasurementError
     from estimator.params import ParamMaps, ParameterFileError
     problem = _estimate_paths_problem(Path(args.log), Path(args.out),
@@ -159,18 +188,21 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         return 2
     try:
         maps = ParamMaps.load(args.params)
-        cols = read_log(args.log)
-        result = estimate_columns(cols, maps, boom_folded=args.boom_folded, variant=args.variant)
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        with _row_progress(Path(args.log), not args.no_progress) as bar:
+            n, dropped, result = estimate_to_csv(
+                args.log, args.out, maps, boom_folded=args.boom_folded, variant=args.variant,
+                keep=bool(args.plot), on_chunk=bar)
+        wall = time.perf_counter() - t0
     except (LogFormatError, ParameterFileError, MeasurementError) as e:
         print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
               else f"rollover-gym estimate: error: {e}", file=sys.stderr)
         return 2
-    write_estimate(args.out, result)
-    print(f"wrote {args.out} ({len(result['t_s'])} rows)")
-    dropped = missing_samples(cols)
+    print(f"wrote {args.out} ({n} rows, {n / max(wall, 1e-9):.0f} rows/s)")
     if dropped:        # tolerated, not hidden: the estimator ran without those channels
         print("optional channels dropped out (samples): " + ", ".join(
-            f"{k} {n}" for k, n in dropped.items()) + "; the estimator used its fallback "
+            f"{k} {c}" for k, c in dropped.items()) + "; the estimator used its fallback "
             "for those samples", file=sys.stderr)
     if args.plot:
         plot_estimate(result, Path(args.plot))
@@ -387,6 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--params", default=None, help="parameter file (default: the shipped one)")
     e.add_argument("--boom-folded", action="store_true", help="use the folded-boom maps")
     e.add_argument("--variant", default="corrected", choices=["corrected", "seed"])
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_estimate)
     s = sub.add_parser("scenarios", help="list or show the shipped scenarios")
     ssub = s.add_subparsers(dest="action", required=True)

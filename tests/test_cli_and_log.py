@@ -178,3 +178,26 @@ def test_a_nan_burst_in_an_optional_channel_is_tolerated_and_reported(tmp_path, 
         lines[1] = ",".join(cells)
         bad.write_text("\n".join(lines) + "\n")
         read_log(bad)
+
+
+def test_the_streamed_estimate_equals_the_whole_file_one(tmp_path):
+    """issue 17.17: the log is streamed in chunks (constant memory); any chunk size gives
+    the same numbers as the whole-file estimate, and the checks span chunk boundaries."""
+    import csv
+    from estimator.logformat import iter_log
+    from estimator.offline import estimate_columns, estimate_to_csv
+    log = _demo_log(tmp_path)
+    whole = estimate_columns(read_log(log))
+    n, dropped, kept = estimate_to_csv(log, tmp_path / "s.csv", chunk_rows=37, keep=True)
+    assert n == len(whole["t_s"]) and dropped == {}
+    for k in whole:
+        np.testing.assert_array_equal(kept[k], whole[k])
+    with open(tmp_path / "s.csv") as f:
+        back = np.array([float(r["ltr_la"]) for r in csv.DictReader(f)])
+    np.testing.assert_array_equal(back, whole["ltr_la"])      # repr floats: exact
+    assert [len(c["t_s"]) for c in iter_log(log, 100)][0] == 100
+    lines = log.read_text().splitlines()
+    lines[101] = lines[100]                                    # a repeated time stamp at
+    log.write_text("\n".join(lines) + "\n")                    # the 100-row boundary
+    with pytest.raises(LogFormatError, match=r"column 't_s', row 102: time stamp"):
+        list(iter_log(log, 100))
