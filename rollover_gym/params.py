@@ -53,6 +53,9 @@ WATER_DENSITY_KG_PER_M3 = 1000.0  # the rated tank capacity is stated in water
 PARAMETER_SOURCES: dict[str, str] = {}
 
 
+PARAM_FACTOR = 10.0   # MachineParams bounds: [reference / 10, reference x 10]
+
+
 def _p(default: float, source: str, **kw: Any) -> Any:
     """A dataclass field with its source recorded in the field metadata."""
     return field(default=default, metadata={"source": source, **kw})
@@ -260,17 +263,24 @@ class MachineParams:
     brake_force_max_n: float = _p(120.0e3, "assumption: total braking force limit")
 
     def __post_init__(self) -> None:
+        # every parameter within a factor PARAM_FACTOR of the reference machine's value (a
+        # self-propelled sprayer of this class; a mass of 1e9 kg, a tyre stiffness of 1 or
+        # 1e12 N/m, a 0.1 m track or a 10 m wheel made the physics diverge); parameters that
+        # may be zero keep [0, factor x reference]
         for f in fields(self):
-            v = getattr(self, f.name)
-            lo_open = f.name not in ("boom_nozzle_drop_m", "slosh_damping_ratio",
+            v, ref = getattr(self, f.name), f.default
+            may_be_zero = f.name in ("boom_nozzle_drop_m", "slosh_damping_ratio",
                                      "low_speed_damping_s_per_m", "tyre_damping_nspm",
                                      "bellows_damping_nspm", "boom_roll_damping_nms_per_rad",
                                      "boom_pivot_x_m", "knuckle_mass_kg", "tank_flare",
                                      "tank_baffles_transverse", "tank_baffles_longitudinal")
-            lo = 0.0
-            if f.name == "boom_pivot_x_m":
-                lo = None
-            check_range(f"machine.{f.name}", v, lo, None, lo_open=lo_open)
+            if f.name == "boom_pivot_x_m":       # a signed position
+                check_range(f"machine.{f.name}", v, -5.0, 5.0)
+            elif may_be_zero or not ref:
+                check_range(f"machine.{f.name}", v, 0.0,
+                            PARAM_FACTOR * ref if ref else None)
+            else:
+                check_range(f"machine.{f.name}", v, ref / PARAM_FACTOR, PARAM_FACTOR * ref)
         if self.boom_height_min_m >= self.boom_height_max_m:
             raise ParameterError(
                 f"machine.boom_height_min_m = {self.boom_height_min_m:g} must be below "

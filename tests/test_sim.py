@@ -4,6 +4,7 @@ Every tolerance is justified where it is asserted.
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -276,10 +277,22 @@ def test_bad_config_raises_value_error(kwargs, needle):
 
 
 def test_negative_mass_and_unknown_surface():
-    with pytest.raises(ValueError, match=r"machine.wheel_mass_kg = -1 is outside the allowed range \(0"):
+    with pytest.raises(ValueError, match=r"machine.wheel_mass_kg = -1 is outside the allowed range \[35"):
         MachineParams(wheel_mass_kg=-1.0)
     with pytest.raises(ValueError, match="surface = 'ice' is unknown; allowed"):
         TerrainConfig(surface="ice")
+
+
+@pytest.mark.parametrize("kw", [dict(chassis_mass_kg=1e9), dict(tyre_stiffness_npm=1.0),
+                                dict(tyre_stiffness_npm=1e12), dict(track_m=0.1),
+                                dict(wheel_radius_m=10.0)])
+def test_machine_parameters_are_bounded(kw):
+    """issue 17.10: values that made the physics diverge are refused: every parameter
+    within a factor 10 of the reference machine's (a sprayer of this class)."""
+    (name, value), = kw.items()
+    with pytest.raises(ValueError, match=re.escape(f"machine.{name} = {value:g} is outside "
+                                                   "the allowed range [")):
+        MachineParams(**kw)
 
 
 def test_nan_command_raises_before_any_step():
