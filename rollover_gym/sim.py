@@ -66,6 +66,7 @@ class SimulationDivergedError(RuntimeError):
     cannot continue."""
 
 
+MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)
 SIM_HZ_MIN = 160             # measured: 60-140 Hz blow up within 0.1 s (unfolded boom)
 DIVERGED_SPEED_MPS = 50.0    # 4x the machine's top speed; a tumbling chassis stays < 15
 DIVERGED_RATE_RADPS = 30.0   # a rolling-over chassis turns at 2-5 rad/s
@@ -332,12 +333,18 @@ class SprayerSim:
         p = self._client
         # same terrain as the last episode: keep its body (building a 240 m heightfield
         # takes ~0.8 s) and replace only the machine; otherwise a fresh world
+        # ... but at most MAX_BODY_REUSE times: PyBullet keeps per-body-id storage that grows
+        # with every body ever loaded (~12 kB per removeBody + loadURDF, measured) until a
+        # resetSimulation; rebuilding the world now and then bounds that (< 3.1 MB)
         reuse = (getattr(self, "_terrain_cfg", None) == cfg.terrain
-                 and getattr(self, "ground", None) is not None)
+                 and getattr(self, "ground", None) is not None
+                 and getattr(self, "_reuses", 0) < MAX_BODY_REUSE)
         if reuse:
             p.removeBody(self.robot)
+            self._reuses += 1
         else:
             p.resetSimulation()
+            self._reuses = 0
         self.dt = 1.0 / cfg.sim_hz
         self.n_sub = cfg.sim_hz // cfg.ctrl_hz
         p.setTimeStep(self.dt)

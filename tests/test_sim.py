@@ -367,3 +367,26 @@ def test_reset_reuses_the_terrain_and_stays_bit_identical():
     assert reused.ground == ground                       # the terrain body was kept
     assert np.array_equal(a, b)
     reused.close()
+
+
+def test_memory_does_not_grow_with_resets(monkeypatch):
+    """issue 17.14: PyBullet's per-body-id storage grew ~12 kB per reset (removeBody +
+    loadURDF) without bound; the world is rebuilt every MAX_BODY_REUSE resets. With the
+    bound at 16: after a warm-up, 300 more resets add < 1 MB (unbounded: ~3.6 MB)."""
+    import gc
+    import rollover_gym.sim as S
+    monkeypatch.setattr(S, "MAX_BODY_REUSE", 16)
+
+    def rss_mb():
+        return int(open("/proc/self/statm").read().split()[1]) * 4096 / 1e6
+    cfg = SimConfig(settle_s=0.0, sensors=QUIET)
+    sim = SprayerSim(cfg)
+    for i in range(100):
+        sim.reset(cfg, seed=i)
+    gc.collect()
+    r0 = rss_mb()
+    for i in range(300):
+        sim.reset(cfg, seed=i)
+    gc.collect()
+    assert rss_mb() - r0 < 1.0
+    sim.close()
