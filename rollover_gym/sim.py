@@ -366,11 +366,6 @@ class SprayerSim:
         self._configure_joints()
         self._read_base(finite_difference=False)
         self._update_collision_gating()
-        # the link frames of the levelling and the truth are read without PyBullet's forward
-        # kinematics (FK=1 rewrites the colliders' transforms, which perturbs the next
-        # contact solve at 1e-5): the collision gating just above has run FK once after
-        # the reset, and every physics step updates the frames
-        self._fk = 0
         # joint states for the levelling: read only (setting joint torques here would add
         # them to the first physics step's: PyBullet accumulates TORQUE_CONTROL forces)
         self._spring_q = [s_[0] for s_ in self._pb_joint_states(self.robot, self.spring_joints)]
@@ -860,8 +855,7 @@ class SprayerSim:
         suspension moves q_0 against the chassis roll, so little torque reaches the boom.
         """
         m = self.mp
-        st = self._pb_link_state(self.robot, self._boom_centre_link, computeLinkVelocity=1,
-                                 computeForwardKinematics=self._fk)
+        st = self._pb_link_state(self.robot, self._boom_centre_link, computeLinkVelocity=1)
         R = _rotmat(st[5])
         phi_b = math.atan2(R[2, 1], R[2, 2])
         w = st[7]
@@ -895,16 +889,20 @@ class SprayerSim:
                                     * self.dt / self.mp.boom_levelling_time_constant_s)
             self._move_slant_anchor()
 
+    # The levelling's and the truth's link frames are read without PyBullet's forward
+    # kinematics (computeForwardKinematics=1 rewrites the colliders' transforms, which
+    # perturbs the next contact solve at 1e-5): the collision gating runs FK once after a
+    # reset, and every physics step updates the frames.
     def _boom_roll_now(self) -> float:
         """The boom centre frame's roll to gravity [rad] (its gyro/inclinometer)."""
-        st = self._pb_link_state(self.robot, self._boom_centre_link, computeForwardKinematics=self._fk)
+        st = self._pb_link_state(self.robot, self._boom_centre_link)
         R = _rotmat(st[5])
         return math.atan2(R[2, 1], R[2, 2])
 
     def _boom_sensor_distances(self) -> np.ndarray:
         """Exact distances [m] from the two ultrasonic sensors to the ground along the
         boom's -z axis (left, right); ``BOOM_SENSOR_RANGE_M`` when nothing is in range."""
-        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=self._fk)
+        st = self._pb_link_states(self.robot, self._boom_tip_links)
         starts, ends = [], []
         for s_, pt in zip(st, self._boom_sensor_pts):
             R = _rotmat(s_[5])
@@ -927,7 +925,7 @@ class SprayerSim:
     def boom_tip_clearance_m(self) -> np.ndarray:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
         straight below it [m] (negative: the tip is in the ground)."""
-        st = self._pb_link_states(self.robot, self._boom_tip_links, computeForwardKinematics=self._fk)
+        st = self._pb_link_states(self.robot, self._boom_tip_links)
         out = np.empty(2)
         for k, (s_, pt) in enumerate(zip(st, self._boom_tip_pts)):
             p = np.asarray(s_[4]) + _rotmat(s_[5]) @ pt
