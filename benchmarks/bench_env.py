@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium.utils.performance import benchmark_step
 
 import rollover_gym  # noqa: F401
-from rollover_gym.vector import make_vector_env
+from rollover_gym.envs.vector import make_vector_env
 
 ID, SCENARIO = "rollover_gym:SprayerRollover-v0", "field_uturn_6kmh_full_boom_high"
 

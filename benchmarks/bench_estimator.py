@@ -8,8 +8,9 @@ import time
 
 from estimator.ltr import LTREstimator
 from estimator.params import ParamMaps
-from rollover_gym.estimator_eval import manoeuvre
-from rollover_gym.driver import Path, PurePursuitDriver
+from rollover_gym.lab.estimator_eval import manoeuvre
+from rollover_gym.envs.driver import PurePursuitDriver
+from rollover_gym.scenarios.route import Path
 from rollover_gym.sim import Command, SprayerSim
 
 

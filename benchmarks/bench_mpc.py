@@ -32,8 +32,8 @@ def main() -> None:
         mpc = MPCController(env, **kw)
         run_episode(env, mpc, seed=0)
         st = mpc.stats()
-        all_ms += mpc._times
-        iters += mpc._iters
+        all_ms += mpc.step_times_ms
+        iters += mpc.solver_iterations
         fallbacks += st["fallbacks"]
         print(f"{name:36s} {st['step_ms_p50']:7.2f} {st['step_ms_p95']:7.2f} "
               f"{st['step_ms_max']:7.1f} {st['iter_p50']:8.0f} {st['fallbacks']:9d}")

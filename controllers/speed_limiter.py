@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from estimator import models as M
+from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
 
@@ -30,13 +31,12 @@ class SpeedLimiter(TimedController):
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18):
         super().__init__(env)
-        u = env.unwrapped
-        self.limit = u.cfg.cost.ltr_limit - margin
+        self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
             raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "
-                             f"{u.cfg.cost.ltr_limit}")
+                             f"{self.ctx.ltr_limit}")
         self.iterations = iterations
-        self._idx = {n: i for i, n in enumerate(u.obs_names)}
+        self._idx = self.ctx.obs_index
         self.last_v_adm = math.inf
         self.min_v_adm = math.inf
 
@@ -45,8 +45,8 @@ class SpeedLimiter(TimedController):
         self.last_v_adm = self.min_v_adm = math.inf
 
     def _ltr(self, p, u, kappa, alpha):
-        r = u * kappa
-        forcing = u * r * math.cos(alpha) + M.G * math.sin(alpha)
+        r = u * kappa                      # steady turn on the curvature: psi_d = u kappa
+        forcing = M.roll_forcing(math, u, 0.0, r, 0.0, 0.0, alpha)
         phi = M.roll_static_phi(math, forcing, r, alpha, p.H, p.m, p.k_r)
         total, diff = M.roll_normal_forces(math, phi, 0.0, 0.0, u, r, alpha, p.H, p.m, p.k_r,
                                            p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
@@ -67,18 +67,17 @@ class SpeedLimiter(TimedController):
         return lo
 
     def _act(self, obs, info):
-        env = self.env.unwrapped
+        env, acts = self.env.unwrapped, self.ctx.actions
         ix = self._idx
         driver = np.asarray(info["driver_action"], dtype=np.float64)
-        v_max = env.cfg.speed_max_kmh / 3.6
-        v_drv = (driver[0] + 1.0) * 0.5 * v_max
-        m = env.sim.mp
+        v_drv = acts.speed_mps(driver[0])
+        m = self.ctx.machine
         steer_kappa = math.tan(obs[ix["steer_rad"]]) / m.wheelbase_m
         kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
                   obs[ix["curvature_far_1pm"]], steer_kappa]
         kappa = max(kappas, key=abs)
         alpha = float(obs[ix["roll_rad"]])
-        p = env.estimator.vehicle_params(float(obs[ix["tank_fill"]]),
+        p = env.vehicle_params(float(obs[ix["tank_fill"]]),
                                          float(obs[ix["cylinder_output_m"]]))
         v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha)
         # feedback from the estimator's own prediction: the turn's share of the LTR scales
@@ -92,7 +91,5 @@ class SpeedLimiter(TimedController):
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
         a = driver.copy()
-        a[0] = 2.0 * min(v_drv, v_adm) / v_max - 1.0
-        if env.action_mode == "residual":
-            return a - driver
-        return a
+        a[0] = acts.norm_speed(min(v_drv, v_adm))
+        return ActionMap.from_absolute(a, driver, self.ctx.action_mode)

@@ -17,7 +17,8 @@ physical; the one correction (the pitch moment arm, variant "corrected") is docu
 
 from __future__ import annotations
 
-G = 9.81
+G_MPS2 = 9.81   # gravitational acceleration [m/s^2]: the project's one value
+G = G_MPS2      # short name inside the seed's equations
 
 
 def yaw_model(bk, u, psi_d, beta, delta, Cf, Cr, m, Lf, Lr, Iz, alpha_r):
@@ -196,3 +197,8 @@ def bank_after_yaw(bk, alpha_r, alpha_p, dpsi):
     tr, tp = bk.tan(alpha_r), bk.tan(alpha_p)
     c, s = bk.cos(dpsi), bk.sin(dpsi)
     return atan(tr * c + tp * s), atan(tp * c - tr * s)
+
+
+def kinematic_yaw_rate(bk, u, delta, L):
+    """Kinematic bicycle yaw rate psi_d = u tan(delta) / L (no tyre slip)."""
+    return u * bk.tan(delta) / L

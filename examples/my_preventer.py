@@ -20,8 +20,10 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.base import TimedController
+from rollover_gym.envs.actions import ActionMap
+from rollover_gym.params import G_MPS2
 
-G = 9.81
+G = G_MPS2
 
 
 class CautiousDriver(TimedController):
@@ -31,19 +33,17 @@ class CautiousDriver(TimedController):
     def __init__(self, env, a_lat_max_mps2: float = 1.2):
         super().__init__(env)
         self.a_lat_max = a_lat_max_mps2
-        self._ix = {n: i for i, n in enumerate(env.unwrapped.obs_names)}
+        self._ix = self.ctx.obs_index
 
     def _act(self, obs, info):
         a = np.asarray(info["driver_action"], dtype=float).copy()
         kappa = max(abs(obs[self._ix[k]]) for k in
                     ("curvature_now_1pm", "curvature_ahead_1pm", "curvature_far_1pm"))
-        v_max = self.env.unwrapped.cfg.speed_max_kmh / 3.6
         if kappa > 1e-4:
             v_cap = np.sqrt(self.a_lat_max / kappa)
-            a[0] = min(a[0], 2.0 * v_cap / v_max - 1.0)
-        if self.env.unwrapped.action_mode == "residual":
-            return a - np.asarray(info["driver_action"], dtype=float)
-        return a
+            a[0] = min(a[0], self.ctx.actions.norm_speed(v_cap))
+        return ActionMap.from_absolute(a, np.asarray(info["driver_action"], dtype=float),
+                                       self.ctx.action_mode)
 
 
 class RigidLTREstimator:
@@ -52,7 +52,7 @@ class RigidLTREstimator:
 
     def __init__(self, env, cog_height_m: float = 1.9):
         self.h = cog_height_m
-        mp = env.unwrapped.sim.mp if env.unwrapped.sim else env.unwrapped.cfg.machine
+        mp = env.unwrapped.control_context().machine
         self.track, self.wheelbase = mp.track_m, mp.wheelbase_m
 
     def reset(self) -> None:

@@ -13,98 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .driver import Path as RoutePath
-from .driver import PurePursuitDriver, Segment
-from .sim import Command, SimConfig, SprayerSim
-from .terrain import TerrainConfig
-
-
-def demo_config() -> SimConfig:
-    """Field with a 12 % cross-slope and gentle bumps, full tank, boom unfolded at 1.5 m."""
-    terr = TerrainConfig(kind="field", surface="natural_soil", cross_slope_pct=12.0,
-                         bump_amplitude_m=0.04, bump_wavelength_m=8.0, size_m=160.0, seed=7)
-    return SimConfig(terrain=terr, tank_fill=1.0, boom_folded=False, boom_height_m=1.5,
-                     x_m=-30.0, y_m=0.0, heading_rad=0.0)
-
-
-def run_demo(speed_kmh: float = 12.0, seed: int = 0) -> dict[str, np.ndarray]:
-    """Drive the demo U-turn with the pure-pursuit driver; returns the recorded channels."""
-    cfg = demo_config()
-    sim = SprayerSim(cfg, seed=seed)
-    route = RoutePath([Segment("straight", 30.0), Segment("arc", radius_m=9.0, angle_deg=180.0),
-                       Segment("straight", 30.0)], x0=cfg.x_m, y0=cfg.y_m)
-    driver = PurePursuitDriver(sim.mp, route)
-    v = speed_kmh / 3.6
-    rec: dict[str, list[float]] = {}
-    try:
-        for _ in range(int(60 * cfg.ctrl_hz)):
-            meas = sim.read_sensors()
-            steer, s = driver.steer(meas["rtk_x_m"], meas["rtk_y_m"], meas["yaw_rad"],
-                                    meas["speed_mps"])
-            if s >= route.length_m - 1.0:
-                break
-            tr = sim.step(Command(v, steer, cfg.boom_height_m))
-            meas = sim.read_sensors()
-            row = {"t_s": tr.t_s, "speed_mps": meas["speed_mps"], "acc_x_mps2": meas["acc_x_mps2"],
-                   "acc_y_mps2": meas["acc_y_mps2"], "acc_z_mps2": meas["acc_z_mps2"],
-                   "yaw_rate_radps": meas["yaw_rate_radps"], "roll_rad": meas["roll_rad"],
-                   "pitch_rad": meas["pitch_rad"], "yaw_rad": meas["yaw_rad"],
-                   "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["cylinder_output_m"],
-                   "tank_fill": meas["tank_fill"], "x_m": meas["rtk_x_m"], "y_m": meas["rtk_y_m"],
-                   "vel_lat_mps": meas["vel_lat_mps"],
-                   **{f"bellows_{c}_m": meas[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")},
-                   "ltr_la_true": tr.ltr_la, "ltr_lo_true": tr.ltr_lo,
-                   "tip_up": float(tr.tip_up), "rollover": float(tr.rollover)}
-            for k, val in row.items():
-                rec.setdefault(k, []).append(val)
-    finally:
-        sim.close()
-    out = {k: np.asarray(v) for k, v in rec.items()}
-    out["path_xy"] = route.xy
-    return out
-
-
-def plot_demo(rec: dict[str, np.ndarray], out_png: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    ax = axes[0]
-    ax.plot(rec["path_xy"][:, 0], rec["path_xy"][:, 1], "k--", lw=1, label="path")
-    sc = ax.scatter(rec["x_m"], rec["y_m"], c=np.abs(rec["ltr_la_true"]), s=6, cmap="inferno_r",
-                    vmin=0, vmax=1)
-    fig.colorbar(sc, ax=ax, label="|LTR_La| (true)")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m] (uphill +y, 12 % cross-slope)")
-    ax.set_title("Trajectory (RTK)")
-    ax.legend(loc="lower left")
-    for ax, key, name in ((axes[1], "ltr_la_true", "LTR_La"), (axes[2], "ltr_lo_true", "LTR_Lo")):
-        ax.plot(rec["t_s"], rec[key], "r", label=f"{name} (simulated strain gauges)")
-        ax.axhline(0.8, color="grey", ls=":", lw=1)
-        ax.axhline(-0.8, color="grey", ls=":", lw=1)
-        ax.set_ylim(-1.05, 1.05)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower left")
-    fig.suptitle("rollover-gym demo: U-turn (R = 9 m, 12 km/h) on a 12 % cross-slope, "
-                 "tank full, boom unfolded 36 m at 1.5 m")
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-
-
-def summary_line(rec: dict[str, np.ndarray]) -> str:
-    return (f"demo: {rec['t_s'][-1]:.1f} s, max |LTR_La| = {np.max(np.abs(rec['ltr_la_true'])):.3f}, "
-            f"max |LTR_Lo| = {np.max(np.abs(rec['ltr_lo_true'])):.3f}, "
-            f"tip-up: {'yes' if rec['tip_up'].any() else 'no'}, "
-            f"rollover: {'yes' if rec['rollover'].any() else 'no'}")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from .lab.demo import plot_demo, run_demo, summary_line
     rec = run_demo(speed_kmh=args.speed_kmh)
     plot_demo(rec, Path(args.out))
     if args.log:
@@ -116,7 +28,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import fit_maps, plot_figure10, run_campaign, write_maps
+    from .lab.calibrate import fit_maps, plot_figure10, run_campaign, write_maps
     points = run_campaign(workers=args.workers)
     data, report = fit_maps(points)
     for line in report:
@@ -224,38 +136,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     import yaml
     print(yaml.safe_dump(sc.raw, sort_keys=False), end="")
     if args.png:
+        from .scenarios.plot import plot_scenario
         plot_scenario(sc, Path(args.png))
         print(f"wrote {args.png}")
     return 0
-
-
-def plot_scenario(sc, out_png: Path) -> None:
-    """The path over the terrain's height map."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .terrain import Terrain
-    xy = sc.route().xy
-    pad = 15.0
-    x0, x1 = xy[:, 0].min() - pad, xy[:, 0].max() + pad
-    y0, y1 = xy[:, 1].min() - pad, xy[:, 1].max() + pad
-    X, Y = np.meshgrid(np.linspace(x0, x1, 120), np.linspace(y0, y1, 120))
-    Z = Terrain(sc.terrain).height_m(X, Y)
-    fig, ax = plt.subplots(figsize=(7, 5.5))
-    cs = ax.contourf(X, Y, Z, levels=20, cmap="terrain")
-    fig.colorbar(cs, ax=ax, label="terrain height [m]")
-    ax.plot(xy[:, 0], xy[:, 1], "k-", lw=2, label="path")
-    ax.plot(xy[0, 0], xy[0, 1], "go", label="start")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{sc.name} ({sc.suite})\n{sc.description}", fontsize=8)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=100)
-    plt.close(fig)
 
 
 MAX_SEEDS = 10_000      # a sweep larger than this is a mistake (a 1e8 range took 2.2 GB)
@@ -349,7 +233,7 @@ def _floats(text: str) -> list[float]:
 def cmd_tune_mpc(args: argparse.Namespace) -> int:
     from .bench import BenchError
     from .scenarios import SUITES
-    from .tune import tune
+    from .bench.tune import tune
     if args.suite not in SUITES:
         print(f"rollover-gym tune-mpc: error: suite {args.suite!r} is unknown; allowed: "
               f"{list(SUITES)}", file=sys.stderr)
@@ -379,7 +263,7 @@ def cmd_tune_mpc(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from estimator.logformat import LogFormatError
-    from .replay import replay_log, write_replay
+    from .lab.replay import replay_log, write_replay
     from .scenarios import ScenarioError
     try:
         res = replay_log(args.log, args.scenario)
@@ -398,20 +282,24 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
-    sub = ap.add_subparsers(dest="command", required=True)
+def _add_demo(sub) -> None:
     d = sub.add_parser("demo", help="U-turn on a cross-slope, boom unfolded: plot and summary")
     d.add_argument("--out", default="out/demo.png", help="picture to write (PNG)")
     d.add_argument("--log", default=None, help="also write the sensor log (CSV, estimator format)")
     d.add_argument("--speed-kmh", type=float, default=12.0, help="driving speed [km/h]")
     d.set_defaults(func=cmd_demo)
+
+
+def _add_calibrate(sub) -> None:
     c = sub.add_parser("calibrate", help="virtual static tests -> the estimator's parameter maps")
     from estimator.params import DEFAULT_MAPS
     c.add_argument("--out", default=str(DEFAULT_MAPS), help="parameter file to write (JSON)")
     c.add_argument("--plot", default=None, help="also draw the Figure-10 plot (PNG)")
     c.add_argument("--workers", type=int, default=2, help="processes")
     c.set_defaults(func=cmd_calibrate)
+
+
+def _add_estimate(sub) -> None:
     e = sub.add_parser("estimate", help="run the LTR estimator on a log (CSV)")
     e.add_argument("log", help="input log (the estimator's CSV format)")
     e.add_argument("--out", required=True, help="output CSV with the LTR series")
@@ -421,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--variant", default="corrected", choices=["corrected", "seed"])
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_estimate)
+
+
+def _add_scenarios(sub) -> None:
     s = sub.add_parser("scenarios", help="list or show the shipped scenarios")
     ssub = s.add_subparsers(dest="action", required=True)
     sl = ssub.add_parser("list", help="scenario names")
@@ -429,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("name", help="scenario name or YAML path")
     ss.add_argument("--png", default=None, help="draw the path on the terrain (PNG)")
     s.set_defaults(func=cmd_scenarios)
+
+
+def _add_bench(sub) -> None:
     b = sub.add_parser("bench", help="compare preventers on the calibrated suites (the main job)")
     b.add_argument("--suite", default="campaign,accident",
                    help="comma-separated suites (static, campaign, accident, smoke)")
@@ -453,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="complete an interrupted or killed run in DIR (its recorded options; "
                         "only the missing episodes run)")
     b.set_defaults(func=cmd_bench)
+
+
+def _add_tune_mpc(sub) -> None:
     t = sub.add_parser("tune-mpc", help="sweep MPC horizon, weights, LTR limit, solver")
     t.add_argument("--suite", default="accident")
     t.add_argument("--horizons", type=_floats, default=[2.0, 3.0], help="s, e.g. 2,3")
@@ -467,12 +364,22 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="also write the table (Markdown)")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_tune_mpc)
+
+
+def _add_replay(sub) -> None:
     r = sub.add_parser("replay", help="replay a log's commands in the simulator + estimator")
     r.add_argument("log", help="input log (the estimator's CSV format)")
     r.add_argument("--scenario", default=None,
                    help="terrain and boom state from this scenario (default: the demo field)")
     r.add_argument("--out", default="out/replay", help="output folder")
     r.set_defaults(func=cmd_replay)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
+    sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_add_demo, _add_calibrate, _add_estimate, _add_scenarios, _add_bench, _add_tune_mpc, _add_replay):
+        add(sub)
     return ap
 
 

@@ -46,7 +46,11 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-G_MPS2 = 9.81  # gravitational acceleration used everywhere [m/s^2]
+from estimator.models import G_MPS2  # noqa: F401  (the one gravity constant [m/s^2])
+
+from .checks import MAX_YAML_BYTES, ParameterError, check_range, read_yaml_text  # noqa: F401
+from .surfaces import SURFACES, SurfaceParams, surface  # noqa: F401
+
 WATER_DENSITY_KG_PER_M3 = 1000.0  # the rated tank capacity is stated in water
 
 #: Source of every field of :class:`MachineParams` (checked by a test: no field without one).
@@ -59,86 +63,6 @@ PARAM_FACTOR = 10.0   # MachineParams bounds: [reference / 10, reference x 10]
 def _p(default: float, source: str, **kw: Any) -> Any:
     """A dataclass field with its source recorded in the field metadata."""
     return field(default=default, metadata={"source": source, **kw})
-
-
-class ParameterError(ValueError):
-    """A configuration value is invalid; the message names the field and the allowed range."""
-
-
-MAX_YAML_BYTES = 1_000_000      # a scenario or config file is a few kB
-
-
-def read_yaml_text(path, what: str, max_bytes: int = MAX_YAML_BYTES) -> str:
-    """The text of a small YAML file, read at most ``max_bytes`` (``/dev/zero`` or a
-    multi-GB file is an error, not a ``MemoryError``); ``OSError`` and non-UTF-8
-    content raise :class:`ParameterError` naming ``what`` and the path."""
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
-    except OSError as e:
-        raise ParameterError(f"{what} {path}: cannot read ({e.strerror})") from None
-    if len(raw) > max_bytes:
-        raise ParameterError(f"{what} {path}: larger than {max_bytes} bytes; not a "
-                             f"{what}")
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ParameterError(f"{what} {path}: not UTF-8 text ({e.reason} at byte "
-                             f"{e.start})") from None
-
-
-def check_range(name: str, value: Any, lo: float | None = None, hi: float | None = None,
-                *, lo_open: bool = False, hi_open: bool = False) -> float:
-    """Validate that ``value`` is a finite real number in the range; return it as float.
-
-    Raises :class:`ParameterError` (a ``ValueError``) naming ``name`` and the allowed range.
-    Never clips.
-    """
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
-    rng = f"{'(' if lo_open else '['}{lo_s}, {hi_s}{')' if hi_open else ']'}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{name} = {value!r} must be a number in {rng}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(f"{name} = {value!r} must be finite, in {rng}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ParameterError(f"{name} = {v:g} is outside the allowed range {rng}")
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ParameterError(f"{name} = {v:g} is outside the allowed range {rng}")
-    return v
-
-
-@dataclass(frozen=True)
-class SurfaceParams:
-    """Tyre-ground coefficients of one surface.
-
-    ``cornering_coeff_per_rad``: cornering stiffness per unit load, C_alpha = coeff * Fz
-    (DESIGN §9: 6 /rad asphalt, 4 /rad soil and grass; assumption within 4-8 /rad).
-    ``longitudinal_coeff``: longitudinal slip stiffness per unit load (assumption).
-    ``mu_peak``: peak friction coefficient (Noon 1994 ranges; assumption).
-    """
-
-    name: str
-    mu_peak: float
-    cornering_coeff_per_rad: float
-    longitudinal_coeff: float
-
-
-#: Per-surface tyre coefficients. Sources: DESIGN §9, Noon (1994) friction tables.
-SURFACES: dict[str, SurfaceParams] = {
-    "asphalt": SurfaceParams("asphalt", 0.80, 6.0, 10.0),
-    "natural_soil": SurfaceParams("natural_soil", 0.60, 4.0, 7.0),
-    "dry_grass": SurfaceParams("dry_grass", 0.50, 4.0, 6.0),
-    "wet_grass": SurfaceParams("wet_grass", 0.30, 4.0, 5.0),
-}
-
-
-def surface(name: str) -> SurfaceParams:
-    """Look up a surface by name; unknown names raise ``ValueError`` listing the allowed ones."""
-    if name not in SURFACES:
-        raise ParameterError(f"surface = {name!r} is unknown; allowed: {sorted(SURFACES)}")
-    return SURFACES[name]
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import numpy as np
 from estimator import LTREstimator, ParamMaps
 from estimator.offline import plot_estimate
 from rollover_gym import Command, SimConfig, SprayerSim
-from rollover_gym.estimator_eval import manoeuvre, manoeuvres, run, scores
+from rollover_gym.lab.estimator_eval import manoeuvre, manoeuvres, run, scores
 
 PERTURB = [("H", 0.9), ("H", 1.1), ("L_r", 0.9), ("L_r", 1.1), ("T", 0.95), ("T", 1.05),
            ("m", 0.9), ("m", 1.1), ("k_r", 0.7), ("k_r", 1.3), ("b_r", 0.5), ("b_r", 1.5),

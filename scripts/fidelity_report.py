@@ -19,8 +19,8 @@ import numpy as np
 from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
 from rollover_gym.params import MachineParams
 from rollover_gym.sim import SensorConfig
-from rollover_gym.urdf import wing_sections
-from rollover_gym.validation import lift_angle_deg, roll_release_modes, steady_turn, tilt_test
+from rollover_gym.sim.urdf import wing_sections
+from rollover_gym.lab.validation import lift_angle_deg, roll_release_modes, steady_turn, tilt_test
 
 QUIET = SensorConfig(noise=False)
 LEVELLING = ("active", "passive", "passive-0.6", "locked")

@@ -7,9 +7,9 @@ heights, and steady turns on asphalt. Run: ``python scripts/simulator_report.py`
 import math
 
 from rollover_gym import SimConfig, TerrainConfig
-from rollover_gym.massprops import mass_and_cog, static_stability_factor
+from rollover_gym.sim.massprops import mass_and_cog, static_stability_factor
 from rollover_gym.sim import SensorConfig
-from rollover_gym.validation import lift_angle_deg, steady_turn, tilt_test
+from rollover_gym.lab.validation import lift_angle_deg, steady_turn, tilt_test
 
 QUIET = SensorConfig(noise=False)
 

@@ -21,7 +21,7 @@ def _episode(args) -> tuple[str, float, float, bool]:
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401
-    from rollover_gym.bench import make_controller
+    from controllers.registry import make_controller
     from train.distribution import sample_training_scenario
     from train.train import load_hyperparams
     ekw = load_hyperparams("ppo", "SprayerRollover-v0")["env_kwargs"]
@@ -50,7 +50,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, help="also write the per-controller results here")
     a = ap.parse_args()
-    from rollover_gym.bench import check_controller, mean_ci
+    from controllers.registry import check_controller
+    from rollover_gym.bench import mean_ci
     for c in a.controllers:
         check_controller(c)
     jobs = [(c, a.seed, d) for c in a.controllers for d in range(a.episodes)]

@@ -128,7 +128,7 @@ def test_sb3_run_directory_as_controller(tmp_path):
     copied into one) is benchmarked like a built-in controller, same rows as ``ppo``."""
     import shutil
 
-    from train.sb3_controller import shipped_policy_path
+    from controllers.sb3 import shipped_policy_path
     run = tmp_path / "run"
     run.mkdir()
     zip_path = shipped_policy_path("ppo")

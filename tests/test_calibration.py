@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from estimator.params import DEFAULT_MAPS, ParamMaps
-from rollover_gym.calibrate import fit_maps, run_campaign, static_point
-from rollover_gym.massprops import mass_and_cog
+from rollover_gym.lab.calibrate import fit_maps, run_campaign, static_point
+from rollover_gym.sim.massprops import mass_and_cog
 from rollover_gym.params import MachineParams
 
 COMMITTED = json.loads(DEFAULT_MAPS.read_text())

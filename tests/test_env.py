@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 import rollover_gym  # noqa: F401  (registers the env)
-from rollover_gym.config import load_config
-from rollover_gym.env import COST_TERMS, REWARD_TERMS
+from rollover_gym.envs.config import load_config
+from rollover_gym.envs.env import COST_TERMS, REWARD_TERMS
 from rollover_gym.params import ParameterError
 from rollover_gym.scenarios import ScenarioError, list_scenarios, load
 

@@ -9,7 +9,7 @@ from estimator import LTREstimator, MeasurementError, ParamMaps, ParameterFileEr
 from estimator import models as M
 from estimator.offline import estimate_log
 from rollover_gym import Command, SimConfig, SprayerSim
-from rollover_gym.estimator_eval import manoeuvre, run, scores
+from rollover_gym.lab.estimator_eval import manoeuvre, run, scores
 from rollover_gym.sim import SensorConfig
 
 MAPS = ParamMaps.load()
@@ -258,7 +258,7 @@ def test_bank_after_yaw_matches_the_simulator():
     from estimator.models import bank_after_yaw
     from rollover_gym import SimConfig, SprayerSim
     from rollover_gym.sim import SensorConfig
-    from rollover_gym.terrain import TerrainConfig
+    from rollover_gym.sim.terrain import TerrainConfig
 
     def attitude(heading_deg):
         sim = SprayerSim(SimConfig(terrain=TerrainConfig(slope_pct=20.0, cross_slope_pct=10.0),

@@ -11,7 +11,7 @@ import pytest
 from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
 from rollover_gym.params import G_MPS2, MachineParams, ParameterError
 from rollover_gym.sim import SensorConfig
-from rollover_gym.validation import damped_modes, roll_release_modes
+from rollover_gym.lab.validation import damped_modes, roll_release_modes
 
 QUIET = SensorConfig(noise=False)
 
@@ -202,7 +202,7 @@ def test_a_geometry_override_reaches_the_multibody():
     # multibody (a generated URDF), not only in the Python-side models; the default table
     # loads the packaged file
     from rollover_gym.paths import urdf_path
-    from rollover_gym.urdf import boom_slant_pivot_z_m, machine_urdf_path
+    from rollover_gym.sim.urdf import boom_slant_pivot_z_m, machine_urdf_path
     assert machine_urdf_path(MachineParams()) == urdf_path()
     mp = MachineParams(boom_pendulum_length_m=0.6)
     path = machine_urdf_path(mp)

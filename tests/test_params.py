@@ -5,10 +5,10 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from rollover_gym.massprops import mass_and_cog
+from rollover_gym.sim.massprops import mass_and_cog
 from rollover_gym.params import PARAMETER_SOURCES, MachineParams, ParameterError
 from rollover_gym.paths import urdf_path
-from rollover_gym.urdf import build_urdf
+from rollover_gym.sim.urdf import build_urdf
 
 
 def test_committed_urdf_is_generated_from_the_table():

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from rollover_gym import Command, SimConfig, SimulationDivergedError, SprayerSim, TerrainConfig
-from rollover_gym.massprops import mass_and_cog
+from rollover_gym.sim.massprops import mass_and_cog
 from rollover_gym.params import G_MPS2, MachineParams
 from rollover_gym.sim import SensorConfig
-from rollover_gym.validation import lift_angle_deg, steady_turn, tilt_test
+from rollover_gym.lab.validation import lift_angle_deg, steady_turn, tilt_test
 
 SIX = [(fill, folded) for fill in (0.0, 0.5, 1.0) for folded in (True, False)]
 QUIET = SensorConfig(noise=False)
@@ -326,7 +326,7 @@ def test_an_impossible_state_raises_instead_of_returning_garbage():
 
 
 def test_terrain_fast_paths_agree_with_the_analytic_surface():
-    from rollover_gym.terrain import Terrain
+    from rollover_gym.sim.terrain import Terrain
     terr = Terrain(TerrainConfig(kind="field", cross_slope_pct=7.0, slope_pct=-3.0,
                                  bump_amplitude_m=0.06, bump_wavelength_m=8.0, size_m=60.0))
     sim = SprayerSim(SimConfig(terrain=terr.cfg, settle_s=0.0))
@@ -374,7 +374,7 @@ def test_memory_does_not_grow_with_resets(monkeypatch):
     loadURDF) without bound; the world is rebuilt every MAX_BODY_REUSE resets. With the
     bound at 16: after a warm-up, 300 more resets add < 1 MB (unbounded: ~3.6 MB)."""
     import gc
-    import rollover_gym.sim as S
+    import rollover_gym.sim.simulator as S
     monkeypatch.setattr(S, "MAX_BODY_REUSE", 16)
 
     def rss_mb():

@@ -12,7 +12,7 @@ from rollover_gym.scenarios import list_scenarios, load
 pytest.importorskip("stable_baselines3")
 
 from train.distribution import TRAIN_TERRAIN_SEEDS, sample_training_scenario  # noqa: E402
-from train.sb3_controller import PolicyFileError, SB3Controller, shipped_policy_path  # noqa: E402
+from controllers.sb3 import PolicyFileError, SB3Controller, shipped_policy_path  # noqa: E402
 from train.train import load_hyperparams, main, train  # noqa: E402
 
 from helpers import controller_actions  # noqa: E402

@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from rollover_gym.vector import ENV_ID, make_vector_env
+from rollover_gym.envs.vector import ENV_ID, make_vector_env
 
 
 def _trace(venv, actions):

@@ -7,7 +7,7 @@ driver) on the random training scenarios of :mod:`train.distribution` (disjoint 
 evaluation suites); the learner is the PPO ``MlpPolicy`` of ``hyperparams/ppo.yml`` in
 residual mode, whose mean action is regressed on the expert's residual (MSE, Adam). The
 result is a normal SB3 PPO zip (``final_model.zip``) plus ``obs_norm.npz``, loadable by
-:class:`train.sb3_controller.SB3Controller`, and a starting point for PPO fine-tuning
+:class:`controllers.sb3.SB3Controller`, and a starting point for PPO fine-tuning
 (``python -m train.train --init-from RUN``). Why: the learned preventer then acts in
 ~0.3 ms instead of the MPC's ~6 ms, and PPO starts from a policy that already slows down
 for danger instead of discovering it from a sparse cost.
@@ -54,7 +54,7 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     expert.reset(seed=seed, env_info=info)
     pol = None
     if learner is not None:           # DAgger: the learner drives (with prob. 1 - beta),
-        from .sb3_controller import SB3Controller          # the expert labels every state
+        from controllers.sb3 import SB3Controller          # the expert labels every state
         pol = SB3Controller(env, Path(learner) / "final_model.zip",
                             Path(learner) / "obs_norm.npz")
         pol.reset(seed=seed, env_info=info)
@@ -138,7 +138,7 @@ def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1
 def _save(d: Path, model, mean, var) -> None:
     d.mkdir(parents=True, exist_ok=True)
     model.save(d / "final_model.zip")
-    from .sb3_controller import write_obs_names
+    from controllers.sb3 import write_obs_names
     write_obs_names(d, _env_obs_names())
     np.savez(d / "obs_norm.npz", mean=mean, var=var, clip_obs=np.float64(10.0),
              epsilon=np.float64(1e-8))

@@ -156,7 +156,7 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
     model.learn(n_timesteps, callback=CallbackList(cbs), progress_bar=progress)
     wall = time.perf_counter() - t0
     model.save(out / "final_model.zip")
-    from .sb3_controller import write_obs_names
+    from controllers.sb3 import write_obs_names
     write_obs_names(out, venv.get_attr("obs_names")[0])
     if run.get("normalize", True):
         rms = venv.obs_rms

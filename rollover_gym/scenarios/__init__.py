@@ -38,10 +38,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..driver import Path as RoutePath
-from ..driver import Segment
+from .route import Path as RoutePath
+from .route import Segment
 from ..params import MachineParams, ParameterError, read_yaml_text
-from ..terrain import TerrainConfig
+from ..sim.terrain import TerrainConfig
 
 SUITES = ("static", "campaign", "accident", "smoke", "train")   # train: generated, not shipped
 MECHANISMS = ("lateral", "longitudinal", "boom_height", "slosh", "slope", "bump", "speed")

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import MachineParams
+from ..params import MachineParams
 from .urdf import BOOM_SECTION_M, CORNERS, DUMMY_MASS_KG, corner_position, wing_sections
 
 

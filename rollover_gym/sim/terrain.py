@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError, check_range, surface
+from ..params import ParameterError, check_range, surface
 
 TERRAIN_KINDS = ("plane", "field")
 

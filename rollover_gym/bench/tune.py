@@ -13,7 +13,9 @@ import math
 
 import numpy as np
 
-from .bench import count_total, make_jobs, mean_ci, run_jobs
+from ..envs.config import CostConfig
+from .report import mean_ci
+from .runner import count_total, make_jobs, run_jobs
 
 
 def grid(horizons, margins, steer_weights, solvers) -> list[str]:
@@ -23,7 +25,7 @@ def grid(horizons, margins, steer_weights, solvers) -> list[str]:
 
 def tune(suite="accident", horizons=(2.0, 3.0), margins=(0.1, 0.15), steer_weights=(20.0, 500.0),
          solvers=("ipopt",), seeds=(0,), workers=2, backend="process", quick=False,
-         progress=True, ltr_limit=0.8) -> tuple[list[dict], str]:
+         progress=True, ltr_limit=CostConfig().ltr_limit) -> tuple[list[dict], str]:
     specs = grid(horizons, margins, steer_weights, solvers)
     jobs = make_jobs([suite], ["driver"] + specs, seeds, quick=quick)
     rows = run_jobs(jobs, workers, backend, None, progress)

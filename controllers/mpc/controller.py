@@ -1,22 +1,7 @@
 """CasADi MPC on speed, steering and boom height with soft |LTR| constraints.
 
-Prediction model (built once; everything that changes per step is a parameter), written
-with the estimator's backend-agnostic equations (``estimator.models`` evaluated on CasADi
-symbols, never copied):
-
-* motion: kinematic bicycle psi' = v tan(delta) / L, with the path errors to the planned
-  path e_psi' = psi' - v kappa_ref(s), e_y' = v sin(e_psi) (kappa_ref previewed along the
-  path, ``env.path_preview``);
-* actuators: first-order speed, steering and boom loops (time constants of the machine),
-  with the steering rate, boom rate and acceleration/braking bounded as constraints;
-* terrain preview without a map: the bank angles rotate with the predicted yaw on a
-  locally planar slope (``models.bank_after_yaw``), so a turn off the fall line is seen
-  becoming a side slope;
-* LTR_La: quasi-static roll (``roll_static_phi`` on the forcing v psi' cos a_r + g sin a_r)
-  and ``roll_normal_forces``; LTR_Lo: quasi-static pitch on -v' + g sin a_p and
-  ``pitch_normal_forces`` (corrected arm). H(x) follows the boom height linearly around
-  the current point (dH/dh from the calibrated maps), the tank load is the estimator's
-  current one.
+Prediction model: see :mod:`controllers.mpc.model` (built once, every per-step value a
+parameter, the estimator's equations evaluated on CasADi symbols).
 
 Objective (HighwayEnv-style named terms, weights in ``MPCWeights``): follow the driver's
 intent (previewed speed plan and steering, boom plan), the path (e_y, e_psi; off in
@@ -42,46 +27,19 @@ value (counted in ``stats()["sanitised_steps"]``), so one NaN cannot poison the
 offset-free estimate or the warm start.
 """
 
-from __future__ import annotations
-
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import casadi as ca
 import numpy as np
 
-from estimator import models as M
+from rollover_gym.envs.actions import ActionMap
 from rollover_gym.params import ParameterError, check_range
 
-from .base import TimedController
+from ..base import TimedController
+from .model import MPCModel, MPCWeights
 
 SOLVERS = ("ipopt", "sqp")
 QPSOLS = ("osqp", "qpoases", "qrqp")      # the QP solver of the SQP variant
-
-
-@dataclass(frozen=True)
-class MPCWeights:
-    """Objective weights (SI units: m/s, rad, m)."""
-
-    speed: float = 1.0       # (v_cmd - v_intent)^2: productivity
-    steer: float = 20.0      # (delta_cmd - delta_ref)^2: the driver's steering intent
-    boom: float = 0.5        # (h_cmd - h_plan)^2
-    path: float = 0.5        # e_y^2 + 10 e_psi^2 (0 in safety-filter mode)
-    rate: float = 0.5        # input rates (steering x 10)
-    slack: float = 1e4       # LTR slack s + s^2
-
-
-class _Layout:
-    """Named slices of a flat CasADi vector."""
-
-    def __init__(self, **sizes: int):
-        self.slices, i = {}, 0
-        for name, n in sizes.items():
-            self.slices[name] = slice(i, i + n)
-            i += n
-        self.size = i
-
-    def split(self, vec) -> dict:
-        return {k: vec[s] for k, s in self.slices.items()}
 
 
 class MPCController(TimedController):
@@ -115,16 +73,16 @@ class MPCController(TimedController):
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
                  max_plan_reuse: int = 5, wrap=None):
         super().__init__(env)
-        u = env.unwrapped
-        self.mp = u.sim.mp if u.sim is not None else u.cfg.machine
+        ctx = self.ctx
+        self.mp = ctx.machine
         self.weights = self.check_options(
-            u.cfg.cost.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
+            ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
-        self.limit = u.cfg.cost.ltr_limit - margin
+        self.limit = ctx.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N = max(2, int(round(horizon_s / dt_s)))
         self.dt = dt_s
@@ -139,91 +97,22 @@ class MPCController(TimedController):
         self._last_v_cmd = 0.0
         self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
         self._last_good: dict = {}
-        self._idx = {n: i for i, n in enumerate(u.obs_names)}
-        self._build(max_iter)
+        self._idx = ctx.obs_index
+        self.model = MPCModel(self.mp, self.N, self.dt, self.weights, self.limit,
+                              self.diagonal_limit, terrain_preview)
+        mdl = self.model
+        self._X, self._P, self._lbz, self._ubz = mdl.X, mdl.P, mdl.lbz, mdl.ubz
+        self._lbg, self._ubg = mdl.lbg, mdl.ubg
+        self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
+        self._make_solvers(max_iter)
         self._warm = None
         self.last_status = ""
         self._iters: list[int] = []
         self.constraint_active_steps = 0
 
-    # ---- the optimisation problem, built once ---------------------------------------------
-    def _build(self, max_iter: int) -> None:
-        m, N, dt = self.mp, self.N, self.dt
-        X = _Layout(v=N + 1, d=N + 1, h=N + 1, psi=N + 1, ey=N + 1, epsi=N + 1,
-                    vc=N, dc=N, hc=N, s=N)
-        P = _Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                    bias=2, tighten=2)
-        self._X, self._P = X, P
-        z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
-        x, q = X.split(z), P.split(p)
-        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = (q["veh"][i] for i in range(9))
-        L = Lf + Lr
-        tau_v, tau_d, tau_h = m.drive_time_constant_s, 0.15, 0.3
-        w = self.weights
-        g, lbg, ubg = [], [], []
-
-        def eq(e):
-            g.append(e)
-            lbg.append(0.0)
-            ubg.append(0.0)
-
-        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
-            eq(x[name][0] - q["x0"][i])
-        eq(x["psi"][0])
-        J = 0
-        las, los = [], []
-        for k in range(N):
-            v, d = x["v"][k], x["d"][k]
-            vdot = (x["vc"][k] - v) / tau_v
-            yaw_rate = v * ca.tan(d) / L
-            eq(x["v"][k + 1] - (v + dt * vdot))
-            eq(x["d"][k + 1] - (d + dt * (x["dc"][k] - d) / tau_d))
-            eq(x["h"][k + 1] - (x["h"][k] + dt * (x["hc"][k] - x["h"][k]) / tau_h))
-            eq(x["psi"][k + 1] - (x["psi"][k] + dt * yaw_rate))
-            eq(x["epsi"][k + 1] - (x["epsi"][k] + dt * (yaw_rate - v * q["kappa"][k])))
-            eq(x["ey"][k + 1] - (x["ey"][k] + dt * v * ca.sin(x["epsi"][k])))
-            # actuator rate limits
-            g += [(x["d"][k + 1] - d) / dt, (x["h"][k + 1] - x["h"][k]) / dt, vdot]
-            lbg += [-m.steer_rate_radps, -m.boom_lift_rate_mps, -m.brake_decel_max_mps2]
-            ubg += [m.steer_rate_radps, m.boom_lift_rate_mps, m.drive_accel_max_mps2]
-            # load transfer at the end of the step, soft-constrained
-            la, lo = self._ltr(x["v"][k + 1], x["d"][k + 1], x["h"][k + 1], x["psi"][k + 1],
-                               vdot, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
-            # offset-free MPC: the estimator's LTR minus the model's, held over the horizon
-            la, lo = la + q["bias"][0], lo + q["bias"][1]
-            las.append(la)
-            los.append(lo)
-            s = x["s"][k]
-            # constraint tightening by the observed spread of the model error (tube-style)
-            t_la, t_lo = q["tighten"][0], q["tighten"][1]
-            g += [la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
-            lbg += [-ca.inf] * 4
-            ubg += [self.limit] * 4
-            # one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1 (F_wheel ~ F/4 (1 +- la +- lo)
-            # on a rigid four-wheel machine): the diagonal constraint, 4 sign combinations
-            t_d = t_la + t_lo
-            g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
-            lbg += [-ca.inf] * 4
-            ubg += [self.diagonal_limit] * 4
-            J += (w.speed * (x["vc"][k] - q["v_ref"][k]) ** 2
-                  + w.steer * (x["dc"][k] - q["d_ref"][k]) ** 2
-                  + w.boom * (x["hc"][k] - q["h_ref"][k]) ** 2
-                  + q["w_path"][0] * (x["ey"][k + 1] ** 2 + 10.0 * x["epsi"][k + 1] ** 2)
-                  + w.slack * (s ** 2 + s))
-            if k > 0:
-                J += w.rate * ((x["vc"][k] - x["vc"][k - 1]) ** 2
-                               + 10.0 * (x["dc"][k] - x["dc"][k - 1]) ** 2
-                               + (x["hc"][k] - x["hc"][k - 1]) ** 2)
-        self._bounds(X)
-        # the predicted load transfer of a plan (diagnostics, tests)
-        self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
-                                         [ca.vertcat(*las), ca.vertcat(*los)])
-        # the model's LTR at the current state (no bias): the disturbance estimate
-        v_, d_, h_, a_ = (ca.SX.sym(n) for n in ("v", "d", "h", "a"))
-        la0, lo0 = self._ltr(v_, d_, h_, 0.0, a_, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
-        self._model_ltr_now = ca.Function("model_ltr_now", [v_, d_, h_, a_, p], [la0, lo0])
-        self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
-        nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
+    def _make_solvers(self, max_iter: int) -> None:
+        """ipopt (a warm and a cold instance) or CasADi's sqpmethod, output silenced."""
+        nlp = self.model.nlp
         if self.solver_name == "ipopt":
             base = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
                     "ipopt.sb": "yes", "ipopt.tol": 1e-5}
@@ -248,39 +137,6 @@ class MPCController(TimedController):
                     "error_on_fail": False, "qpsol_options": qp_opts}
             self._solver = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
             self._solver_cold = self._solver
-
-    def _ltr(self, v, d, h, psi, vdot, q, veh):
-        """(LTR_La, LTR_Lo) predicted by the estimator's quasi-static equations."""
-        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = veh
-        a_r0, a_p0 = q["bank"][0], q["bank"][1]
-        if self.terrain_preview:
-            a_r, a_p = M.bank_after_yaw(ca, a_r0, a_p0, psi)
-        else:
-            a_r, a_p = a_r0, a_p0
-        H = H0 + dHdh * (h - h0)
-        r = v * ca.tan(d) / (Lf + Lr)
-        forcing = v * r * ca.cos(a_r) + M.G * ca.sin(a_r)
-        # small-angle statics (iterations=0): the estimator's Newton steps can leave the
-        # domain while the optimiser explores large v*delta; where |phi| < 0.3 rad the
-        # difference to the full solution is < 1 % of LTR
-        phi = M.roll_static_phi(ca, forcing, r, a_r, H, mass, k_r, iterations=0)
-        tot, diff = M.roll_normal_forces(ca, phi, 0, 0, v, r, a_r, H, mass, k_r, 0.0,
-                                         1.0, 1.0, 1.0, 0.5 * T, 0.5 * T)
-        phip = M.pitch_static_phi(ca, -vdot + M.G * ca.sin(a_p), r, a_p, H, mass, k_p,
-                                  iterations=0)
-        totp, rmf = M.pitch_normal_forces(ca, phip, r, a_p, H, mass, k_p, 1.0, 1.0, Lf, Lr)
-        return M.ltr_lateral(tot, diff), M.ltr_longitudinal(totp, rmf)
-
-    def _bounds(self, X: _Layout) -> None:
-        m = self.mp
-        lb, ub = np.empty(X.size), np.empty(X.size)
-        box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
-               "h": (m.boom_height_min_m, m.boom_height_max_m), "psi": (-np.inf, np.inf),
-               "ey": (-np.inf, np.inf), "epsi": (-np.inf, np.inf)}
-        box.update(vc=box["v"], dc=box["d"], hc=box["h"], s=(0.0, np.inf))
-        for k, sl in X.slices.items():
-            lb[sl], ub[sl] = box[k]
-        self._lbz, self._ubz = lb, ub
 
     @staticmethod
     def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
@@ -313,7 +169,6 @@ class MPCController(TimedController):
         check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
         return weights
 
-    # ---- per step -------------------------------------------------------------------------
     def reset(self, *, seed=None, env_info=None) -> None:
         super().reset(seed=seed, env_info=env_info)
         if self.wrap is not None:
@@ -331,7 +186,7 @@ class MPCController(TimedController):
         # warm the solver on the initial state (not timed, not counted): the first timed
         # step then starts from a converged plan instead of a cold guess
         env = self.env.unwrapped
-        if env_info is not None and getattr(env, "sim", None) is not None:
+        if env_info is not None and env.has_episode:
             obs = env.current_observation()
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
@@ -347,19 +202,15 @@ class MPCController(TimedController):
         if self.wrap is None:
             return driver
         a = np.asarray(self.wrap.act(obs, info), dtype=float)
-        if self.env.unwrapped.action_mode == "residual":
-            a = a + driver
-        return np.clip(a, -1.0, 1.0)
+        return np.clip(ActionMap.to_absolute(a, driver, self.ctx.action_mode), -1.0, 1.0)
 
     def _params(self, obs, info, reference=None):
-        env = self.env.unwrapped
+        env, acts = self.env.unwrapped, self.ctx.actions
         ix, m, N, dt = self._idx, self.mp, self.N, self.dt
         ref = self._reference(obs, info) if reference is None else reference
-        v_max = env.cfg.speed_max_kmh / 3.6
+        v_max = acts.speed_max_mps
         h_lo, h_hi = m.boom_height_min_m, m.boom_height_max_m
-        v_cmd = (ref[0] + 1) * 0.5 * v_max
-        d_cmd = ref[1] * m.steer_max_rad
-        h_cmd = h_lo + (ref[2] + 1) * 0.5 * (h_hi - h_lo)
+        v_cmd, d_cmd, h_cmd = acts.speed_mps(ref[0]), acts.steer_rad(ref[1]), acts.boom_height_m(ref[2])
         v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
         t_k = dt * np.arange(N)
         if self.path_preview:
@@ -380,12 +231,12 @@ class MPCController(TimedController):
             kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))
             d_ref, v_ref, h_ref = np.full(N, d_cmd), np.full(N, v_cmd), np.full(N, h_cmd)
         fill, x = float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]])
-        p = env.estimator.vehicle_params(fill, x)
+        p = env.vehicle_params(fill, x)
         h_now = m.boom_height_from_cylinder_m(x)
         # dH/dh by a finite difference of 0.2 m on the calibrated maps (one-sided at the ends)
         h_a = min(max(h_now - 0.1, h_lo), h_hi - 0.2)
-        pa = env.estimator.vehicle_params(fill, m.cylinder_output_m(h_a))
-        pb = env.estimator.vehicle_params(fill, m.cylinder_output_m(h_a + 0.2))
+        pa = env.vehicle_params(fill, m.cylinder_output_m(h_a))
+        pb = env.vehicle_params(fill, m.cylinder_output_m(h_a + 0.2))
         dHdh = (pb.H - pa.H) / 0.2
         # measured initial state, inside the bounds (sensor noise can put it a hair outside)
         d0 = min(max(float(obs[ix["steer_rad"]]), -m.steer_max_rad), m.steer_max_rad)
@@ -414,7 +265,7 @@ class MPCController(TimedController):
         la0, lo0 = (float(v) for v in self._model_ltr_now(x0[0], x0[1], x0[2], vdot, P))
         est = np.array([info["ltr_la"], info["ltr_lo"]], dtype=float)
         raw = np.clip(est - [la0, lo0], -self.bias_max, self.bias_max)
-        dt_ctrl = 1.0 / self.env.unwrapped.cfg.sim.ctrl_hz
+        dt_ctrl = self.ctx.dt_s
         a = dt_ctrl / (0.5 + dt_ctrl)
         self._bias = (1 - a) * self._bias + a * raw
         # the spread of the error over the last 2 s tightens the constraint by 2 sigma
@@ -465,7 +316,6 @@ class MPCController(TimedController):
             self._warm = None          # the next solve starts cold from the measured state
             return None
 
-    # ---- bad input and the safe stop ------------------------------------------------------
     _INFO_KEYS = ("ltr_la", "ltr_lo", "driver_action")
 
     def _remember(self, obs, info) -> None:
@@ -503,10 +353,10 @@ class MPCController(TimedController):
         the boom to the safe height (a boom below it stays where it is)."""
         m = self.mp
         self.safe_stop_steps += 1
-        dt_ctrl = 1.0 / self.env.unwrapped.cfg.sim.ctrl_hz
+        dt_ctrl = self.ctx.dt_s
         vc = max(0.0, self._last_v_cmd - m.brake_decel_max_mps2 * dt_ctrl)
         ref = np.asarray(info.get("driver_action", np.zeros(3)), dtype=float)
-        dc = float(np.clip(ref[1], -1.0, 1.0)) * m.steer_max_rad
+        dc = self.ctx.actions.steer_rad(float(np.clip(ref[1], -1.0, 1.0)))
         ix = self._idx
         obs = self._last_good.get("obs")
         h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
@@ -537,15 +387,15 @@ class MPCController(TimedController):
 
     def _command(self, vc: float, dc: float, hc: float, info) -> np.ndarray:
         """Physical commands as the env's action (normalised; residual to the driver)."""
-        env, m = self.env.unwrapped, self.mp
-        v_max = env.cfg.speed_max_kmh / 3.6
         self._last_v_cmd = float(vc)
-        a = np.array([2 * vc / v_max - 1, dc / m.steer_max_rad,
-                      2 * (hc - m.boom_height_min_m) / (m.boom_height_max_m - m.boom_height_min_m) - 1])
-        a = np.clip(a, -1, 1)
-        if env.action_mode == "residual":
-            return a - np.asarray(info["driver_action"], dtype=float)
-        return a
+        a = np.clip(self.ctx.actions.from_units(vc, dc, hc), -1, 1)
+        return ActionMap.from_absolute(a, np.asarray(info["driver_action"], dtype=float),
+                                       self.ctx.action_mode)
+
+    @property
+    def solver_iterations(self) -> list[int]:
+        """Solver iterations of each solve of the episode so far."""
+        return list(self._iters)
 
     def stats(self) -> dict:
         out = super().stats()

@@ -29,8 +29,8 @@ import numpy as np
 
 from estimator.params import DEFAULT_MAPS, TANK_LEVELS
 
-from .params import G_MPS2, MachineParams
-from .sim import Command, SensorConfig, SimConfig, SprayerSim
+from ..params import G_MPS2, MachineParams
+from ..sim import Command, SensorConfig, SimConfig, SprayerSim
 
 BOOM_HEIGHTS_M = (0.5, 1.0, 1.6, 2.2, 2.7, 3.15)
 ROLL_ANGLES_DEG = (3.0, 6.0)
@@ -58,7 +58,7 @@ def composite_inertia(sim: SprayerSim) -> tuple[float, float, float]:
     """(I_x, I_y, I_z) about the machine's CoG in the vehicle frame, from the URDF links."""
     p = sim.client
     mass, cog_v = sim.link_mass_and_cog()
-    origin, R, _, _ = sim._base
+    origin, R, _, _ = sim.base_state
     cog = origin + R @ cog_v
     total = np.zeros((3, 3))
     for link in [-1] + list(range(p.getNumJoints(sim.robot))):

@@ -32,7 +32,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from .params import MachineParams
+from ..params import MachineParams
 
 DUMMY_MASS_KG = 1e-3  # mass of the intermediate links of two-axis joints (negligible)
 
@@ -274,7 +274,7 @@ def machine_urdf_path(p: MachineParams) -> Path:
     reaches the multibody, not only the Python-side models). Generated files live in the
     temp folder under the hash of their text and are written atomically (parallel
     workers may build the same machine)."""
-    from .paths import urdf_path
+    from ..paths import urdf_path
     if p == MachineParams():
         return urdf_path()
     text = build_urdf(p)

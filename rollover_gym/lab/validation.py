@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .massprops import mass_and_cog
-from .sim import Command, SimConfig, SprayerSim
+from ..sim.massprops import mass_and_cog
+from ..sim import Command, SimConfig, SprayerSim
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ def lateral_statics_ltr(sim: SprayerSim) -> float:
     the actual contact points. Lateral tyre forces act at ground level: no moment.
     """
     _, cog_vehicle = sim.link_mass_and_cog()
-    origin, R, _, _ = sim._base
+    origin, R, _, _ = sim.base_state
     cog = origin + R @ cog_vehicle
     cp = sim.contact_points()
     y_left = 0.5 * (cp[0, 1] + cp[2, 1])

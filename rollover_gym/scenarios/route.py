@@ -1,7 +1,5 @@
-"""Paths made of segments and a pure-pursuit driver (the "no preventer" human model).
-
-The driver follows the path with its speed profile and does not slow down for danger.
-"""
+"""Routes: paths made of straight and arc segments, resampled, with curvature and a
+nearest-point search (the geometry of a scenario; the driver follows it)."""
 
 from __future__ import annotations
 
@@ -10,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import MachineParams, ParameterError, check_range
+from ..params import ParameterError, check_range
 
 
 @dataclass(frozen=True)
@@ -98,31 +96,3 @@ class Path:
     def point_at(self, s: float) -> np.ndarray:
         s = min(max(s, 0.0), self.length_m)
         return np.array([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])
-
-
-class PurePursuitDriver:
-    """Pure pursuit (Coulter 1992): delta = atan(2 L sin(alpha) / l_d), l_d = max(l_min, k v)."""
-
-    def __init__(self, machine: MachineParams, path: Path, lookahead_min_m: float = 4.0,
-                 lookahead_time_s: float = 1.2):
-        self.m = machine
-        self.path = path
-        self.l_min = lookahead_min_m
-        self.k = lookahead_time_s
-        self._idx = 0
-
-    def reset(self) -> None:
-        self._idx = 0
-
-    def steer(self, x: float, y: float, yaw: float, speed_mps: float) -> tuple[float, float]:
-        """(steering angle [rad], arc length progress [m]) for the rear-axle pose."""
-        self._idx = self.path.nearest(x, y, self._idx)
-        s = float(self.path.s[self._idx])
-        ld = max(self.l_min, self.k * abs(speed_mps))
-        tx, ty = self.path.point_at(s + ld)
-        alpha = math.atan2(ty - y, tx - x) - yaw
-        alpha = math.atan2(math.sin(alpha), math.cos(alpha))
-        d = math.hypot(tx - x, ty - y)
-        delta = math.atan2(2.0 * self.m.wheelbase_m * math.sin(alpha), max(d, 1e-3))
-        lim = self.m.steer_max_rad
-        return min(lim, max(-lim, delta)), s

@@ -25,15 +25,15 @@ from estimator import LTREstimator, ParamMaps
 from estimator.atomic import real_dir, save_figure
 from estimator.logformat import LogFormatError, read_log, write_csv_atomic
 
-from .sim import Command, SimConfig, SprayerSim
+from ..sim import Command, SimConfig, SprayerSim
 
 
 def _config(cols: dict, scenario: str | None) -> SimConfig:
     if scenario in (None, "demo"):
-        from .cli import demo_config
+        from .demo import demo_config
         cfg = demo_config()
     else:
-        from .scenarios import load
+        from ..scenarios import load
         sc = load(scenario)
         cfg = SimConfig(terrain=sc.terrain, boom_folded=sc.boom_folded,
                         boom_height_m=sc.boom_height_m, x_m=sc.x_m, y_m=sc.y_m,

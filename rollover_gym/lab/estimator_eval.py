@@ -17,9 +17,10 @@ from estimator.ltr import LTREstimator
 from estimator.offline import score
 from estimator.params import ParamMaps, VehicleParams
 
-from .driver import Path, PurePursuitDriver, Segment
-from .sim import Command, SimConfig, SprayerSim
-from .terrain import TerrainConfig
+from ..envs.driver import PurePursuitDriver
+from ..scenarios.route import Path, Segment
+from ..sim import Command, SimConfig, SprayerSim
+from ..sim import TerrainConfig
 
 SIM_HZ, EST_HZ = 240, 80          # the estimator sees every 3rd physics step (80 Hz)
 

@@ -1,0 +1,190 @@
+"""The MPC's prediction model and NLP.
+
+Prediction model (built once; everything that changes per step is a parameter), written
+with the estimator's backend-agnostic equations (``estimator.models`` evaluated on CasADi
+symbols, never copied):
+
+* motion: kinematic bicycle psi' = v tan(delta) / L, with the path errors to the planned
+  path e_psi' = psi' - v kappa_ref(s), e_y' = v sin(e_psi) (kappa_ref previewed along the
+  path, ``env.path_preview``);
+* actuators: first-order speed, steering and boom loops (time constants of the machine),
+  with the steering rate, boom rate and acceleration/braking bounded as constraints;
+* terrain preview without a map: the bank angles rotate with the predicted yaw on a
+  locally planar slope (``models.bank_after_yaw``), so a turn off the fall line is seen
+  becoming a side slope;
+* LTR_La: quasi-static roll (``roll_static_phi`` on the forcing v psi' cos a_r + g sin a_r)
+  and ``roll_normal_forces``; LTR_Lo: quasi-static pitch on -v' + g sin a_p and
+  ``pitch_normal_forces`` (corrected arm). H(x) follows the boom height linearly around
+  the current point (dH/dh from the calibrated maps), the tank load is the estimator's
+  current one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from estimator import models as M
+
+# First-order lags of the actuators in the prediction (assumptions, fitted by eye to the
+# simulator's step responses: the steering is rate limited at steer_rate_radps and held by
+# an 8 Hz PD, ~0.15 s to 63 %; the boom lift servo reaches 63 % of a small step in ~0.3 s).
+# The speed loop uses the machine's own drive_time_constant_s.
+STEER_LAG_S = 0.15
+BOOM_LAG_S = 0.3
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Objective weights (SI units: m/s, rad, m)."""
+
+    speed: float = 1.0       # (v_cmd - v_intent)^2: productivity
+    steer: float = 20.0      # (delta_cmd - delta_ref)^2: the driver's steering intent
+    boom: float = 0.5        # (h_cmd - h_plan)^2
+    path: float = 0.5        # e_y^2 + 10 e_psi^2 (0 in safety-filter mode)
+    rate: float = 0.5        # input rates (steering x 10)
+    slack: float = 1e4       # LTR slack s + s^2
+
+
+class Layout:
+    """Named slices of a flat CasADi vector."""
+
+    def __init__(self, **sizes: int):
+        self.slices, i = {}, 0
+        for name, n in sizes.items():
+            self.slices[name] = slice(i, i + n)
+            i += n
+        self.size = i
+
+    def split(self, vec) -> dict:
+        return {k: vec[s] for k, s in self.slices.items()}
+
+
+class MPCModel:
+    """The NLP of one MPC configuration: decision layout ``X`` (states v, d, h, psi, e_y,
+    e_psi over N + 1 points; commands vc, dc, hc and LTR slack s over N), parameter layout
+    ``P`` (x0, references, curvature, bank, vehicle, weights, bias, tightening), the
+    constraint bounds ``lbg``/``ubg``, the box ``lbz``/``ubz``, ``nlp`` for ``nlpsol`` and
+    the functions ``predicted_ltr(z, p)`` and ``model_ltr_now(v, d, h, vdot, p)``."""
+
+    def __init__(self, machine, N: int, dt: float, weights: MPCWeights, limit: float,
+                 diagonal_limit: float, terrain_preview: bool = True):
+        self.mp, self.N, self.dt, self.weights = machine, N, dt, weights
+        self.limit, self.diagonal_limit = limit, diagonal_limit
+        self.terrain_preview = terrain_preview
+        self._build()
+
+    def _build(self) -> None:  # noqa: C901 - the NLP in one place, in the order it is read
+        # (the allowed exception to the package's 60-line rule, tests/test_layout.py: the
+        # constraints and the objective of one stage are easiest to check side by side)
+        m, N, dt = self.mp, self.N, self.dt
+        X = Layout(v=N + 1, d=N + 1, h=N + 1, psi=N + 1, ey=N + 1, epsi=N + 1,
+                    vc=N, dc=N, hc=N, s=N)
+        P = Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
+                    bias=2, tighten=2)
+        self.X, self.P = X, P
+        z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
+        x, q = X.split(z), P.split(p)
+        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = (q["veh"][i] for i in range(9))
+        L = Lf + Lr
+        tau_v, tau_d, tau_h = m.drive_time_constant_s, STEER_LAG_S, BOOM_LAG_S
+        w = self.weights
+        g, lbg, ubg = [], [], []
+
+        def eq(e):
+            g.append(e)
+            lbg.append(0.0)
+            ubg.append(0.0)
+
+        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
+            eq(x[name][0] - q["x0"][i])
+        eq(x["psi"][0])
+        J = 0
+        las, los = [], []
+        for k in range(N):
+            v, d = x["v"][k], x["d"][k]
+            vdot = (x["vc"][k] - v) / tau_v
+            yaw_rate = M.kinematic_yaw_rate(ca, v, d, L)
+            eq(x["v"][k + 1] - (v + dt * vdot))
+            eq(x["d"][k + 1] - (d + dt * (x["dc"][k] - d) / tau_d))
+            eq(x["h"][k + 1] - (x["h"][k] + dt * (x["hc"][k] - x["h"][k]) / tau_h))
+            eq(x["psi"][k + 1] - (x["psi"][k] + dt * yaw_rate))
+            eq(x["epsi"][k + 1] - (x["epsi"][k] + dt * (yaw_rate - v * q["kappa"][k])))
+            eq(x["ey"][k + 1] - (x["ey"][k] + dt * v * ca.sin(x["epsi"][k])))
+            # actuator rate limits
+            g += [(x["d"][k + 1] - d) / dt, (x["h"][k + 1] - x["h"][k]) / dt, vdot]
+            lbg += [-m.steer_rate_radps, -m.boom_lift_rate_mps, -m.brake_decel_max_mps2]
+            ubg += [m.steer_rate_radps, m.boom_lift_rate_mps, m.drive_accel_max_mps2]
+            # load transfer at the end of the step, soft-constrained
+            la, lo = self.ltr(x["v"][k + 1], x["d"][k + 1], x["h"][k + 1], x["psi"][k + 1],
+                               vdot, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
+            # offset-free MPC: the estimator's LTR minus the model's, held over the horizon
+            la, lo = la + q["bias"][0], lo + q["bias"][1]
+            las.append(la)
+            los.append(lo)
+            s = x["s"][k]
+            # constraint tightening by the observed spread of the model error (tube-style)
+            t_la, t_lo = q["tighten"][0], q["tighten"][1]
+            g += [la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
+            lbg += [-ca.inf] * 4
+            ubg += [self.limit] * 4
+            # one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1 (F_wheel ~ F/4 (1 +- la +- lo)
+            # on a rigid four-wheel machine): the diagonal constraint, 4 sign combinations
+            t_d = t_la + t_lo
+            g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
+            lbg += [-ca.inf] * 4
+            ubg += [self.diagonal_limit] * 4
+            J += (w.speed * (x["vc"][k] - q["v_ref"][k]) ** 2
+                  + w.steer * (x["dc"][k] - q["d_ref"][k]) ** 2
+                  + w.boom * (x["hc"][k] - q["h_ref"][k]) ** 2
+                  + q["w_path"][0] * (x["ey"][k + 1] ** 2 + 10.0 * x["epsi"][k + 1] ** 2)
+                  + w.slack * (s ** 2 + s))
+            if k > 0:
+                J += w.rate * ((x["vc"][k] - x["vc"][k - 1]) ** 2
+                               + 10.0 * (x["dc"][k] - x["dc"][k - 1]) ** 2
+                               + (x["hc"][k] - x["hc"][k - 1]) ** 2)
+        self._bounds(X)
+        # the predicted load transfer of a plan (diagnostics, tests)
+        self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
+                                         [ca.vertcat(*las), ca.vertcat(*los)])
+        # the model's LTR at the current state (no bias): the disturbance estimate
+        v_, d_, h_, a_ = (ca.SX.sym(n) for n in ("v", "d", "h", "a"))
+        la0, lo0 = self.ltr(v_, d_, h_, 0.0, a_, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
+        self.model_ltr_now = ca.Function("model_ltr_now", [v_, d_, h_, a_, p], [la0, lo0])
+        self.lbg, self.ubg = np.array(lbg, float), np.array(ubg, float)
+        self.nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
+
+    def ltr(self, v, d, h, psi, vdot, q, veh):
+        """(LTR_La, LTR_Lo) predicted by the estimator's quasi-static equations."""
+        mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T = veh
+        a_r0, a_p0 = q["bank"][0], q["bank"][1]
+        if self.terrain_preview:
+            a_r, a_p = M.bank_after_yaw(ca, a_r0, a_p0, psi)
+        else:
+            a_r, a_p = a_r0, a_p0
+        H = H0 + dHdh * (h - h0)
+        r = M.kinematic_yaw_rate(ca, v, d, Lf + Lr)
+        forcing = M.roll_forcing(ca, v, 0.0, r, 0.0, 0.0, a_r)
+        # small-angle statics (iterations=0): the estimator's Newton steps can leave the
+        # domain while the optimiser explores large v*delta; where |phi| < 0.3 rad the
+        # difference to the full solution is < 1 % of LTR
+        phi = M.roll_static_phi(ca, forcing, r, a_r, H, mass, k_r, iterations=0)
+        tot, diff = M.roll_normal_forces(ca, phi, 0, 0, v, r, a_r, H, mass, k_r, 0.0,
+                                         1.0, 1.0, 1.0, 0.5 * T, 0.5 * T)
+        phip = M.pitch_static_phi(ca, M.pitch_forcing(ca, vdot, a_p), r, a_p, H, mass, k_p,
+                                  iterations=0)
+        totp, rmf = M.pitch_normal_forces(ca, phip, r, a_p, H, mass, k_p, 1.0, 1.0, Lf, Lr)
+        return M.ltr_lateral(tot, diff), M.ltr_longitudinal(totp, rmf)
+
+    def _bounds(self, X: Layout) -> None:
+        m = self.mp
+        lb, ub = np.empty(X.size), np.empty(X.size)
+        box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
+               "h": (m.boom_height_min_m, m.boom_height_max_m), "psi": (-np.inf, np.inf),
+               "ey": (-np.inf, np.inf), "epsi": (-np.inf, np.inf)}
+        box.update(vc=box["v"], dc=box["d"], hc=box["h"], s=(0.0, np.inf))
+        for k, sl in X.slices.items():
+            lb[sl], ub[sl] = box[k]
+        self.lbz, self.ubz = lb, ub

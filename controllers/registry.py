@@ -1,0 +1,151 @@
+"""Controller spec strings -> controllers: the built-in names, ``mpc(key=value,...)``,
+``sb3(RUN_DIR)`` and ``package.module:Class`` plug-ins (what ``rollover-gym bench
+--controllers`` takes)."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+from pathlib import Path
+
+BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo")
+
+
+class ControllerSpecError(ValueError):
+    """A bad controller (or estimator) spec; the message names it and what is allowed."""
+
+
+def import_spec(spec: str, what: str):
+    if ":" not in spec:
+        raise ControllerSpecError(f"{what} {spec!r}: expected a built-in name or 'package.module:Class'")
+    mod, _, name = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), name)
+    except (ImportError, AttributeError) as e:
+        raise ControllerSpecError(f"{what} {spec!r} cannot be imported: {e}") from None
+
+
+def available_controllers() -> list[str]:
+    """The built-in controller names usable here (``ppo`` only when its policy ships)."""
+    names = ["driver", "speed_limiter", "mpc", "mpc_filter"]
+    try:
+        from .sb3 import shipped_policy_path
+        if shipped_policy_path("ppo").is_file():
+            names.append("ppo")
+    except ImportError:
+        pass
+    return names
+
+
+def parse_mpc_spec(spec: str) -> tuple[str, dict]:
+    """``mpc(horizon_s=3,margin=0.1,steer=500,solver=ipopt)`` -> ("mpc", kwargs); weight
+    names (speed, steer, boom, path, rate, slack) go to ``weights``."""
+    from .mpc import MPCWeights
+    name, _, rest = spec.partition("(")
+    if not rest.endswith(")"):
+        raise ControllerSpecError(f"controller {spec!r}: expected name(key=value,...)")
+    kw: dict = {}
+    weights: dict = {}
+    for item in filter(None, rest[:-1].split(",")):
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise ControllerSpecError(f"controller {spec!r}: {item!r} is not key=value")
+        k = k.strip()
+        flags = ("terrain_preview", "path_preview", "disturbance_feedback")
+        try:
+            if k in ("solver", "qpsol"):
+                val = v.strip()
+            elif k in flags:
+                if v.strip().lower() not in ("true", "false"):
+                    raise ValueError
+                val = v.strip().lower() == "true"
+            else:
+                val = float(v)
+        except ValueError:
+            raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not a "
+                             f"{'boolean' if k in flags else 'number'}") from None
+        if k == "max_iter":
+            val = int(val)
+        (weights if k in MPCWeights.__dataclass_fields__ else kw)[k] = val
+    if weights:
+        kw["weights"] = weights
+    from .mpc import MPCController
+    allowed = set(inspect.signature(MPCController).parameters) - {"env", "wrap",
+                                                                  "ipopt_options"}
+    unknown = set(kw) - allowed
+    if unknown:
+        raise ControllerSpecError(f"controller {spec!r}: unknown parameter(s) {sorted(unknown)}; "
+                         f"allowed: {sorted(allowed - {'weights'})} and the weights "
+                         f"{sorted(MPCWeights.__dataclass_fields__)}")
+    return name, kw
+
+
+def sb3_spec_paths(spec: str) -> tuple[Path, Path | None]:
+    """``sb3(RUN_DIR)`` or ``sb3(model.zip)`` -> (model zip, obs_norm.npz or None): a policy
+    trained by ``train.train`` / ``train.imitation`` (its run directory)."""
+    inner = spec[len("sb3("):-1].strip()
+    if not spec.endswith(")") or not inner:
+        raise ControllerSpecError(f"controller {spec!r}: expected sb3(RUN_DIR) or sb3(MODEL.zip)")
+    p = Path(inner)
+    model = p / "final_model.zip" if p.is_dir() else p
+    if not model.is_file():
+        raise ControllerSpecError(f"controller {spec!r}: no model file {model}")
+    norm = model.parent / "obs_norm.npz"
+    return model, norm if norm.is_file() else None
+
+
+def check_controller(spec: str) -> None:
+    if spec.startswith("sb3("):
+        sb3_spec_paths(spec)
+        if importlib.util.find_spec("stable_baselines3") is None:
+            raise ControllerSpecError(f"controller {spec!r}: stable-baselines3 is not installed "
+                             "(pip install 'rollover_gym[train]')")
+        return
+    if "(" in spec:
+        name, kw = parse_mpc_spec(spec)
+        if name not in ("mpc", "mpc_filter"):
+            raise ControllerSpecError(f"controller {spec!r}: parameters are for mpc / "
+                                      "mpc_filter only")
+        from rollover_gym.envs.config import CostConfig
+        from rollover_gym.params import MachineParams
+
+        from .mpc import MPCController
+        try:     # the ranges, before any episode (the run's config may change the limit)
+            MPCController.check_options(CostConfig().ltr_limit, MachineParams(), **kw)
+        except ValueError as e:
+            raise ControllerSpecError(f"controller {spec!r}: {e}") from None
+        return
+    if spec in BUILTIN_CONTROLLERS:
+        if spec not in available_controllers():
+            raise ControllerSpecError(f"controller {spec!r} is not available here (no shipped policy "
+                             "or stable-baselines3 missing)")
+        return
+    if ":" not in spec:
+        raise ControllerSpecError(f"controller {spec!r} is unknown; built-in: "
+                         f"{available_controllers()}, or 'package.module:Class'")
+    import_spec(spec, "controller")
+
+
+def make_controller(spec: str, env):
+    """A Controller for ``env`` from a built-in name or an import path."""
+    from . import DriverOnly, MPCController, SpeedLimiter
+    if spec.startswith("sb3("):
+        from .sb3 import SB3Controller
+        return SB3Controller(env, *sb3_spec_paths(spec))
+    if "(" in spec:
+        name, kw = parse_mpc_spec(spec)
+        wrap = DriverOnly(env) if name == "mpc_filter" else None
+        return MPCController(env, wrap=wrap, **kw)
+    if spec == "driver":
+        return DriverOnly(env)
+    if spec == "speed_limiter":
+        return SpeedLimiter(env)
+    if spec == "mpc":
+        return MPCController(env)
+    if spec == "mpc_filter":
+        return MPCController(env, wrap=DriverOnly(env))
+    if spec == "ppo":
+        from .sb3 import SB3Controller
+        return SB3Controller.from_pretrained(env, "ppo")
+    return import_spec(spec, "controller")(env)

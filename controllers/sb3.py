@@ -1,0 +1,141 @@
+"""A trained Stable-Baselines3 policy behind the Controller interface."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from rollover_gym.envs.actions import ActionMap
+
+from .base import TimedController
+
+# the shipped policies are data of the training package (train/policies/, installed beside
+# controllers/); located by path so that controllers/ never imports train/
+POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
+
+
+class PolicyFileError(ValueError):
+    """A model file is missing or unreadable; the message names it."""
+
+
+def shipped_policy_path(name: str = "ppo") -> Path:
+    return POLICY_DIR / f"{name}.zip"
+
+
+#: observations added to the env after policies were trained without them (and the date):
+#: a model whose input has no names file lacks exactly these (2026-12-16: boom tip heights)
+OBS_ADDED_SINCE_V0 = ("boom_tip_left_m", "boom_tip_right_m")
+
+
+def obs_names_path(model_path: Path) -> Path:
+    """``<dir>/<stem>_obs_names.json`` if present, else ``<dir>/obs_names.json``."""
+    own = model_path.with_name(f"{model_path.stem}_obs_names.json")
+    return own if own.is_file() else model_path.with_name("obs_names.json")
+
+
+def write_obs_names(run_dir: Path, obs_names) -> Path:
+    """Record the observation layout a policy is trained on (read by SB3Controller)."""
+    path = Path(run_dir) / "obs_names.json"
+    path.write_text(json.dumps(list(obs_names), indent=1))
+    return path
+
+
+def observation_index(model_path: Path, n_model: int, env_names: list[str]) -> np.ndarray | None:
+    """Indices of the env observation that the model was trained on, or ``None`` when the
+    layouts are the same. The model's layout comes from its names file; without one, the
+    pre-2026-12-16 layout (the env's without :data:`OBS_ADDED_SINCE_V0`) is assumed."""
+    f = obs_names_path(model_path)
+    if f.is_file():
+        try:
+            names = json.loads(f.read_text())
+        except (OSError, ValueError) as e:
+            raise PolicyFileError(f"observation names {f} are unreadable: {e}") from None
+    else:
+        names = [n for n in env_names if n not in OBS_ADDED_SINCE_V0]
+    if list(names) == list(env_names):
+        return None
+    missing = [n for n in names if n not in env_names]
+    if missing or len(names) != n_model:
+        raise PolicyFileError(
+            f"model file {model_path} expects {n_model} observations "
+            f"({'names: ' + f.name if f.is_file() else 'no names file'}); the env gives "
+            f"{len(env_names)}" + (f", without {missing}" if missing else "")
+            + " (obs_mode mismatch?)")
+    return np.array([env_names.index(n) for n in names])
+
+
+class SB3Controller(TimedController):
+    """``SB3Controller(env, model_path, obs_norm_path=None, trained_action_mode="residual")``.
+
+    Acts deterministically (the policy's mean). A policy trained on another observation
+    layout gets its own entries, picked by name (:func:`observation_index`). Observations
+    are normalised with the
+    training run's VecNormalize statistics (``obs_norm.npz``: mean, var, clip_obs, epsilon)
+    when given. The policy's action is converted from the mode it was trained in to the
+    env's (residual = correction added to ``info["driver_action"]``).
+    """
+
+    def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual"):
+        super().__init__(env)
+        from stable_baselines3 import PPO, SAC
+        p = Path(model_path)
+        if not p.is_file():
+            raise PolicyFileError(f"model file {p} does not exist")
+        if not zipfile.is_zipfile(p):
+            raise PolicyFileError(f"model file {p} is not a Stable-Baselines3 zip archive")
+        self.model = None
+        errors = []
+        for cls in (PPO, SAC):
+            try:
+                self.model = cls.load(p, device="cpu")
+                break
+            except Exception as e:  # noqa: BLE001 - try the next algorithm, then report
+                errors.append(f"{cls.__name__}: {type(e).__name__}: {e}")
+        if self.model is None:
+            raise PolicyFileError(f"model file {p} cannot be loaded ({'; '.join(errors)})")
+        n_model = int(np.prod(self.model.observation_space.shape))
+        env_names = list(self.ctx.obs_names)
+        self.obs_index = None
+        if self.model.observation_space.shape != env.observation_space.shape or (
+                obs_names_path(p).is_file()):
+            if not env_names:
+                raise PolicyFileError(f"model file {p} expects observations of shape "
+                                      f"{self.model.observation_space.shape}, the env gives "
+                                      f"{env.observation_space.shape} (obs_mode mismatch?)")
+            self.obs_index = observation_index(p, n_model, env_names)
+        self.norm = None
+        if obs_norm_path is not None:
+            q = Path(obs_norm_path)
+            if not q.is_file():
+                raise PolicyFileError(f"observation statistics {q} do not exist")
+            try:
+                d = np.load(q)
+                self.norm = (d["mean"], d["var"], float(d["clip_obs"]), float(d["epsilon"]))
+            except Exception as e:  # noqa: BLE001
+                raise PolicyFileError(f"observation statistics {q} are unreadable: {e}") from None
+        if trained_action_mode not in ("absolute", "residual"):
+            raise ValueError(f"trained_action_mode {trained_action_mode!r}: 'absolute' or "
+                             "'residual'")
+        self.trained_action_mode = trained_action_mode
+
+    @classmethod
+    def from_pretrained(cls, env, name: str = "ppo") -> "SB3Controller":
+        """The policy shipped in the package (``train/policies/<name>.zip``)."""
+        p = shipped_policy_path(name)
+        norm = p.with_name(f"{name}_obs_norm.npz")
+        return cls(env, p, norm if norm.is_file() else None, "residual")
+
+    def _act(self, obs, info):
+        o = np.asarray(obs, dtype=np.float32)
+        if self.obs_index is not None:
+            o = o[self.obs_index]
+        if self.norm is not None:
+            mean, var, clip, eps = self.norm
+            o = np.clip((o - mean) / np.sqrt(var + eps), -clip, clip).astype(np.float32)
+        a, _ = self.model.predict(o, deterministic=True)
+        a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+        driver = np.asarray(info["driver_action"], dtype=np.float64)
+        return ActionMap.convert(a, driver, self.trained_action_mode, self.ctx.action_mode)

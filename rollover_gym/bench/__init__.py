@@ -1,0 +1,122 @@
+"""``rollover-gym bench``: compare rollover preventers on the calibrated scenario suites.
+
+Rooms: :mod:`.runner` (jobs, episodes, metrics, backends), :mod:`.report` (CSV, summary,
+plots), :mod:`.store` (manifest, partial rows, resume), :mod:`.tune` (MPC sweeps). This
+package is the only one below the CLI that imports ``controllers`` and ``train``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from controllers.registry import (BUILTIN_CONTROLLERS, ControllerSpecError, available_controllers,
+                                  check_controller, import_spec, make_controller)
+from estimator.atomic import check_writable_dir, real_dir
+
+from .errors import BenchError, BenchInterrupted
+from .report import invalid_user_outputs, mean_ci, plot_outputs, summarise, write_csv
+from .runner import COLUMNS, TRACE_KEYS, EpisodeTimeout, Job, count_total, make_jobs, run_job, run_jobs, trace_name
+from .store import (OWNED_FILES, PARTIAL, clear_owned, job_key, manifest, read_partial,
+                    resume_state, write_manifest, write_tables)
+
+DEFAULT_SUITES = ("campaign", "accident")
+
+__all__ = ["BUILTIN_CONTROLLERS", "BenchError", "BenchInterrupted", "COLUMNS", "DEFAULT_SUITES",
+           "EpisodeTimeout", "Job", "OWNED_FILES", "PARTIAL", "TRACE_KEYS", "available_controllers",
+           "bench", "check_controller", "clear_owned", "count_total", "invalid_user_outputs",
+           "make_controller", "make_jobs", "manifest", "mean_ci", "plot_outputs", "read_partial",
+           "run_job", "run_jobs", "summarise", "trace_name", "write_csv"]
+
+
+def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
+          out_dir="out/bench", quick=False, estimator=None, progress=True,
+          plots=True, resume=False, episode_timeout_s=None,
+          step_timeout_s=None) -> tuple[list[dict], Path]:
+    """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json.
+
+    Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
+    stops the workers at once, writes ``episodes.csv``/``summary.md`` of the finished
+    episodes and a manifest with ``"status": "interrupted"``, then raises
+    :class:`BenchInterrupted`. ``resume=True`` runs only the episodes missing from the
+    run in ``out_dir`` (same options, else :class:`BenchError`); a fresh run first
+    clears what an earlier run wrote there (:func:`clear_owned`)."""
+    controllers = list(controllers or available_controllers())
+    out = Path(out_dir)
+    _check_request(suites, controllers, estimator, backend, out, episode_timeout_s,
+                   step_timeout_s)
+    t0 = time.perf_counter()
+    jobs = make_jobs(suites, controllers, seeds, estimator, quick,
+                     episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
+    args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
+                workers=workers, backend=backend, quick=quick, estimator=estimator,
+                episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
+    if resume:
+        finished = {job_key(r): r for r in resume_state(out, args)}
+    else:
+        clear_owned(out)
+        finished = {}
+    write_manifest(out, args, jobs, t0, "running")
+    trace_dir = real_dir(out / "traces")
+    _run_missing(jobs, finished, out, trace_dir, workers, backend, progress, args, t0)
+    rows = [finished[job_key(j)] for j in jobs]
+    write_tables(out, rows)
+    if plots:
+        plot_outputs(rows, trace_dir, out / "plots", ltr_limit=_run_ltr_limit(jobs))
+    write_manifest(out, args, jobs, t0, "complete", len(rows))
+    (out / PARTIAL).unlink()
+    return rows, out
+
+
+def _check_request(suites, controllers, estimator, backend, out: Path, episode_timeout_s,
+                   step_timeout_s) -> None:
+    """Every option checked before any episode runs (:class:`BenchError` names it)."""
+    from ..scenarios import SUITES
+    for s in suites:
+        if s not in SUITES:
+            raise BenchError(f"suite {s!r} is unknown; allowed: {list(SUITES)}")
+    try:
+        for c in controllers:
+            check_controller(c)
+        if estimator is not None:
+            import_spec(estimator, "estimator")
+    except ControllerSpecError as e:
+        raise BenchError(str(e)) from None
+    if backend not in ("process", "ray"):
+        raise BenchError(f"backend {backend!r} is unknown; allowed: ['process', 'ray']")
+    try:             # before any episode runs: an unwritable folder loses nothing
+        check_writable_dir(out)
+    except OSError as e:
+        raise BenchError(str(e)) from e
+    for name, v in (("--episode-timeout", episode_timeout_s), ("--step-timeout", step_timeout_s)):
+        if v is not None and not (isinstance(v, (int, float)) and 0 < v < 1e6):
+            raise BenchError(f"{name} = {v!r}: a number of seconds in (0, 1e6)")
+
+
+def _run_missing(jobs, finished: dict, out: Path, trace_dir: Path, workers, backend, progress,
+                 args: dict, t0: float) -> None:
+    """Run the jobs not in ``finished``, appending each row to the partial file as it
+    ends; on Ctrl-C write what finished and raise :class:`BenchInterrupted`."""
+    todo = [j for j in jobs if job_key(j) not in finished]
+    fd = os.open(out / PARTIAL, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    with os.fdopen(fd, "a", encoding="utf-8") as partial:
+        def keep(i: int, row: dict) -> None:
+            finished[job_key(todo[i])] = row
+            partial.write(json.dumps(row) + "\n")
+            partial.flush()
+        try:
+            run_jobs(todo, workers, backend, str(trace_dir), progress, on_row=keep)
+        except KeyboardInterrupt:
+            rows = [finished[job_key(j)] for j in jobs if job_key(j) in finished]
+            write_tables(out, rows)
+            write_manifest(out, args, jobs, t0, "interrupted", len(rows))
+            raise BenchInterrupted(out, len(rows), len(jobs)) from None
+
+
+def _run_ltr_limit(jobs) -> float:
+    """The run's |LTR| limit (from the jobs' env config, not the default)."""
+    from ..envs.config import load_config
+    return load_config(jobs[0].config or None).cost.ltr_limit if jobs else \
+        load_config(None).cost.ltr_limit

@@ -1,0 +1,203 @@
+"""The benchmark's outputs: episodes.csv, the Markdown summary (mean +- 95 % CI) and plots."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from estimator.atomic import atomic_write_text, real_dir, save_figure
+
+from .runner import COLUMNS, Job, count_total, trace_name
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    import csv
+    import io
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k)) for k in COLUMNS})
+    atomic_write_text(path, buf.getvalue())
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.6g}"
+    return v
+
+
+_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
+         2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069,
+         2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+
+
+def mean_ci(values) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % confidence interval (Student t, NaNs dropped)."""
+    v = np.asarray([x for x in values if x is not None and not
+                    (isinstance(x, float) and math.isnan(x))], dtype=float)
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    if len(v) == 1:
+        return float(v[0]), float("nan")
+    t = _T975[len(v) - 2] if len(v) - 1 <= len(_T975) else 1.96
+    return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(len(v)))
+
+
+def _is_number(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _invalid_note(rows: list[dict]) -> str:
+    n = count_total(r.get("user_est_invalid", float("nan")) for r in rows)
+    return f" ({n} non-finite outputs)" if n else ""
+
+
+def invalid_user_outputs(rows: list[dict]) -> int:
+    """Steps at which the user's estimator returned a non-finite LTR, over all rows."""
+    return count_total(r.get("user_est_invalid", float("nan")) for r in rows)
+
+
+def summarise(rows: list[dict]) -> str:
+    """Markdown: one table per suite, one line per controller (mean +- 95 % CI)."""
+    out = []
+    suites = list(dict.fromkeys(r["suite"] for r in rows))
+    ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    user = any(_is_number(r.get("user_est_invalid")) for r in rows)
+    for suite in suites:
+        base = {(r["scenario"], r["seed"]): r for r in rows
+                if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
+        out += [f"### {suite}", "",
+                "| controller | episodes | errors | tip-ups | rollovers | max abs LTR_La | "
+                "max abs LTR_Lo | time above limit s | reached end | completion time vs "
+                "driver | path RMS m | mean speed m/s | estimator RMSE La | step ms p95 | "
+                "fallbacks |" + (" your estimator RMSE La |" if user else ""),
+                "|" + "---|" * (16 if user else 15)]
+        for c in ctls:
+            rs = [r for r in rows if r["suite"] == suite and r["controller"] == c]
+            ok = [r for r in rs if not r["error"]]
+            ratio = [r["completion_time_s"] / base[(r["scenario"], r["seed"])]["completion_time_s"]
+                     for r in ok if (r["scenario"], r["seed"]) in base
+                     and r["reached_end"] and base[(r["scenario"], r["seed"])]["reached_end"]]
+
+            def mc(key, fmt="{:.2f}", src=ok):
+                m, h = mean_ci([r[key] for r in src])
+                return "–" if math.isnan(m) else (fmt.format(m) + ("" if math.isnan(h) else
+                                                                    " ± " + fmt.format(h)))
+            rm, rh = mean_ci(ratio)
+            out.append(
+                f"| {c} | {len(rs)} | {len(rs) - len(ok)} | {sum(bool(r['tip_up']) for r in ok)} "
+                f"| {sum(bool(r['rollover']) for r in ok)} | {mc('max_abs_ltr_la_true')} | "
+                f"{mc('max_abs_ltr_lo_true')} | {mc('time_above_limit_s')} | "
+                f"{sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
+                + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
+                + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
+                f"| {mc('step_ms_p95')} | {count_total(r['fallbacks'] for r in ok)} |"
+                + (f" {mc('user_est_rmse_la', '{:.3f}')}{_invalid_note(ok)} |" if user else ""))
+        out.append("")
+    errs = [r for r in rows if r["error"]]
+    if errs:
+        out += ["### errors", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: "
+                                     f"{r['error']}" for r in errs] + [""]
+    return "\n".join(out)
+
+
+def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path,
+                 ltr_limit: float | None = None) -> list[Path]:
+    """Estimated vs true LTR per scenario (seed Figure 12 style, first controller, first
+    seed), trajectories on the terrain, and the LTR traces of all controllers on each
+    accident scenario against the run's ``ltr_limit`` (default: the default config's)."""
+    import matplotlib
+    matplotlib.use("Agg")
+
+    from ..envs.config import CostConfig
+    limit = CostConfig().ltr_limit if ltr_limit is None else ltr_limit
+    written = []
+    real_dir(out_dir)
+    ok = [r for r in rows if not r["error"]]
+    scenarios = list(dict.fromkeys((r["suite"], r["scenario"]) for r in ok))
+    for suite, name in scenarios:
+        rs = [r for r in ok if r["scenario"] == name]
+        seed = min(r["seed"] for r in rs)
+        rs = [r for r in rs if r["seed"] == seed]
+        tr = {r["controller"]: np.load(trace_dir / trace_name(Job(r["controller"], suite, name, seed)))
+              for r in rs}
+        written.append(_plot_ltr(tr, name, seed, out_dir / f"ltr_{name}.png"))
+        written.append(_plot_trajectories(tr, name, out_dir / f"trajectory_{name}.png"))
+        if suite == "accident":
+            written.append(_plot_accident(tr, name, limit, out_dir / f"accident_{name}.png"))
+    return written
+
+
+def _plot_ltr(tr: dict, name: str, seed: int, path: Path) -> Path:
+    """Estimated (and the user's) vs true LTR of the first controller."""
+    import matplotlib.pyplot as plt
+    first = next(iter(tr))
+    d = tr[first]
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for ax, k in zip(axs, ("la", "lo")):
+        ax.plot(d["t_s"], d[f"ltr_{k}_true"], "k-", lw=1.2, label="true (strain gauges)")
+        ax.plot(d["t_s"], d[f"ltr_{k}"], "r--", lw=1.0, label="estimated")
+        if "user_ltr_la" in d:
+            ax.plot(d["t_s"], d[f"user_ltr_{k}"], "b:", lw=1.0, label="user estimator")
+        ax.set_ylabel(f"LTR_{'La' if k == 'la' else 'Lo'}")
+        ax.grid(alpha=0.3)
+    axs[0].legend(fontsize=7, loc="best")
+    axs[0].set_title(f"{name}: estimated vs true LTR ({first}, seed {seed})", fontsize=9)
+    axs[1].set_xlabel("t [s]")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _plot_trajectories(tr: dict, name: str, path: Path) -> Path:
+    """Every controller's trajectory over the scenario's terrain."""
+    import matplotlib.pyplot as plt
+
+    from ..scenarios import load
+    from ..sim.terrain import Terrain
+    sc = load(name)
+    xy = sc.route().xy
+    allx = np.concatenate([xy[:, 0]] + [t["x_m"] for t in tr.values()])
+    ally = np.concatenate([xy[:, 1]] + [t["y_m"] for t in tr.values()])
+    X, Y = np.meshgrid(np.linspace(allx.min() - 10, allx.max() + 10, 100),
+                       np.linspace(ally.min() - 10, ally.max() + 10, 100))
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    cs = ax.contourf(X, Y, Terrain(sc.terrain).height_m(X, Y), levels=16, cmap="terrain")
+    fig.colorbar(cs, ax=ax, label="terrain height [m]")
+    ax.plot(xy[:, 0], xy[:, 1], "k--", lw=1, label="path")
+    for c, t in tr.items():
+        ax.plot(t["x_m"], t["y_m"], lw=1.3, label=c)
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7)
+    ax.set_title(f"{name}: trajectories", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _plot_accident(tr: dict, name: str, ltr_limit: float, path: Path) -> Path:
+    """max(|LTR_La|, |LTR_Lo|) of every controller against the limit."""
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for c, t in tr.items():
+        ax.plot(t["t_s"], np.maximum(np.abs(t["ltr_la_true"]), np.abs(t["ltr_lo_true"])),
+                lw=1.2, label=c)
+    ax.axhline(ltr_limit, color="r", ls=":", lw=1, label="limit")
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max(|LTR_La|, |LTR_Lo|) true")
+    ax.set_title(f"{name}: all preventers", fontsize=9)
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
+    plt.close(fig)
+    return path

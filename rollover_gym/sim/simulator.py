@@ -1,0 +1,236 @@
+"""SprayerSim: one simulated sprayer on one terrain, with its own PyBullet client.
+
+The class is composed of one mixin per physical room, each in its own module:
+:mod:`.world` (PyBullet plumbing, collision gating), :mod:`.tyres` (ray-cast tyres),
+:mod:`.chassis` (bellows, slosh, folds, steering, drive), :mod:`.boom` (slant joint and
+levelling), :mod:`.sensors` and :mod:`.truth`. This module holds the lifecycle
+(reset, step) and the physics step's order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from ..params import G_MPS2, ParameterError, check_range
+from .boom import BoomMixin
+from .chassis import ChassisMixin
+from .config import REVERSE_SPEED_MAX_MPS, Command, SimConfig
+from .sensors import SensorMixin
+from .terrain import Terrain
+from .truth import Truth, TruthMixin, ltr
+from .tyres import LOW_SPEED_MPS, TyreCoefficients, TyreMixin
+from .urdf import CORNERS, boom_height_sensor_points, machine_urdf_path, wheel_inertia, wing_sections
+from .world import WorldMixin
+
+MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)
+
+
+class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, TruthMixin):
+    """One simulated sprayer on one terrain, with its own PyBullet client.
+
+    Use::
+
+        sim = SprayerSim(SimConfig(...), seed=0)
+        sim.step(Command(speed_mps=3.0, steer_rad=0.1, boom_height_m=1.0))
+        sim.truth().ltr_la, sim.read_sensors()["yaw_rate_radps"]
+
+    ``step`` advances one control period (``sim_hz / ctrl_hz`` physics steps). The 240 Hz
+    truth of the last control period is in ``substep_ltr_la`` / ``substep_ltr_lo``.
+    """
+
+    def __init__(self, config: SimConfig | None = None, seed: int | None = None):
+        self.config = config or SimConfig()
+        self._client: BulletClient | None = None
+        self.reset(self.config, seed=seed)
+
+    def close(self) -> None:
+        self._terrain_cfg = None
+        if self._client is not None:
+            try:
+                self._client.disconnect()
+            except pb.error:
+                pass
+            self._client = None
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def reset(self, config: SimConfig | None = None, seed: int | None = None) -> None:
+        """Rebuild the world for ``config`` (a fresh physics world: bit-for-bit repeatable)."""
+        if config is not None:
+            if not isinstance(config, SimConfig):
+                raise ParameterError("config must be a SimConfig")
+            self.config = config
+        cfg = self.config
+        self.rng = np.random.default_rng(seed)
+        self.mp = cfg.machine
+        self._build_world(cfg)
+        self._index_model()
+        self._init_state()
+        self._place_on_terrain()
+        self._configure_masses()
+        self._configure_joints()
+        self._read_base(finite_difference=False)
+        self._update_collision_gating()
+        # joint states for the levelling: read only (setting joint torques here would add
+        # them to the first physics step's: PyBullet accumulates TORQUE_CONTROL forces)
+        self._spring_q = [s_[0] for s_ in self._pb_joint_states(self.robot, self.spring_joints)]
+        self._boom_reading = self._sample_boom_heights()
+        self._boom_roll_desired = self._boom_roll_ref = self._boom_roll_now()
+        self._settle(cfg)
+        self.t_s = 0.0
+        self._read_base(finite_difference=False)
+        self.events: list[tuple[str, float]] = []
+        self._tip_up = self._rollover = self._boom_strike = False
+        self._update_truth()
+        self._sensor_hold: dict[str, tuple[float, np.ndarray]] = {}
+
+    def _build_world(self, cfg: SimConfig) -> None:
+        """The client, physics settings, terrain body (kept when unchanged) and machine body."""
+        if self._client is None:
+            self._client = BulletClient(connection_mode=pb.DIRECT)
+            self._bind_hot_calls()
+        p = self._client
+        # same terrain as the last episode: keep its body (building a 240 m heightfield
+        # takes ~0.8 s) and replace only the machine; otherwise a fresh world
+        # ... but at most MAX_BODY_REUSE times: PyBullet keeps per-body-id storage that grows
+        # with every body ever loaded (~12 kB per removeBody + loadURDF, measured) until a
+        # resetSimulation; rebuilding the world now and then bounds that (< 3.1 MB)
+        reuse = (getattr(self, "_terrain_cfg", None) == cfg.terrain
+                 and getattr(self, "ground", None) is not None
+                 and getattr(self, "_reuses", 0) < MAX_BODY_REUSE)
+        if reuse:
+            p.removeBody(self.robot)
+            self._reuses += 1
+        else:
+            p.resetSimulation()
+            self._reuses = 0
+        self.dt = 1.0 / cfg.sim_hz
+        self.n_sub = cfg.sim_hz // cfg.ctrl_hz
+        p.setTimeStep(self.dt)
+        self.gravity = np.array([0.0, 0.0, -G_MPS2])
+        self._platform_R = np.eye(3)
+        p.setGravity(*self.gravity)
+        p.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations,
+                                    deterministicOverlappingPairs=1)
+        if not reuse:
+            self.terrain = Terrain(cfg.terrain)
+            self.ground = self.terrain.build(p)
+            self._terrain_cfg = cfg.terrain
+        self.robot = p.loadURDF(str(machine_urdf_path(self.mp)), (0, 0, 3), (0, 0, 0, 1),
+                                flags=pb.URDF_USE_INERTIA_FROM_FILE)
+
+    def _settle(self, cfg: SimConfig) -> None:
+        """``settle_s`` of physics at rest (commands held) before t = 0."""
+        if cfg.settle_s <= 0:
+            return
+        hold = Command(0.0, 0.0, self.boom_height_m)
+        for i in range(int(round(cfg.settle_s * cfg.sim_hz))):
+            self._sub_i = i % self.n_sub
+            self._substep(hold)
+            if self._sub_i == self.n_sub - 1:
+                self._update_collision_gating()
+
+    def _init_state(self) -> None:
+        cfg, m = self.config, self.mp
+        self.steer_rad = 0.0
+        self.drive_ref_mps = 0.0       # the drive's lagged speed command [m/s]
+        self._wheel_speed_mps = 0.0
+        self._drive_int = 0.0
+        self.boom_height_m = cfg.boom_height_m
+        self.tank_fill = cfg.tank_fill
+        self._last_steer = self._last_boom = None
+        self._steer_targets = (0.0, 0.0)
+        # steering PD on the steered wheel's inertia about the kingpin (URDF wheel)
+        wm = m.wheel_mass_kg - m.knuckle_mass_kg
+        self._steer_inertia = wheel_inertia(wm, m.wheel_radius_m, m.wheel_width_m)[2]
+        self._ex = [0.0] * 4        # longitudinal tyre deflection states [m] (T2)
+        self._ey = [0.0] * 4        # lateral tyre deflection states [m] (T2)
+        self._loads = [0.0] * 4     # normal force per wheel [N], fl fr rl rr
+        self._lifts = [0.0] * 4     # tyre-to-ground gap per wheel [m]
+        self._contact_pts = [(0.0, 0.0, 0.0)] * 4
+        self._smooth_normals = self.config.terrain.kind == "field"
+        # boom levelling: the slant mode in force (a folded boom rests in its cradles)
+        self._slant_mode = "locked" if cfg.boom_folded else cfg.boom_levelling
+        self._boom_roll_desired = self._boom_roll_ref = 0.0   # set once the machine is placed
+        self._slant_anchor = self._slant_anchor_rate = 0.0
+        self._level_every = max(1, int(round(cfg.sim_hz / cfg.sensors.boom_height.rate_hz)))
+        self._level_count = 0
+        self._boom_rng = self.rng.spawn(1)[0]     # own stream: other sensors' noise unchanged
+        self._boom_sensor_pts = [np.array(q) for q in boom_height_sensor_points(m)]
+        (_, _), (lo, _) = wing_sections(m)
+        self._boom_tip_pts = [np.array((0.0, lo, -m.boom_nozzle_drop_m)),
+                              np.array((0.0, -lo, -m.boom_nozzle_drop_m))]
+        self._sensor_span_m = 2.0 * (0.5 * m.boom_width_m - m.boom_height_sensor_inset_m)
+        self._normal_cache = [(math.inf, math.inf, (0.0, 0.0, 1.0))] * 4
+        sf = self.terrain.surface
+        self._tyre_coeffs = TyreCoefficients(
+            long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
+            mu=sf.mu_peak, sigma_x_m=m.longitudinal_relaxation_m,
+            sigma_y_m=m.lateral_relaxation_m, low_damping_s_per_m=m.low_speed_damping_s_per_m,
+            low_speed_mps=LOW_SPEED_MPS)
+        self._prev_axle_vel = None
+        self.axle_acc_world = np.zeros(3)
+        self._chassis_com_local = np.array([m.chassis_cog_x_m, 0.0, m.chassis_cog_z_m])
+        self.substep_ltr_la = np.zeros(self.n_sub)
+        self.substep_ltr_lo = np.zeros(self.n_sub)
+        self._sub_i = 0
+        sgn_y = np.array([1.0 if c[1] == "l" else -1.0 for c in CORNERS])
+        self._corner_xy = np.array([[m.wheelbase_m if c[0] == "f" else 0.0, 0.5 * m.track_m * s]
+                                    for c, s in zip(CORNERS, sgn_y)])
+
+    @property
+    def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Read-only chassis state at the last control step: (rear-axle origin (3,) [m],
+        body-to-world rotation (3, 3), rear-axle velocity (3,) [m/s], angular velocity
+        (3,) [rad/s]), world frame."""
+        origin, R, v, w = self._base
+        return origin.copy(), R.copy(), v.copy(), np.array(w)
+
+    def check_command(self, cmd: Command) -> None:
+        """Raise ``ValueError`` for a non-finite or out-of-range command (before any step)."""
+        m = self.mp
+        check_range("command.speed_mps", cmd.speed_mps, -REVERSE_SPEED_MAX_MPS, m.speed_max_mps)
+        check_range("command.steer_rad", cmd.steer_rad, -m.steer_max_rad, m.steer_max_rad)
+        check_range("command.boom_height_m", cmd.boom_height_m, m.boom_height_min_m,
+                    m.boom_height_max_m)
+
+    def step(self, cmd: Command) -> Truth:
+        """Advance one control period with ``cmd`` held; returns the truth at its end."""
+        self.check_command(cmd)
+        for i in range(self.n_sub):
+            self._sub_i = i
+            self._substep(cmd)
+            self.t_s += self.dt
+        self._consume_liquid()
+        self._gate_count += 1
+        if self._gate_count >= self._gate_every:
+            self._gate_count = 0
+            self._update_collision_gating()
+        self._update_truth()
+        return self._truth
+
+    def _substep(self, cmd: Command) -> None:
+        self._actuators(cmd)
+        self._apply_tyre_forces()
+        self._spring_forces()
+        self._pb_step()
+        self._after_substep()
+        self._level_boom()
+
+    def _after_substep(self) -> None:
+        """Per physics step: the 240 Hz LTR trace; rear-axle kinematics (IMU) at the end
+        of the control period."""
+        fz = self._loads
+        i = self._sub_i
+        self.substep_ltr_la[i] = ltr(fz[0] + fz[2], fz[1] + fz[3])
+        self.substep_ltr_lo[i] = ltr(fz[0] + fz[1], fz[2] + fz[3])
+        if i == self.n_sub - 1:
+            self._read_base(finite_difference=True)
