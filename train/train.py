@@ -73,9 +73,7 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
           critic_warmup_steps: int = 0, init_log_std: float | None = None) -> Path:
     """Train and write the run directory; returns its path."""
     import stable_baselines3 as sb3
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
-
-    from .callbacks import CriticWarmupCallback, LagrangianCallback
+    from stable_baselines3.common.callbacks import CallbackList
 
     if vec_env not in ("dummy", "subproc"):
         raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: ['dummy', 'subproc']")
@@ -109,35 +107,59 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
     cls = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
     policy = hp.pop("policy", "MlpPolicy")
     if init_from is not None:
-        # fine-tune a policy (e.g. the behaviour-cloned MPC of train.imitation): its weights,
-        # and its observation statistics as the VecNormalize starting point
-        src = Path(init_from)
-        if not (src / "final_model.zip").is_file():
-            raise FileNotFoundError(f"--init-from {src}: no final_model.zip there")
-        loadable = {k: v for k, v in hp.items() if k in _FINE_TUNE_KEYS}
-        model = cls.load(src / "final_model.zip", env=venv, device="cpu", seed=seed,
-                         tensorboard_log=tb, custom_objects=loadable)
-        norm = src / "obs_norm.npz"
-        if norm.is_file() and run.get("normalize", True):
-            d = np.load(norm)
-            for v in (venv, eval_env):
-                v.obs_rms.mean, v.obs_rms.var = d["mean"].copy(), d["var"].copy()
-                v.obs_rms.count = 1e5
-        if init_log_std is not None:
-            # the exploration noise of the fine-tuning rollouts: behaviour cloning fits the
-            # mean only, and its initial std (0.2 per action) tipped the machine in the
-            # rollouts a deterministic policy drives safely (episode cost 2-8 vs 0.04)
-            if not hasattr(model.policy, "log_std"):
-                raise ValueError("init_log_std needs a Gaussian policy with a log_std (PPO)")
-            import torch
-            with torch.no_grad():
-                model.policy.log_std.fill_(float(init_log_std))
-        resolved["init_from"] = str(src)
+        model = _fine_tune_start(cls, init_from, hp, venv, eval_env, seed, tb,
+                                 run.get("normalize", True), init_log_std)
+        resolved["init_from"] = str(Path(init_from))
         (out / "config.yml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     else:
         model = cls(policy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu", **hp)
     from stable_baselines3.common.logger import configure
     model.set_logger(configure(str(out), ["csv"] + (["tensorboard"] if tb else [])))
+    cbs, lag_cb = _callbacks(algo, out, eval_env, run, lag, n_timesteps, n_envs,
+                             critic_warmup_steps)
+    t0 = time.perf_counter()
+    model.learn(n_timesteps, callback=CallbackList(cbs), progress_bar=progress)
+    wall = time.perf_counter() - t0
+    _write_outputs(model, venv, out, run.get("normalize", True), wall, lag_cb)
+    venv.close()
+    eval_env.close()
+    return out
+
+
+def _fine_tune_start(cls, init_from, hp: dict, venv, eval_env, seed: int, tb, normalize: bool,
+                     init_log_std):
+    """Fine-tune a policy (e.g. the behaviour-cloned MPC of train.imitation): its weights,
+    and its observation statistics as the VecNormalize starting point."""
+    src = Path(init_from)
+    if not (src / "final_model.zip").is_file():
+        raise FileNotFoundError(f"--init-from {src}: no final_model.zip there")
+    loadable = {k: v for k, v in hp.items() if k in _FINE_TUNE_KEYS}
+    model = cls.load(src / "final_model.zip", env=venv, device="cpu", seed=seed,
+                     tensorboard_log=tb, custom_objects=loadable)
+    norm = src / "obs_norm.npz"
+    if norm.is_file() and normalize:
+        d = np.load(norm)
+        for v in (venv, eval_env):
+            v.obs_rms.mean, v.obs_rms.var = d["mean"].copy(), d["var"].copy()
+            v.obs_rms.count = 1e5
+    if init_log_std is not None:
+        # the exploration noise of the fine-tuning rollouts: behaviour cloning fits the
+        # mean only, and its initial std (0.2 per action) tipped the machine in the
+        # rollouts a deterministic policy drives safely (episode cost 2-8 vs 0.04)
+        if not hasattr(model.policy, "log_std"):
+            raise ValueError("init_log_std needs a Gaussian policy with a log_std (PPO)")
+        import torch
+        with torch.no_grad():
+            model.policy.log_std.fill_(float(init_log_std))
+    return model
+
+
+def _callbacks(algo: str, out: Path, eval_env, run: dict, lag, n_timesteps: int, n_envs: int,
+               critic_warmup_steps: int):
+    """Checkpoints, evaluation, the critic warm-up and the Lagrangian multiplier."""
+    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+
+    from .callbacks import CriticWarmupCallback, LagrangianCallback
     cbs = [CheckpointCallback(max(1000, n_timesteps // 4 // n_envs), str(out / "checkpoints")),
            EvalCallback(eval_env, n_eval_episodes=int(run.get("eval_episodes", 4)),
                         eval_freq=max(500, int(run.get("eval_freq", 10000)) // n_envs),
@@ -152,13 +174,15 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
     if lag is not None:
         lag_cb = LagrangianCallback(**lag)
         cbs.append(lag_cb)
-    t0 = time.perf_counter()
-    model.learn(n_timesteps, callback=CallbackList(cbs), progress_bar=progress)
-    wall = time.perf_counter() - t0
+    return cbs, lag_cb
+
+
+def _write_outputs(model, venv, out: Path, normalize: bool, wall: float, lag_cb) -> None:
+    """The final model, its observation names and statistics, and the run's numbers."""
     model.save(out / "final_model.zip")
     from controllers.sb3 import write_obs_names
     write_obs_names(out, venv.get_attr("obs_names")[0])
-    if run.get("normalize", True):
+    if normalize:
         rms = venv.obs_rms
         np.savez(out / "obs_norm.npz", mean=rms.mean, var=rms.var,
                  clip_obs=np.float64(venv.clip_obs), epsilon=np.float64(venv.epsilon))
@@ -166,9 +190,6 @@ def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
              "steps_per_s": round(model.num_timesteps / wall, 1),
              "multiplier_history": lag_cb.history if lag_cb else []}
     (out / "train_stats.json").write_text(json.dumps(stats, indent=1))
-    venv.close()
-    eval_env.close()
-    return out
 
 
 def _kv(items: list[str]) -> dict:
