@@ -43,8 +43,10 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 
 def save_figure(fig, path: str | Path, dpi: int) -> Path:
-    """A matplotlib figure written atomically (format from the suffix)."""
+    """A matplotlib figure written atomically (format from the suffix), its folder
+    created when missing."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_writer(path, "wb") as f:
         fig.savefig(f, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     return path

@@ -33,6 +33,7 @@ from . import models as M
 from .params import ParamMaps, VehicleParams
 from .prediction import STEER_LIMIT_RAD, U_MIN, PredictionMixin, clip_ltr  # noqa: F401
 
+DEFAULT_LTR_LIMIT = 0.8      # |LTR| limit of the warning and of the env's safety cost (DESIGN §5)
 S_MIN = 0.004               # [rad] stiffness fit frozen below this axle-slip sum
 VARIANTS = ("seed", "corrected")
 REQUIRED = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
@@ -84,7 +85,8 @@ class LTREstimator(PredictionMixin):
     """
 
     def __init__(self, params: ParamMaps | VehicleParams | None = None, boom_folded: bool = False,
-                 variant: str = "corrected", horizon_s: float = 2.0, ltr_limit: float = 0.8,
+                 variant: str = "corrected", horizon_s: float = 2.0,
+                 ltr_limit: float = DEFAULT_LTR_LIMIT,
                  predict_every: int = 10, track_m: float | None = None,
                  gains: dict | None = None, c0_per_newton: float = 5.0,
                  inputs: str = "hold"):

@@ -375,10 +375,28 @@ def _add_replay(sub) -> None:
     r.set_defaults(func=cmd_replay)
 
 
+def cmd_urdf(args: argparse.Namespace) -> int:
+    from .params import MachineParams
+    from .sim.urdf import build_urdf, default_urdf_path
+    out = Path(args.out) if args.out else default_urdf_path()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(build_urdf(MachineParams()))
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_urdf(sub) -> None:
+    u = sub.add_parser("urdf", help="regenerate assets/sprayer.urdf from the parameter table")
+    u.add_argument("--out", default=None, help="file to write (default: the source tree's "
+                   "assets/sprayer.urdf)")
+    u.set_defaults(func=cmd_urdf)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
     sub = ap.add_subparsers(dest="command", required=True)
-    for add in (_add_demo, _add_calibrate, _add_estimate, _add_scenarios, _add_bench, _add_tune_mpc, _add_replay):
+    for add in (_add_demo, _add_calibrate, _add_estimate, _add_scenarios, _add_bench,
+                _add_tune_mpc, _add_replay, _add_urdf):
         add(sub)
     return ap
 

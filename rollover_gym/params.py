@@ -3,7 +3,7 @@
 Style after CommonRoad's ``vehicle_parameters.py``: every value carries its unit in its
 name and a source (or "assumption") in :data:`PARAMETER_SOURCES`. The URDF in
 ``assets/sprayer.urdf`` is *generated* from :class:`MachineParams` by
-``python scripts/generate_urdf.py`` and a test checks that the committed file is current.
+``rollover-gym urdf`` and a test checks that the committed file is current.
 
 Frames (ISO 8855): x forward, y left, z up. The **vehicle frame** has its origin at the
 centre of the rear axle projected onto the ground under unloaded tyres (wheel centres are

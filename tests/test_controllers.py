@@ -245,6 +245,24 @@ def test_mpc_bad_parameters_name_the_field():
             MPCController(env, **kw)
 
 
+def test_mpc_refuses_a_linear_solver_ipopt_cannot_load():
+    """ipopt with an HSL solver and no HSL library crashed the process (SIGSEGV inside the
+    first solve): refused at construction, naming the option and what works here."""
+    from controllers import MPCController
+    from controllers.mpc.solvers import hsl_available
+    from rollover_gym.params import ParameterError
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ParameterError, match="ipopt.linear_solver = 'pardiso' is unknown"):
+        MPCController(env, ipopt_options={"ipopt.linear_solver": "pardiso"})
+    with pytest.raises(ParameterError, match="needs the HSL library"):
+        MPCController(env, ipopt_options={"ipopt.linear_solver": "ma97",
+                                          "ipopt.hsllib": "/nonexistent/libhsl.so"})
+    if not hsl_available():
+        with pytest.raises(ParameterError, match="allowed here: \\['mumps'\\]"):
+            MPCController(env, ipopt_options={"ipopt.linear_solver": "ma97"})
+    MPCController(env, ipopt_options={"ipopt.linear_solver": "mumps"})     # the default one
+
+
 def test_mpc_real_time_iteration_variant_acts():
     from controllers import MPCController
     env = gym.make(ID, scenario="smoke_uturn")

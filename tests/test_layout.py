@@ -195,3 +195,14 @@ def test_public_api_and_aliases():
     from rollover_gym.envs import EnvConfig as NewConfig
     from rollover_gym.envs import SprayerRolloverEnv as NewEnv
     assert (SB3Controller, EnvConfig, SprayerRolloverEnv) == (New, NewConfig, NewEnv)
+
+
+def test_every_package_is_in_the_wheel():
+    """pyproject's explicit package list names every folder with an __init__.py (a
+    forgotten one installs from a checkout but is missing from the wheel)."""
+    tomllib = pytest.importorskip("tomllib")
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for pkg in PACKAGES
+             for p in (ROOT / pkg).rglob("__init__.py")}
+    assert found <= listed, f"missing from pyproject packages: {sorted(found - listed)}"

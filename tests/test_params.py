@@ -13,7 +13,7 @@ from rollover_gym.sim.urdf import build_urdf
 
 def test_committed_urdf_is_generated_from_the_table():
     assert urdf_path().read_text() == build_urdf(MachineParams()), \
-        "assets/sprayer.urdf is stale: run `python scripts/generate_urdf.py`"
+        "assets/sprayer.urdf is stale: run `rollover-gym urdf`"
 
 
 def test_every_parameter_has_a_source():

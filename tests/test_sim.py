@@ -390,3 +390,18 @@ def test_memory_does_not_grow_with_resets(monkeypatch):
     gc.collect()
     assert rss_mb() - r0 < 1.0
     sim.close()
+
+
+@pytest.mark.parametrize("kind", ["plane", "field"])
+def test_an_impossible_cross_slope_starts_and_reports_the_tip_up(kind):
+    """A 100 % (45 deg) cross-slope is beyond the machine's tilt-table angle (~30 deg):
+    reset does not raise, the truth at t = 0 reports the tip-up (the documented behaviour of
+    docs/reliability.md), and stepping stays finite."""
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(kind=kind, cross_slope_pct=100.0)), seed=0)
+    t0 = sim.truth()
+    assert t0.tip_up and ("tip_up", 0.0) in t0.events
+    assert t0.ltr_la == pytest.approx(-1.0)          # the downhill (right) side carries all
+    for _ in range(10):
+        t = sim.step(Command(0.0, 0.0, 1.0))
+    assert np.all(np.isfinite(t.wheel_loads_n)) and t.tip_up
+    sim.close()

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-ENV_ID = "rollover_gym:SprayerRollover-v0"
+from rollover_gym import ENV_ID, ENV_NAME
 
 
 def _env_obs_names() -> list[str]:
@@ -101,7 +101,7 @@ def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1
 
     import rollover_gym  # noqa: F401
     from .train import load_hyperparams
-    hp = load_hyperparams("ppo", "SprayerRollover-v0")
+    hp = load_hyperparams("ppo", ENV_NAME)
     env = gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
                 policy_kwargs=hp["policy_kwargs"], learning_rate=hp["learning_rate"],

@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rollover_gym import ENV_NAME
+
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
 _RUN_KEYS = {"n_envs", "normalize", "lagrangian", "env_kwargs", "eval_freq", "eval_episodes"}
@@ -66,7 +68,7 @@ def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, se
     return venv
 
 
-def train(algo: str = "ppo", env_id: str = "SprayerRollover-v0", seed: int = 0,
+def train(algo: str = "ppo", env_id: str = ENV_NAME, seed: int = 0,
           n_timesteps: int = 100_000, env_kwargs: dict | None = None, vec_env: str = "dummy",
           progress: bool = False, out_dir: str | None = None, lagrangian: bool = True,
           overrides: dict | None = None, init_from: str | None = None,
@@ -205,7 +207,7 @@ def _kv(items: list[str]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m train.train", description=__doc__.split("\n")[0])
     ap.add_argument("--algo", choices=ALGOS, default="ppo")
-    ap.add_argument("--env", default="SprayerRollover-v0")
+    ap.add_argument("--env", default=ENV_NAME)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-timesteps", type=int, default=100_000)
     ap.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs")

@@ -29,7 +29,6 @@ offset-free estimate or the warm start.
 
 from dataclasses import asdict
 
-import casadi as ca
 import numpy as np
 
 from rollover_gym.envs.actions import ActionMap
@@ -37,6 +36,7 @@ from rollover_gym.params import ParameterError, check_range
 
 from ..base import TimedController
 from .model import MPCModel, MPCWeights
+from .solvers import check_linear_solver, make_solvers
 
 SOLVERS = ("ipopt", "sqp")
 QPSOLS = ("osqp", "qpoases", "qrqp")      # the QP solver of the SQP variant
@@ -79,7 +79,7 @@ class MPCController(TimedController):
             ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
-            max_plan_reuse=max_plan_reuse)
+            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = ctx.ltr_limit - margin
@@ -111,40 +111,17 @@ class MPCController(TimedController):
         self.constraint_active_steps = 0
 
     def _make_solvers(self, max_iter: int) -> None:
-        """ipopt (a warm and a cold instance) or CasADi's sqpmethod, output silenced."""
-        nlp = self.model.nlp
-        if self.solver_name == "ipopt":
-            base = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": max_iter,
-                    "ipopt.sb": "yes", "ipopt.tol": 1e-5}
-            # warm-started solves start near the optimum: a small barrier parameter (1e-5:
-            # 5-7 iterations instead of 10); a cold start (first solve, after a fallback)
-            # uses ipopt's default 0.1, robust from a poor initial guess
-            self._solver = ca.nlpsol("mpc", "ipopt", nlp, {
-                **base, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5,
-                **self.ipopt_options})
-            self._solver_cold = ca.nlpsol("mpc_cold", "ipopt", nlp, {**base,
-                                                                     **self.ipopt_options})
-        else:
-            qp_opts = {"error_on_fail": False}
-            if self.qpsol == "qrqp":
-                qp_opts.update(print_iter=False, print_header=False)
-            elif self.qpsol == "qpoases":
-                qp_opts.update(printLevel="none")
-            elif self.qpsol == "osqp":
-                qp_opts.update(osqp={"verbose": False})
-            opts = {"qpsol": self.qpsol, "max_iter": max_iter, "print_header": False,
-                    "print_iteration": False, "print_status": False, "print_time": 0,
-                    "error_on_fail": False, "qpsol_options": qp_opts}
-            self._solver = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
-            self._solver_cold = self._solver
+        self._solver, self._solver_cold = make_solvers(
+            self.model.nlp, self.solver_name, self.qpsol, max_iter, self.ipopt_options)
 
     @staticmethod
     def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
                       weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
                       tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
-                      max_plan_reuse=5, **_flags) -> MPCWeights:
+                      max_plan_reuse=5, ipopt_options=None, **_flags) -> MPCWeights:
         """Every option's range (the table above), without building the solver: the
         bench checks a spec with it before any episode runs. Returns the weights."""
+        check_linear_solver(ipopt_options)
         check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
         check_range("mpc.dt_s", dt_s, 0.05, 0.5)
         check_range("mpc.margin", margin, 0.0, ltr_limit, hi_open=True)

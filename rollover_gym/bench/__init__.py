@@ -12,13 +12,15 @@ import os
 import time
 from pathlib import Path
 
-from controllers.registry import (BUILTIN_CONTROLLERS, ControllerSpecError, available_controllers,
-                                  check_controller, import_spec, make_controller)
+from controllers.registry import (BUILTIN_CONTROLLERS, ControllerSpecError,
+                                  available_controllers, check_controller, import_spec,
+                                  make_controller)
 from estimator.atomic import check_writable_dir, real_dir
 
 from .errors import BenchError, BenchInterrupted
 from .report import invalid_user_outputs, mean_ci, plot_outputs, summarise, write_csv
-from .runner import COLUMNS, TRACE_KEYS, EpisodeTimeout, Job, count_total, make_jobs, run_job, run_jobs, trace_name
+from .runner import (COLUMNS, TRACE_KEYS, EpisodeTimeout, Job, count_total, make_jobs, run_job,
+                     run_jobs, trace_name)
 from .store import (OWNED_FILES, PARTIAL, clear_owned, job_key, manifest, read_partial,
                     resume_state, write_manifest, write_tables)
 

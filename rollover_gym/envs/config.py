@@ -16,8 +16,10 @@ from typing import Any
 
 import yaml
 
+from estimator.ltr import DEFAULT_LTR_LIMIT
+
 from ..params import MachineParams, ParameterError, check_range, read_yaml_text
-from ..sim import SensorChannel, SensorConfig
+from ..sim.config import SensorChannel, SensorConfig
 
 
 @dataclass(frozen=True)
@@ -85,7 +87,7 @@ class CostConfig:
     weights; cost_boom_strike likewise.
     """
 
-    ltr_limit: float = 0.8
+    ltr_limit: float = DEFAULT_LTR_LIMIT      # the estimator's default too (one value)
     mode: str = "indicator"
     w_tip_up: float = 1.0
     w_rollover: float = 1.0

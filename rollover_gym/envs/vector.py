@@ -3,7 +3,7 @@
 Gymnasium's ``AsyncVectorEnv`` steps its workers in lock-step: the main process sends the
 actions, each worker blocks in ``pipe.recv()`` until they arrive, steps, and blocks again.
 On a 2-vCPU virtual machine every such wake-up of a sleeping process costs 0.1–1 ms
-(measured in ``benchmarks/bench_env.py``: two workers in lock-step each burning 1.4 ms
+(measured in ``perf/bench_env.py``: two workers in lock-step each burning 1.4 ms
 per step take 1.9–2.1 ms per round trip). With a ~1.3 ms env step that halves the
 throughput of ``AsyncVectorEnv`` × 2 (× 0.6–0.7 of one env on this VM).
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.atomic import save_figure
 from estimator.params import DEFAULT_MAPS, TANK_LEVELS
 
 from ..params import G_MPS2, MachineParams
@@ -192,8 +193,7 @@ def plot_figure10(data: dict, out_png: Path) -> None:
     fig.suptitle("Centre of gravity vs implement cylinder output (virtual static tests; "
                  "cf. seed Figure 10)")
     fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, dpi=110)
     plt.close(fig)
 
 

@@ -6,11 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.atomic import save_figure
+
 from ..envs.config import CostConfig
-from ..envs.driver import PurePursuitDriver
 from ..scenarios.route import Path as RoutePath
 from ..scenarios.route import Segment
-from ..sim import Command, SimConfig, SprayerSim, TerrainConfig
+from ..sim import SimConfig, SprayerSim, TerrainConfig
+from .drive import drive_route
 
 
 def demo_config() -> SimConfig:
@@ -27,30 +29,25 @@ def run_demo(speed_kmh: float = 12.0, seed: int = 0) -> dict[str, np.ndarray]:
     sim = SprayerSim(cfg, seed=seed)
     route = RoutePath([Segment("straight", 30.0), Segment("arc", radius_m=9.0, angle_deg=180.0),
                        Segment("straight", 30.0)], x0=cfg.x_m, y0=cfg.y_m)
-    driver = PurePursuitDriver(sim.mp, route)
-    v = speed_kmh / 3.6
     rec: dict[str, list[float]] = {}
+
+    def record(tr) -> None:
+        meas = sim.read_sensors()
+        row = {"t_s": tr.t_s, "speed_mps": meas["speed_mps"], "acc_x_mps2": meas["acc_x_mps2"],
+               "acc_y_mps2": meas["acc_y_mps2"], "acc_z_mps2": meas["acc_z_mps2"],
+               "yaw_rate_radps": meas["yaw_rate_radps"], "roll_rad": meas["roll_rad"],
+               "pitch_rad": meas["pitch_rad"], "yaw_rad": meas["yaw_rad"],
+               "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["cylinder_output_m"],
+               "tank_fill": meas["tank_fill"], "x_m": meas["rtk_x_m"], "y_m": meas["rtk_y_m"],
+               "vel_lat_mps": meas["vel_lat_mps"],
+               **{f"bellows_{c}_m": meas[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")},
+               "ltr_la_true": tr.ltr_la, "ltr_lo_true": tr.ltr_lo,
+               "tip_up": float(tr.tip_up), "rollover": float(tr.rollover)}
+        for k, val in row.items():
+            rec.setdefault(k, []).append(val)
     try:
-        for _ in range(int(60 * cfg.ctrl_hz)):
-            meas = sim.read_sensors()
-            steer, s = driver.steer(meas["rtk_x_m"], meas["rtk_y_m"], meas["yaw_rad"],
-                                    meas["speed_mps"])
-            if s >= route.length_m - 1.0:
-                break
-            tr = sim.step(Command(v, steer, cfg.boom_height_m))
-            meas = sim.read_sensors()
-            row = {"t_s": tr.t_s, "speed_mps": meas["speed_mps"], "acc_x_mps2": meas["acc_x_mps2"],
-                   "acc_y_mps2": meas["acc_y_mps2"], "acc_z_mps2": meas["acc_z_mps2"],
-                   "yaw_rate_radps": meas["yaw_rate_radps"], "roll_rad": meas["roll_rad"],
-                   "pitch_rad": meas["pitch_rad"], "yaw_rad": meas["yaw_rad"],
-                   "steer_rad": meas["steer_rad"], "cylinder_output_m": meas["cylinder_output_m"],
-                   "tank_fill": meas["tank_fill"], "x_m": meas["rtk_x_m"], "y_m": meas["rtk_y_m"],
-                   "vel_lat_mps": meas["vel_lat_mps"],
-                   **{f"bellows_{c}_m": meas[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")},
-                   "ltr_la_true": tr.ltr_la, "ltr_lo_true": tr.ltr_lo,
-                   "tip_up": float(tr.tip_up), "rollover": float(tr.rollover)}
-            for k, val in row.items():
-                rec.setdefault(k, []).append(val)
+        drive_route(sim, route, speed_kmh / 3.6, lambda t: cfg.boom_height_m,
+                    int(60 * cfg.ctrl_hz), record, stop_at_end=True)
     finally:
         sim.close()
     out = {k: np.asarray(v) for k, v in rec.items()}
@@ -88,8 +85,7 @@ def plot_demo(rec: dict[str, np.ndarray], out_png: Path,
     fig.suptitle("rollover-gym demo: U-turn (R = 9 m, 12 km/h) on a 12 % cross-slope, "
                  "tank full, boom unfolded 36 m at 1.5 m")
     fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, dpi=110)
     plt.close(fig)
 
 

@@ -2,7 +2,7 @@
 
 Each manoeuvre drives the machine with the pure-pursuit driver; the estimator runs online
 on the noisy sensors at ``EST_HZ``; the truth is the simulated strain gauges. Used by
-``tests/test_estimator.py`` and ``scripts/estimator_report.py`` (docs/estimator.md).
+``tests/test_estimator.py`` and ``tools/estimator_report.py`` (docs/estimator.md).
 """
 
 from __future__ import annotations
@@ -17,10 +17,9 @@ from estimator.ltr import LTREstimator
 from estimator.offline import score
 from estimator.params import ParamMaps, VehicleParams
 
-from ..envs.driver import PurePursuitDriver
 from ..scenarios.route import Path, Segment
-from ..sim import Command, SimConfig, SprayerSim
-from ..sim import TerrainConfig
+from ..sim import SimConfig, SprayerSim, TerrainConfig
+from .drive import drive_route
 
 SIM_HZ, EST_HZ = 240, 80          # the estimator sees every 3rd physics step (80 Hz)
 
@@ -66,15 +65,10 @@ def manoeuvres() -> list[Manoeuvre]:
         Manoeuvre("turn_25kmh", "steady circle R 20 m at 25 km/h, asphalt, half, folded",
                   _asphalt(tank_fill=0.5, boom_folded=True, boom_height_m=1.0), circle,
                   25 / 3.6, 16.0),
-        Manoeuvre("uturn_full", "U-turn R 9 m at 13 km/h, asphalt, full, folded",
-                  _asphalt(tank_fill=1.0, boom_folded=True, boom_height_m=1.0), uturn,
-                  13 / 3.6, 20.0),
-        Manoeuvre("uturn_half", "U-turn R 9 m at 13 km/h, asphalt, half, folded",
-                  _asphalt(tank_fill=0.5, boom_folded=True, boom_height_m=1.0), uturn,
-                  13 / 3.6, 20.0),
-        Manoeuvre("uturn_empty", "U-turn R 9 m at 13 km/h, asphalt, empty, folded",
-                  _asphalt(tank_fill=0.0, boom_folded=True, boom_height_m=1.0), uturn,
-                  13 / 3.6, 20.0),
+        *(Manoeuvre(f"uturn_{tank}", f"U-turn R 9 m at 13 km/h, asphalt, {tank}, folded",
+                    _asphalt(tank_fill=fill, boom_folded=True, boom_height_m=1.0), uturn,
+                    13 / 3.6, 20.0)
+          for tank, fill in (("full", 1.0), ("half", 0.5), ("empty", 0.0))),
         Manoeuvre("slalom", "slalom of R 18 m arcs at 13 km/h, asphalt, half, folded",
                   _asphalt(tank_fill=0.5, boom_folded=True, boom_height_m=1.0), slalom,
                   13 / 3.6, 22.0),
@@ -121,23 +115,20 @@ def run(man: Manoeuvre, params: ParamMaps | VehicleParams | None = None,
                                     boom_folded=cfg.boom_folded, variant=variant,
                                     c0_per_newton=c0_per_newton)
     route = Path(list(man.segments), x0=cfg.x_m, y0=cfg.y_m, heading0=cfg.heading_rad)
-    drv = PurePursuitDriver(sim.mp, route)
     rows = []
+
+    def record(tr) -> None:
+        e = est.update(sim.read_sensors())
+        # true sideslip at the CoG: rear-axle velocity + yaw rate x lever arm
+        lr = est.vehicle_params(tr.tank_fill, tr.cylinder_output_m).L_r
+        beta_true = math.atan2(tr.lat_speed_mps + tr.yaw_rate_radps * lr,
+                               max(tr.speed_mps, 0.1))
+        rows.append((tr.t_s, e.ltr_la, e.ltr_lo, tr.ltr_la, tr.ltr_lo, e.beta, beta_true,
+                     e.cornering_stiffness, tr.speed_mps))
     try:
-        n = int(man.duration_s * cfg.ctrl_hz)
-        for i in range(n):
-            meas = sim.read_sensors()
-            steer, s = drv.steer(meas["rtk_x_m"], meas["rtk_y_m"], meas["yaw_rad"],
-                                 meas["speed_mps"])
-            h = man.boom(sim.t_s) if man.boom else cfg.boom_height_m
-            tr = sim.step(Command(man.speed_mps, steer, h))
-            e = est.update(sim.read_sensors())
-            # true sideslip at the CoG: rear-axle velocity + yaw rate x lever arm
-            lr = est.vehicle_params(tr.tank_fill, tr.cylinder_output_m).L_r
-            beta_true = math.atan2(tr.lat_speed_mps + tr.yaw_rate_radps * lr,
-                                   max(tr.speed_mps, 0.1))
-            rows.append((tr.t_s, e.ltr_la, e.ltr_lo, tr.ltr_la, tr.ltr_lo, e.beta, beta_true,
-                         e.cornering_stiffness, tr.speed_mps))
+        drive_route(sim, route, man.speed_mps,
+                    man.boom if man.boom else (lambda t: cfg.boom_height_m),
+                    int(man.duration_s * cfg.ctrl_hz), record)
     finally:
         sim.close()
     a = np.array(rows)

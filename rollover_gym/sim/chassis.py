@@ -9,11 +9,11 @@ import numpy as np
 import pybullet as pb
 
 from ..params import G_MPS2
+from .boom import boom_roll_inertia
+from .config import Command
 from .frames import rotmat
 from .massprops import static_axle_loads_n
 from .urdf import DUMMY_MASS_KG, box_inertia, wing_sections
-from .boom import boom_roll_inertia
-from .config import Command
 
 DRIVE_KP, DRIVE_KI = 3.0, 2.0      # hydrostatic speed loop gains [1/s], [1/s^2] (assumption)
 HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, folds): 15 Hz ...

@@ -23,7 +23,8 @@ from .sensors import SensorMixin
 from .terrain import Terrain
 from .truth import Truth, TruthMixin, ltr
 from .tyres import LOW_SPEED_MPS, TyreCoefficients, TyreMixin
-from .urdf import CORNERS, boom_height_sensor_points, machine_urdf_path, wheel_inertia, wing_sections
+from .urdf import (CORNERS, boom_height_sensor_points, machine_urdf_path, wheel_inertia,
+                   wing_sections)
 from .world import WorldMixin
 
 MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)

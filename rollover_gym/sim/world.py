@@ -13,7 +13,8 @@ from pybullet_utils.bullet_client import BulletClient
 from ..params import G_MPS2, MachineParams, check_range
 from .frames import box_samples, quat_from_matrix, rotmat
 from .massprops import static_axle_loads_n
-from .urdf import BOOM_SECTION_M, CORNERS, boom_slant_pivot_z_m, boom_truss_z_m, chassis_collision_box, wing_sections
+from .urdf import (BOOM_SECTION_M, CORNERS, boom_slant_pivot_z_m, boom_truss_z_m,
+                   chassis_collision_box, wing_sections)
 
 GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the ground
 GATE_PERIOD_S = 0.1                # collision-gating check period (>= one control period)

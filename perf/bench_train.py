@@ -1,7 +1,7 @@
 """PPO training throughput (env steps/s, learning included) with the training
 distribution: one process (DummyVecEnv x 2) and two worker processes (SubprocVecEnv x 2).
 
-    python benchmarks/bench_train.py [--steps 8192]
+    python perf/bench_train.py [--steps 8192]
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Print the simulator's validation tables for docs/simulator.md (deterministic numbers).
 
 Tilt table (ISO 16231-2 style) for the six configurations of seed §2.4.1 at two boom
-heights, and steady turns on asphalt. Run: ``python scripts/simulator_report.py``.
+heights, and steady turns on asphalt. Run: ``python tools/simulator_report.py``.
 """
 
 import math

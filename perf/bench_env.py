@@ -1,7 +1,7 @@
 """Env throughput at 20 Hz control: one env, AsyncVectorEnv x 2 (Gymnasium's worker and
 :func:`rollover_gym.vector.low_latency_worker`), the ceiling of 2 cores (two independent
 processes stepping at the same time), and Gymnasium's ``benchmark_step``.
-Run: ``python benchmarks/bench_env.py [--steps 2000]``."""
+Run: ``python perf/bench_env.py [--steps 2000]``."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from gymnasium.utils.performance import benchmark_step
 import rollover_gym  # noqa: F401
 from rollover_gym.envs.vector import make_vector_env
 
-ID, SCENARIO = "rollover_gym:SprayerRollover-v0", "field_uturn_6kmh_full_boom_high"
+ID, SCENARIO = rollover_gym.ENV_ID, "field_uturn_6kmh_full_boom_high"
 
 
 def single(steps: int) -> float:

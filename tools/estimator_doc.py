@@ -1,5 +1,5 @@
 """Compose docs/estimator.md from the report's tables and the text template:
-python scripts/estimator_report.py > report.md && python scripts/estimator_doc.py report.md"""
+python tools/estimator_report.py > report.md && python tools/estimator_doc.py report.md"""
 import sys
 from pathlib import Path
 HERE = Path(__file__).resolve().parent

@@ -1,6 +1,6 @@
 """Regenerate the numbers and figures of docs/estimator.md.
 
-Run: ``python scripts/estimator_report.py [--out docs]`` (about 4 minutes on 2 cores).
+Run: ``python tools/estimator_report.py [--out docs]`` (about 4 minutes on 2 cores).
 Prints markdown tables; writes docs/figures/est_*.png and docs/figures/tornado.png.
 """
 

@@ -1,6 +1,6 @@
 """Mean episode cost and return of controllers on the training distribution.
 
-    python scripts/training_cost.py driver mpc_filter "sb3(runs/shipped_v3_s0)" [--episodes 24] [--seed 7]
+    python tools/training_cost.py driver mpc_filter "sb3(runs/shipped_v3_s0)" [--episodes 24] [--seed 7]
 
 The training cost (``hyperparams/ppo.yml``: LTR above 0.7 plus the event weights) and the
 env reward, summed per episode, over ``--episodes`` draws of ``train.distribution`` from
@@ -24,9 +24,9 @@ def _episode(args) -> tuple[str, float, float, bool]:
     from controllers.registry import make_controller
     from train.distribution import sample_training_scenario
     from train.train import load_hyperparams
-    ekw = load_hyperparams("ppo", "SprayerRollover-v0")["env_kwargs"]
+    ekw = load_hyperparams("ppo", rollover_gym.ENV_NAME)["env_kwargs"]
     rng = np.random.default_rng([seed, draw])
-    env = gym.make("rollover_gym:SprayerRollover-v0", scenario=sample_training_scenario(rng, draw),
+    env = gym.make(rollover_gym.ENV_ID, scenario=sample_training_scenario(rng, draw),
                    **ekw)
     ctl = make_controller(spec, env)
     obs, info = env.reset(seed=seed * 1000 + draw)

@@ -1,5 +1,5 @@
 """Estimator throughput: updates per second on one core, on a recorded manoeuvre's sensor
-stream (noise on, cylinder and tank varying). Run: ``python benchmarks/bench_estimator.py``."""
+stream (noise on, cylinder and tank varying). Run: ``python perf/bench_estimator.py``."""
 
 from __future__ import annotations
 

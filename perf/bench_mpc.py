@@ -1,6 +1,6 @@
 """MPC time per step (solve included) over the accident suite at the default horizon
 (3 s, N = 20 x 0.15 s): p50 / p95 / max, ipopt iterations, fallbacks; also the steps over
-the 20 Hz budget of 50 ms. Run: python benchmarks/bench_mpc.py [--solver ipopt|sqp]"""
+the 20 Hz budget of 50 ms. Run: python perf/bench_mpc.py [--solver ipopt|sqp]"""
 
 from __future__ import annotations
 
@@ -21,14 +21,14 @@ def main() -> None:
     ap.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"])
     a = ap.parse_args()
     kw = {"solver": a.solver} if a.solver == "ipopt" else {"solver": "sqp", "max_iter": 1}
-    probe = MPCController(gym.make("rollover_gym:SprayerRollover-v0", scenario="smoke_uturn"), **kw)
+    probe = MPCController(gym.make(rollover_gym.ENV_ID, scenario="smoke_uturn"), **kw)
     print(f"# bench_mpc  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
           f"{platform.python_version()}  {a.solver}, N = {probe.N} x {probe.dt} s, warm start")
     all_ms, fallbacks, iters = [], 0, []
     print(f"{'scenario':36s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'iter p50':>8s} "
           f"{'fallbacks':>9s}")
     for name in list_scenarios("accident"):
-        env = gym.make("rollover_gym:SprayerRollover-v0", scenario=name)
+        env = gym.make(rollover_gym.ENV_ID, scenario=name)
         mpc = MPCController(env, **kw)
         run_episode(env, mpc, seed=0)
         st = mpc.stats()

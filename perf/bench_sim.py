@@ -1,5 +1,5 @@
 """Simulator throughput: physics steps/s and real-time factor (240 Hz), asphalt and field,
-sensors on and off. Run: ``python benchmarks/bench_sim.py [--seconds 20]``."""
+sensors on and off. Run: ``python perf/bench_sim.py [--seconds 20]``."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Ship a trained PPO run and write docs/training.md (learning curves + evaluation).
 
-    python scripts/training_doc.py runs/ppo_shipped_s0 [--ship] [--no-eval]
+    python tools/training_doc.py runs/ppo_shipped_s0 [--ship] [--no-eval]
 
 --ship copies final_model.zip / obs_norm.npz of the run into train/policies/ppo.zip and
 ppo_obs_norm.npz (the policy SB3Controller.from_pretrained loads). The evaluation runs
@@ -61,7 +61,7 @@ def curves(run: Path, png: Path) -> dict:
 def dagger_curves(run: Path, validation: Path, png: Path) -> list[dict]:
     """The shipped (imitation) policy's learning curves: per DAgger iteration the samples,
     the imitation loss, and the episode return and cost on validation draws of the training
-    distribution (``scripts/training_cost.py --json``; the controller specs
+    distribution (``tools/training_cost.py --json``; the controller specs
     ``sb3(RUN/iterK)``, the last iteration being ``sb3(RUN)``)."""
     import matplotlib
     matplotlib.use("Agg")
@@ -106,7 +106,7 @@ def main() -> None:
     ap.add_argument("--png", default="training_ppo.png", help="figure name in docs/figures")
     ap.add_argument("--no-eval", action="store_true")
     ap.add_argument("--validation", default=None,
-                    help="scripts/training_cost.py --json output: draw the DAgger curves")
+                    help="tools/training_cost.py --json output: draw the DAgger curves")
     args = ap.parse_args()
     run = Path(args.run)
     if args.ship:
