@@ -232,9 +232,18 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _start_and_wait_for_a_row(out: Path):
+def _descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        kids = _children(todo.pop())
+        out += kids
+        todo += kids
+    return out
+
+
+def _start_and_wait_for_a_row(out: Path, extra=()):
     import subprocess
-    proc = subprocess.Popen(BENCH_CMD + ["--out", str(out)], stdout=subprocess.PIPE,
+    proc = subprocess.Popen(BENCH_CMD + ["--out", str(out), *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent)
     partial = out / "episodes.partial.jsonl"
     t0 = time.monotonic()
@@ -243,7 +252,7 @@ def _start_and_wait_for_a_row(out: Path):
             break
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.2)
-    workers = _children(proc.pid)
+    workers = _descendants(proc.pid)
     assert workers, "the bench runs its episodes in worker processes"
     return proc, workers
 
@@ -275,6 +284,28 @@ def test_ctrl_c_stops_within_seconds_and_resume_completes(tmp_path):
         assert rows[(r["controller"], r["scenario"], r["seed"])]["step_ms_p50"] == r["step_ms_p50"]
     assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
     assert not (out / "episodes.partial.jsonl").exists()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_ctrl_c_on_the_ray_backend_stops_and_keeps_the_finished_episodes(tmp_path):
+    """The same contract on ``--backend ray``: Ctrl-C cancels the remote episodes, shuts
+    Ray down (its raylet, GCS and workers exit), writes the finished rows, exit 130."""
+    pytest.importorskip("ray")
+    import signal
+    out = tmp_path / "b"
+    proc, workers = _start_and_wait_for_a_row(out, ["--backend", "ray"])
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 130 and time.monotonic() - t0 < 60, err[-2000:]
+    assert "--resume" in err and "Traceback" not in err
+    deadline = time.monotonic() + 20
+    while [w for w in workers if _alive(w)] and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not [w for w in workers if _alive(w)], "Ray processes outlived the bench"
+    man = json.loads((out / "manifest.json").read_text())
+    done = _rows(out / "episodes.csv")
+    assert man["status"] == "interrupted" and man["finished"] == len(done) >= 1
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
