@@ -272,6 +272,24 @@ def test_mpc_real_time_iteration_variant_acts():
     assert mpc.stats()["fallbacks"] == 0
 
 
+def test_the_qpoases_variant_prints_no_licence_banner():
+    """qpOASES printed its banner twice per MPC construction (issue 18.1). Checked in a
+    subprocess, as a user's console sees it (stdout to a pipe)."""
+    import subprocess
+    import sys
+    code = ("import gymnasium as gym, rollover_gym\n"
+            "from controllers import MPCController\n"
+            f"env = gym.make({ID!r}, scenario='smoke_uturn')\n"
+            "obs, info = env.reset(seed=0)\n"
+            "mpc = MPCController(env, solver='sqp', qpsol='qpoases', max_iter=1)\n"
+            "mpc.reset(seed=0, env_info=info)\n"
+            "env.step(mpc.act(obs, info))\n"
+            "print('ours')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout == "ours\n" and "qpOASES" not in r.stderr
+
+
 def test_tune_mpc_prints_a_table(capsys):
     from rollover_gym.cli import main
     rc = main(["tune-mpc", "--suite", "smoke", "--quick", "--horizons", "2", "--margins", "0.1",

@@ -405,3 +405,19 @@ def test_an_impossible_cross_slope_starts_and_reports_the_tip_up(kind):
         t = sim.step(Command(0.0, 0.0, 1.0))
     assert np.all(np.isfinite(t.wheel_loads_n)) and t.tip_up
     sim.close()
+
+
+def test_pybullet_is_quiet_at_import_and_connect():
+    """PyBullet's C banner (stderr at import) and its "argv[0]=" line (stdout at every
+    connect) are silenced at the source (issue 18.1); our own prints still get through."""
+    import subprocess
+    import sys
+    code = ("import gymnasium as gym, rollover_gym\n"
+            "from rollover_gym import SimConfig, SprayerSim\n"
+            "SprayerSim(SimConfig(settle_s=0.0)).close()\n"
+            "e = gym.make(rollover_gym.ENV_ID); e.reset(seed=0); e.close()\n"
+            "print('ours')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "ours\n"
+    assert "pybullet build time" not in r.stderr and "argv[0]" not in r.stderr + r.stdout

@@ -6,6 +6,7 @@ from __future__ import annotations
 import casadi as ca
 
 from rollover_gym.params import ParameterError
+from rollover_gym.sim.quiet import quiet_c_output
 
 HSL_SOLVERS = ("ma27", "ma57", "ma77", "ma86", "ma97")   # ipopt loads them from libhsl
 LINEAR_SOLVERS = ("mumps",) + HSL_SOLVERS
@@ -63,6 +64,9 @@ def make_solvers(nlp: dict, solver: str, qpsol: str, max_iter: int,
         opts = {"qpsol": qpsol, "max_iter": max_iter, "print_header": False,
                 "print_iteration": False, "print_status": False, "print_time": 0,
                 "error_on_fail": False, "qpsol_options": qp_opts}
-        solver_ = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
+        # qpOASES prints its licence banner to stdout when its QP solvers are set up (at
+        # construction, twice, whatever its printLevel): silenced at the file descriptor
+        with quiet_c_output():
+            solver_ = ca.nlpsol("mpc", "sqpmethod", nlp, opts)
         solver_cold = solver_
     return solver_, solver_cold

@@ -29,6 +29,7 @@ Rooms (one module each)::
 Units SI, angles in rad, frames ISO 8855 (x forward, y left, z up).
 """
 
+from . import quiet  # noqa: F401  (first: imports PyBullet without its banner)
 from .config import (BOOM_LEVELLING_MODES, SIM_HZ_MIN, TANK_MODELS, Command, SensorChannel,
                      SensorConfig, SimConfig)
 from .sensors import MEASUREMENT_CHANNELS

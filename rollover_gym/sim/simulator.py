@@ -19,6 +19,7 @@ from ..params import G_MPS2, ParameterError, check_range
 from .boom import BoomMixin
 from .chassis import ChassisMixin
 from .config import REVERSE_SPEED_MAX_MPS, Command, SimConfig
+from .quiet import quiet_c_output
 from .sensors import SensorMixin
 from .terrain import Terrain
 from .truth import Truth, TruthMixin, ltr
@@ -96,7 +97,8 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
     def _build_world(self, cfg: SimConfig) -> None:
         """The client, physics settings, terrain body (kept when unchanged) and machine body."""
         if self._client is None:
-            self._client = BulletClient(connection_mode=pb.DIRECT)
+            with quiet_c_output():       # PyBullet prints "argv[0]=" at every connect
+                self._client = BulletClient(connection_mode=pb.DIRECT)
             self._bind_hot_calls()
         p = self._client
         # same terrain as the last episode: keep its body (building a 240 m heightfield
