@@ -8,10 +8,13 @@ one-line summary.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger("rollover_gym")
 
 
 
@@ -23,7 +26,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from estimator.logformat import write_log
         write_log(args.log, {k: v for k, v in rec.items() if k not in ("path_xy", "tip_up", "rollover")})
     print(summary_line(rec))
-    print(f"wrote {args.out}" + (f" and {args.log}" if args.log else ""))
+    log.info(f"wrote {args.out}" + (f" and {args.log}" if args.log else ""))
     return 0
 
 
@@ -34,10 +37,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for line in report:
         print(line)
     path = write_maps(data, Path(args.out))
-    print(f"wrote {path}")
+    log.info(f"wrote {path}")
     if args.plot:
         plot_figure10(data, Path(args.plot))
-        print(f"wrote {args.plot}")
+        log.info(f"wrote {args.plot}")
     return 0
 
 
@@ -111,14 +114,14 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
               else f"rollover-gym estimate: error: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {args.out} ({n} rows, {n / max(wall, 1e-9):.0f} rows/s)")
+    log.info(f"wrote {args.out} ({n} rows, {n / max(wall, 1e-9):.0f} rows/s)")
     if dropped:        # tolerated, not hidden: the estimator ran without those channels
-        print("optional channels dropped out (samples): " + ", ".join(
+        log.warning("optional channels dropped out (samples): " + ", ".join(
             f"{k} {c}" for k, c in dropped.items()) + "; the estimator used its fallback "
-            "for those samples", file=sys.stderr)
+            "for those samples")
     if args.plot:
         plot_estimate(result, Path(args.plot))
-        print(f"wrote {args.plot}")
+        log.info(f"wrote {args.plot}")
     return 0
 
 
@@ -138,7 +141,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     if args.png:
         from .scenarios.plot import plot_scenario
         plot_scenario(sc, Path(args.png))
-        print(f"wrote {args.png}")
+        log.info(f"wrote {args.png}")
     return 0
 
 
@@ -209,7 +212,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(f"rollover-gym bench: {e}", file=sys.stderr)
         return 130
     print(summarise(rows))
-    print(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
+    log.info(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
     errors = [r for r in rows if r["error"]]
     bad_est = invalid_user_outputs(rows)
     if bad_est:
@@ -278,7 +281,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         d = float(np.sqrt(np.mean((res["log_ltr_la_true"] - res["ltr_la_true"]) ** 2)))
         line += f", replay vs log reference RMS {d:.3f}"
     print(line)
-    print("wrote " + ", ".join(str(p) for p in paths))
+    log.info("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
@@ -381,7 +384,7 @@ def cmd_urdf(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_urdf_path()
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(build_urdf(MachineParams()))
-    print(f"wrote {out}")
+    log.info(f"wrote {out}")
     return 0
 
 
@@ -394,6 +397,9 @@ def _add_urdf(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rollover-gym", description="rollover_gym command line")
+    ap.add_argument("-v", "--verbose", action="count", default=0, help="more messages")
+    ap.add_argument("-q", "--quiet", action="count", default=0,
+                    help="only results, warnings and errors")
     sub = ap.add_subparsers(dest="command", required=True)
     for add in (_add_demo, _add_calibrate, _add_estimate, _add_scenarios, _add_bench,
                 _add_tune_mpc, _add_replay, _add_urdf):
@@ -401,8 +407,29 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _StdoutHandler(logging.Handler):
+    """Our messages to the current ``sys.stdout`` (looked up at each record, so a
+    redirected or captured stdout gets them); warnings and errors to ``sys.stderr``."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        stream = sys.stderr if record.levelno >= logging.WARNING else sys.stdout
+        stream.write(self.format(record) + "\n")
+
+
+def configure_logging(verbosity: int) -> None:
+    """-q: warnings and errors only; default: our progress messages; -v: debug."""
+    logger = logging.getLogger("rollover_gym")
+    if not any(isinstance(h, _StdoutHandler) for h in logger.handlers):
+        handler = _StdoutHandler()
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.propagate = False
+    logger.setLevel({-1: logging.WARNING, 0: logging.INFO}.get(verbosity, logging.DEBUG))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    configure_logging(args.verbose - args.quiet)
     if args.command == "demo" and not (0 < args.speed_kmh <= 25):
         build_parser().error("--speed-kmh must be in (0, 25]")
     if args.command in ("bench", "tune-mpc") and not (1 <= args.workers <= 64):

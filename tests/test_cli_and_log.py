@@ -201,3 +201,17 @@ def test_the_streamed_estimate_equals_the_whole_file_one(tmp_path):
     log.write_text("\n".join(lines) + "\n")                    # the 100-row boundary
     with pytest.raises(LogFormatError, match=r"column 't_s', row 102: time stamp"):
         list(iter_log(log, 100))
+
+
+def test_quiet_and_verbose_flags(tmp_path, capsys):
+    """Our progress messages go through logging: shown by default, hidden by -q (issue
+    18.1); the command's result (the scenario's YAML) is printed either way."""
+    png = tmp_path / "s.png"
+    assert main(["scenarios", "show", "smoke_uturn", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "name: smoke_uturn" in out and f"wrote {png}" in out
+    assert main(["-q", "scenarios", "show", "smoke_uturn", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "name: smoke_uturn" in out and "wrote" not in out
+    assert main(["-v", "scenarios", "list", "--suite", "smoke"]) == 0
+    assert "smoke_uturn" in capsys.readouterr().out

@@ -309,3 +309,40 @@ def test_tracking_reward_is_bounded_when_the_machine_leaves_its_path():
     assert min(terms) == -w                     # saturated: far (> 2 m) off the path
     assert all(-w <= t <= 0.0 for t in terms)
     assert any(-w < t < 0.0 for t in terms)     # and quadratic on the way there
+
+
+def test_safe_rl_six_tuple_recipe_and_round_trip():
+    """The safety-gymnasium step shape (issue 18.3): a Lagrangian loop on the 6-tuple (the
+    recipe of docs/training.md), the 6-tuple -> 5-tuple round trip bit-identical to the
+    plain env, and the Lagrangian wrapper's reward - lambda * cost."""
+    from rollover_gym.wrappers import (FromSafetyGymnasium, LagrangianCostWrapper,
+                                       SafetyGymnasiumStep)
+    # on a 20 % cross-slope |LTR_La| > 0.1 from the start: with that limit every step costs 1
+    tight, slope = {"cost": {"ltr_limit": 0.1}}, "acc_cross_slope_bumps_20pct"
+    env = SafetyGymnasiumStep(make(scenario=slope, action_mode="residual", config=tight))
+    lam, lr, budget = 0.0, 0.05, 5.0
+    for episode in range(2):                         # the recipe: rollouts, then dual ascent
+        obs, info = env.reset(seed=episode)
+        ep_cost = 0.0
+        for _ in range(20):
+            obs, reward, cost, terminated, truncated, info = env.step(np.zeros(3, np.float32))
+            assert cost == info["cost"] and np.isfinite(reward)
+            ep_cost += cost
+            if terminated or truncated:
+                break
+        lam = max(0.0, lam + lr * (ep_cost - budget))
+    assert ep_cost == 20.0 and lam == pytest.approx(2 * 0.05 * 15.0)
+    plain = make(scenario="smoke_uturn")
+    wrapped = FromSafetyGymnasium(SafetyGymnasiumStep(make(scenario="smoke_uturn")))
+    a0, b0 = plain.reset(seed=3), wrapped.reset(seed=3)
+    assert np.array_equal(a0[0], b0[0])
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        act = rng.uniform(-1, 1, 3).astype(np.float32)
+        a, b = plain.step(act), wrapped.step(act)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4] and a[4]["cost"] == b[4]["cost"]
+    lag = LagrangianCostWrapper(make(scenario=slope, config=tight), multiplier=2.0)
+    lag.reset(seed=0)
+    _, r, _, _, info = lag.step(np.zeros(3, np.float32))
+    assert r == pytest.approx(info["reward_progress"] + info["reward_tracking"]
+                              + info["reward_intent"] + info["reward_smoothness"] - 2.0 * 1.0)

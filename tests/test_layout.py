@@ -6,7 +6,7 @@ Layers, lowest first (a module may import its own layer and those below, never a
     1 rollover_gym.params / checks / surfaces / paths   machine data and checks
     2 rollover_gym (its __init__), rollover_gym.sim      the simulator
     3 rollover_gym.scenarios          the suites
-    4 rollover_gym.envs (+ the one-release aliases env / config / vector)
+    4 rollover_gym.envs, rollover_gym.wrappers (+ the one-release aliases env / config / vector)
     5 controllers/                     preventers
     6 train/                           learned preventers' training
     7 rollover_gym.lab                 experiments on the simulator
@@ -47,7 +47,8 @@ def layer(module: str) -> int:
     assert top == "rollover_gym", module
     sub = parts[1] if len(parts) > 1 else ""
     return {"params": 1, "checks": 1, "surfaces": 1, "paths": 1, "": 2, "sim": 2,
-            "scenarios": 3, "envs": 4, "env": 4, "config": 4, "vector": 4, "lab": 7,
+            "scenarios": 3, "envs": 4, "env": 4, "config": 4, "vector": 4, "wrappers": 4,
+            "lab": 7,
             "bench": 8, "cli": 9}[sub]
 
 

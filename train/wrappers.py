@@ -1,4 +1,5 @@
-"""Training wrappers: random scenarios per episode, and the Lagrangian cost penalty.
+"""Training wrappers: random scenarios per episode, and the Lagrangian cost penalty
+(``rollover_gym.wrappers.LagrangianCostWrapper``, re-exported here).
 
 ``LagrangianCostWrapper`` turns the constrained problem max E[R] s.t. E[C] <= d (C the
 episode cost from ``info["cost"]``, d the budget) into max E[R - lambda C] with the
@@ -13,10 +14,10 @@ compared in docs/training.md.
 
 from __future__ import annotations
 
-from collections import deque
-
 import gymnasium as gym
 import numpy as np
+
+from rollover_gym.wrappers import LagrangianCostWrapper  # noqa: F401  (re-exported)
 
 from .distribution import sample_training_scenario
 
@@ -37,36 +38,3 @@ class RandomScenarioWrapper(gym.Wrapper):
         self._draws += 1
         return self.env.reset(seed=seed if seed is not None else int(self._rng.integers(2**31)),
                               options={**(options or {}), "scenario": sc})
-
-
-class LagrangianCostWrapper(gym.Wrapper):
-    """reward - lambda * info["cost"]; keeps the recent episode costs for the dual update."""
-
-    def __init__(self, env, multiplier: float = 1.0, window: int = 50):
-        super().__init__(env)
-        if not np.isfinite(multiplier) or multiplier < 0:
-            raise ValueError(f"multiplier = {multiplier!r} must be finite and >= 0")
-        self.multiplier = float(multiplier)
-        self.episode_costs: deque = deque(maxlen=window)
-        self._ep_cost = 0.0
-
-    def set_multiplier(self, value: float) -> None:
-        self.multiplier = float(value)
-
-    def pop_episode_costs(self) -> list[float]:
-        out = list(self.episode_costs)
-        self.episode_costs.clear()
-        return out
-
-    def reset(self, **kw):
-        self._ep_cost = 0.0
-        return self.env.reset(**kw)
-
-    def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        c = float(info["cost"])
-        self._ep_cost += c
-        if term or trunc:
-            self.episode_costs.append(self._ep_cost)
-        info = {**info, "lagrangian_multiplier": self.multiplier}
-        return obs, float(r) - self.multiplier * c, term, trunc, info
