@@ -25,5 +25,9 @@ __all__ = ["Command", "ENV_ID", "ENV_NAME", "MachineParams", "ParameterError", "
 
 import gymnasium as _gym  # noqa: E402
 
-if ENV_NAME not in _gym.registry:
-    _gym.register(id=ENV_NAME, entry_point="rollover_gym.envs.env:SprayerRolloverEnv")
+# the id, and the namespaced id as an alias: gymnasium.make resolves "rollover_gym:<name>"
+# by importing the module, but rl-zoo3 checks its --env against the registry's keys literally
+# (`python -m rl_zoo3.train --env rollover_gym:SprayerRollover-v0 --gym-packages rollover_gym`)
+for _id in (ENV_NAME, ENV_ID):
+    if _id not in _gym.registry:
+        _gym.register(id=_id, entry_point="rollover_gym.envs.env:SprayerRolloverEnv")

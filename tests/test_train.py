@@ -1,6 +1,8 @@
 """Learned preventers: training smoke runs, the shipped policy, errors (issue 6)."""
 
 import json
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -165,3 +167,26 @@ def test_evaluation_of_the_shipped_policy_with_a_fixed_seed_is_reproducible():
     for k in a:
         if k not in timing:
             assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), k     # NaN == NaN
+
+
+def test_rl_zoo3_trains_from_the_shipped_yaml(tmp_path):
+    """rl-zoo3 conventions (issue 18.4): its trainer reads train/hyperparams/ppo.yml as it
+    is (wrappers, the Lagrangian callback, env kwargs) with the namespaced env id, and runs
+    one short PPO update; `python -m train.train` reads the same file."""
+    pytest.importorskip("rl_zoo3")
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env",
+           "rollover_gym:SprayerRollover-v0", "--gym-packages", "rollover_gym", "--conf-file",
+           str(root / "train" / "hyperparams" / "ppo.yml"), "-n", "64", "--eval-freq", "-1",
+           "--save-freq", "-1", "-params", "n_steps:64", "batch_size:64", "n_envs:1",
+           "-f", str(tmp_path), "--seed", "0", "--device", "cpu"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=root)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    assert "rollover_gym.wrappers.LagrangianCostWrapper" in r.stdout
+    assert list(tmp_path.glob("ppo/*/*.zip")), r.stdout[-2000:]
+    hp = load_hyperparams("ppo", "rollover_gym:SprayerRollover-v0")
+    assert hp["lagrangian"]["init"] == 2.0 and "env_wrapper" not in hp
+    with pytest.raises(ValueError, match="env_wrapper"):
+        from train.train import from_rl_zoo
+        from_rl_zoo({"env_wrapper": ["my.Wrapper"]})

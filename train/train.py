@@ -27,20 +27,58 @@ from rollover_gym import ENV_NAME
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac")
 _RUN_KEYS = {"n_envs", "normalize", "lagrangian", "env_kwargs", "eval_freq", "eval_episodes"}
+_KNOWN_WRAPPERS = {"train.wrappers.RandomScenarioWrapper",
+                   "rollover_gym.wrappers.LagrangianCostWrapper"}
+_LAGRANGIAN_CALLBACK = "train.callbacks.LagrangianCallback"
 # hyperparameters a loaded model takes from the yml/--hyperparams (the rest is the saved one's)
 _FINE_TUNE_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
                    "clip_range", "ent_coef", "target_kl", "vf_coef", "max_grad_norm"}
 
 
 def load_hyperparams(algo: str, env_id: str) -> dict:
+    """The run's hyperparameters from ``hyperparams/<algo>.yml`` (rl-zoo3's format, keyed by
+    the env id with or without the ``rollover_gym:`` namespace), with rl-zoo's
+    ``env_wrapper`` / ``callback`` entries turned into this trainer's ``lagrangian`` dict."""
     if algo not in ALGOS:
         raise ValueError(f"algo {algo!r} is unknown; allowed: {list(ALGOS)}")
     table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
-    key = env_id.split(":")[-1]
+    key = env_id if env_id in table else env_id.split(":")[-1]
     if key not in table:
         raise ValueError(f"no hyperparameters for env {key!r} in {algo}.yml; "
                          f"available: {sorted(table)}")
-    return dict(table[key])
+    return from_rl_zoo(dict(table[key]))
+
+
+def _entries(items) -> list[tuple[str, dict]]:
+    """rl-zoo's wrapper/callback list: names or {name: kwargs} -> (name, kwargs)."""
+    out = []
+    for item in [items] if isinstance(items, (str, dict)) else list(items or []):
+        if isinstance(item, str):
+            out.append((item, {}))
+        else:
+            (name, kw), = item.items()
+            out.append((name, dict(kw or {})))
+    return out
+
+
+def from_rl_zoo(hp: dict) -> dict:
+    """An rl-zoo3 entry as this trainer's hyperparameters: ``n_timesteps`` dropped (the
+    command line's), the env wrappers checked, the Lagrangian callback's arguments as
+    ``lagrangian``."""
+    hp = dict(hp)
+    hp.pop("n_timesteps", None)
+    wrappers = _entries(hp.pop("env_wrapper", []))
+    unknown = [w for w, _ in wrappers if w not in _KNOWN_WRAPPERS]
+    if unknown:
+        raise ValueError(f"env_wrapper {unknown}: this trainer applies only "
+                         f"{sorted(_KNOWN_WRAPPERS)}")
+    callbacks = dict(_entries(hp.pop("callback", [])))
+    unknown = sorted(set(callbacks) - {_LAGRANGIAN_CALLBACK})
+    if unknown:
+        raise ValueError(f"callback {unknown}: this trainer adds only {_LAGRANGIAN_CALLBACK}")
+    if _LAGRANGIAN_CALLBACK in callbacks:
+        hp["lagrangian"] = callbacks[_LAGRANGIAN_CALLBACK]
+    return hp
 
 
 def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, seed: int,

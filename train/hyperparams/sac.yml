@@ -1,6 +1,7 @@
-# SAC for SprayerRollover-v0 (rl-zoo style: keyed by env id).
-SprayerRollover-v0:
+# SAC for SprayerRollover-v0 in rl-zoo3's format (see ppo.yml).
+SprayerRollover-v0: &sac
   n_envs: 1
+  n_timesteps: 300000
   policy: MlpPolicy
   buffer_size: 200000
   learning_starts: 2000
@@ -12,8 +13,12 @@ SprayerRollover-v0:
   gradient_steps: 1
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.6}
   normalize: true
-  lagrangian: {budget: 0.05, lr: 0.5, init: 2.0, max_multiplier: 50.0, update_every: 2000}
   # training-time tightening: the cost counts LTR above 0.7 (evaluation: 0.8), a denser signal
   env_kwargs: {action_mode: residual, config: {cost: {ltr_limit: 0.7}}}
-  eval_freq: 10000
-  eval_episodes: 4
+  env_wrapper:
+    - train.wrappers.RandomScenarioWrapper
+    - rollover_gym.wrappers.LagrangianCostWrapper: {multiplier: 2.0}
+  callback:
+    - train.callbacks.LagrangianCallback: {budget: 0.05, lr: 0.5, init: 2.0, max_multiplier: 50.0,
+                                            update_every: 2000}
+rollover_gym:SprayerRollover-v0: *sac
