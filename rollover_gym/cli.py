@@ -44,85 +44,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
-
-
-class _row_progress:
-    """A tqdm bar over the log's rows (estimated from its size), or nothing."""
-
-    def __init__(self, log: Path, enabled: bool):
-        self.enabled, self.log, self.bar, self.done = enabled, log, None, 0
-
-    def __enter__(self):
-        if self.enabled:
-            from tqdm import tqdm
-            try:
-                rows = max(1, self.log.stat().st_size // 250)     # ~250 bytes per row
-            except OSError:
-                rows = None
-            self.bar = tqdm(total=rows, unit="row", desc="estimate", unit_scale=True)
-        return self
-
-    def __call__(self, rows_so_far: int) -> None:
-        if self.bar is not None:
-            self.bar.update(rows_so_far - self.done)
-        self.done = rows_so_far
-
-    def __exit__(self, *exc):
-        if self.bar is not None:
-            self.bar.close()
-        return False
-
-
-def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | None:
-    """What is wrong with the estimate command's paths, checked before any work."""
-    if out.is_dir():
-        return f"--out {str(out)!r} is a folder; give the CSV file to write"
-    if log.exists() and out.exists() and log.resolve() == out.resolve():
-        return f"--out {str(out)!r} is the input log; refusing to overwrite it"
-    if plot is not None:
-        if plot.suffix.lower() not in PLOT_SUFFIXES:
-            return (f"--plot {str(plot)!r}: unknown image type {plot.suffix!r}; allowed: "
-                    f"{list(PLOT_SUFFIXES)}")
-        if plot.is_dir() or (log.exists() and plot.exists() and plot.resolve() == log.resolve()):
-            return f"--plot {str(plot)!r} is a folder or the input log"
-    return None
-
-
 def cmd_estimate(args: argparse.Namespace) -> int:
-    import time
-
-    from estimator.logformat import LogFormatError
-    from estimator.offline import estimate_to_csv, plot_estimate
-    from estimator.ltr import MeasurementError
-    from estimator.params import ParamMaps, ParameterFileError
-    problem = _estimate_paths_problem(Path(args.log), Path(args.out),
-                                      Path(args.plot) if args.plot else None)
-    if problem:
-        print(f"rollover-gym estimate: error: {problem}", file=sys.stderr)
-        return 2
-    try:
-        maps = ParamMaps.load(args.params)
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        t0 = time.perf_counter()
-        with _row_progress(Path(args.log), not args.no_progress) as bar:
-            n, dropped, result = estimate_to_csv(
-                args.log, args.out, maps, boom_folded=args.boom_folded, variant=args.variant,
-                keep=bool(args.plot), on_chunk=bar)
-        wall = time.perf_counter() - t0
-    except (LogFormatError, ParameterFileError, MeasurementError) as e:
-        print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
-              else f"rollover-gym estimate: error: {e}", file=sys.stderr)
-        return 2
-    log.info(f"wrote {args.out} ({n} rows, {n / max(wall, 1e-9):.0f} rows/s)")
-    if dropped:        # tolerated, not hidden: the estimator ran without those channels
-        log.warning("optional channels dropped out (samples): " + ", ".join(
-            f"{k} {c}" for k, c in dropped.items()) + "; the estimator used its fallback "
-            "for those samples")
-    if args.plot:
-        plot_estimate(result, Path(args.plot))
-        log.info(f"wrote {args.plot}")
-    return 0
+    from estimator.command import run_estimate
+    return run_estimate(args.log, args.out, args.plot, args.params, args.boom_folded,
+                        args.variant, progress=not args.no_progress)
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -247,6 +172,8 @@ def cmd_tune_mpc(args: argparse.Namespace) -> int:
         print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
               "'sqp']", file=sys.stderr)
         return 2
+    if args.trials and not args.grid:
+        return _tune_mpc_search(args)
     try:
         rows, text = tune(args.suite, args.horizons, args.margins, args.steer_weights, solvers,
                           args.seeds, args.workers, "process", args.quick,
@@ -262,6 +189,28 @@ def cmd_tune_mpc(args: argparse.Namespace) -> int:
     for r in errors[:3]:
         print(f"{r['controller']} / {r['scenario']}: {r['error']}", file=sys.stderr)
     return 1 if errors else 0
+
+
+def _tune_mpc_search(args: argparse.Namespace) -> int:
+    """The Optuna search (``--trials N``), resumable from ``--storage``."""
+    try:
+        from .bench.search import search, study_table
+        study = search(args.suite, args.trials, args.seeds, args.quick, args.storage,
+                       args.study, workers=args.workers, progress=not args.no_progress)
+    except ImportError as e:
+        print(f"rollover-gym tune-mpc: error: --trials needs Optuna ({e.name} is missing; "
+              "pip install optuna)", file=sys.stderr)
+        return 2
+    text = study_table(study)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    try:
+        log.info(f"best: {study.best_trial.user_attrs['spec']} (score {study.best_value:.3f})")
+    except ValueError:                  # every trial pruned: no best one
+        log.warning("every trial was pruned (a tip-up in each): no configuration is safe here")
+    return 0
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -366,6 +315,16 @@ def _add_tune_mpc(sub) -> None:
     t.add_argument("--quick", action="store_true", help="two scenarios of the suite")
     t.add_argument("--out", default=None, help="also write the table (Markdown)")
     t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--trials", type=int, default=0, metavar="N",
+                   help="an Optuna (TPE) search of N trials over horizon, margin and the "
+                        "steering weight, pruned at the first tip-up (default: the grid)")
+    t.add_argument("--storage", default=None, metavar="URL",
+                   help="Optuna storage, e.g. sqlite:///out/tune.db: the study is kept there "
+                        "and resumed by the same command (optuna-dashboard reads it)")
+    t.add_argument("--study", default="tune-mpc", help="the study's name in the storage")
+    t.add_argument("--grid", action="store_true",
+                   help="the exhaustive grid of --horizons x --margins x --steer-weights x "
+                        "--solvers (the default without --trials)")
     t.set_defaults(func=cmd_tune_mpc)
 
 
@@ -434,6 +393,8 @@ def main(argv: list[str] | None = None) -> int:
         build_parser().error("--speed-kmh must be in (0, 25]")
     if args.command in ("bench", "tune-mpc") and not (1 <= args.workers <= 64):
         build_parser().error("--workers must be in [1, 64]")
+    if args.command == "tune-mpc" and not (0 <= args.trials <= 10_000):
+        build_parser().error("--trials must be in [0, 10000]")
     return args.func(args)
 
 

@@ -299,3 +299,35 @@ def test_tune_mpc_prints_a_table(capsys):
     assert "tip-ups" in out and "step ms p50" in out
     assert main(["tune-mpc", "--suite", "nosuch"]) == 2
     assert main(["tune-mpc", "--solvers", "cplex"]) == 2
+
+
+def test_tune_mpc_optuna_search_resumes_from_its_storage(tmp_path, capsys):
+    """``tune-mpc --trials N`` (issue 18.5): a seeded TPE study over the MPC's settings,
+    kept in an SQLite storage; the same command resumes it (the trials add up)."""
+    pytest.importorskip("optuna")
+    import optuna
+
+    from rollover_gym.cli import main
+    db = f"sqlite:///{tmp_path / 'tune.db'}"
+    argv = ["tune-mpc", "--suite", "smoke", "--quick", "--trials", "2", "--storage", db,
+            "--workers", "1", "--no-progress", "--out", str(tmp_path / "t.md")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| trial | MPC configuration |" in out and "mpc(horizon_s=" in out
+    assert main(argv) == 0
+    study = optuna.load_study(study_name="tune-mpc", storage=db)
+    assert len(study.trials) == 4
+    assert all(t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+               for t in study.trials)
+    assert (tmp_path / "t.md").read_text().count("mpc(horizon_s=") == 4
+
+
+def test_episode_score_prefers_safe_and_fast():
+    from rollover_gym.bench.search import episode_score
+    ok = {"error": "", "tip_up": False, "rollover": False, "max_abs_ltr_la_true": 0.5,
+          "max_abs_ltr_lo_true": 0.2, "reached_end": True, "completion_time_s": 22.0}
+    assert episode_score(ok, 20.0, 0.8) == pytest.approx(1.1)
+    assert episode_score({**ok, "max_abs_ltr_la_true": 0.9}, 20.0, 0.8) == pytest.approx(2.1)
+    assert episode_score({**ok, "tip_up": True}, 20.0, 0.8) == pytest.approx(11.1)
+    assert episode_score({**ok, "reached_end": False}, 20.0, 0.8) == pytest.approx(2.0)
+    assert episode_score({**ok, "error": "boom"}, 20.0, 0.8) == 12.0
