@@ -199,7 +199,7 @@ def _tune_mpc_search(args: argparse.Namespace) -> int:
                        args.study, workers=args.workers, progress=not args.no_progress)
     except ImportError as e:
         print(f"rollover-gym tune-mpc: error: --trials needs Optuna ({e.name} is missing; "
-              "pip install optuna)", file=sys.stderr)
+              "pip install -e '.[tune]')", file=sys.stderr)
         return 2
     text = study_table(study)
     print(text)
