@@ -190,6 +190,16 @@ def test_render_rgb_array_shows_the_machine():
     env.close()
 
 
+def test_render_size_is_the_users_and_checked():
+    env = make(render_mode="rgb_array", render_width=640, render_height=360)
+    env.reset(seed=0)
+    assert env.render().shape == (360, 640, 3)
+    env.close()
+    for kw in ({"render_width": 10}, {"render_height": 5000}, {"render_width": 320.5}):
+        with pytest.raises(ValueError, match="render_"):
+            make(render_mode="rgb_array", **kw)
+
+
 def test_record_video_writes_mp4(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo

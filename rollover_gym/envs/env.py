@@ -105,7 +105,8 @@ class SprayerRolloverEnv(gym.Env):
 
     ## Arguments
     ``gymnasium.make("rollover_gym:SprayerRollover-v0", scenario="smoke_uturn",
-    config=None, render_mode=None, action_mode="absolute", obs_mode="estimator")``;
+    config=None, render_mode=None, action_mode="absolute", obs_mode="estimator",
+    render_width=320, render_height=240)``;
     ``scenario``: a name of :func:`rollover_gym.scenarios.list_scenarios` or a YAML path;
     ``config``: an :class:`~rollover_gym.envs.config.EnvConfig`, a (partial, deep-merged) dict
     or a YAML path. ``reset(options={"scenario": ..., "config": {...}})`` changes them for
@@ -125,7 +126,8 @@ class SprayerRolloverEnv(gym.Env):
 
     def __init__(self, scenario: str | Scenario = "smoke_uturn", config=None,
                  render_mode: str | None = None, action_mode: str = "absolute",
-                 obs_mode: str = "estimator"):
+                 obs_mode: str = "estimator", render_width: int = 320,
+                 render_height: int = 240):
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode = {action_mode!r}; allowed: {list(ACTION_MODES)}")
         if obs_mode not in OBS_MODES:
@@ -133,7 +135,11 @@ class SprayerRolloverEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}; allowed: "
                              f"{self.metadata['render_modes']}")
+        for name, v in (("render_width", render_width), ("render_height", render_height)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 64 <= v <= 1920:
+                raise ValueError(f"{name} = {v!r} must be an integer in [64, 1920] (pixels)")
         self.render_mode = render_mode
+        self.render_size = (render_width, render_height)
         self.action_mode = action_mode
         self.obs_mode = obs_mode
         self.cfg: EnvConfig = load_config(config)
@@ -360,10 +366,11 @@ class SprayerRolloverEnv(gym.Env):
     def render(self):
         if self.render_mode is None or self.sim is None:
             return None
-        return self._renderer.render(self.sim, self.render_mode)
+        return self._renderer.render(self.sim, self.render_mode, *self.render_size)
 
-    def _frame(self, width: int = 320, height: int = 240) -> np.ndarray:
-        return self._renderer.frame(self.sim, width, height)
+    def _frame(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        w, h = self.render_size
+        return self._renderer.frame(self.sim, width or w, height or h)
 
     def close(self):
         if self.sim is not None:

@@ -16,8 +16,8 @@ class Renderer:
         self._fig = None
         self._im = None
 
-    def render(self, sim, mode: str):
-        frame = self.frame(sim)
+    def render(self, sim, mode: str, width: int = 320, height: int = 240):
+        frame = self.frame(sim, width, height)
         if mode == "rgb_array":
             return frame
         import matplotlib.pyplot as plt            # "human": a window (needs a display)
