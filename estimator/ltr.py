@@ -26,6 +26,7 @@ by u -> 0) and the sideslip is the kinematic one, beta = atan(L_r tan(delta) / L
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -60,6 +61,7 @@ class Estimate:
     cornering_stiffness: float
     ltr_pred_max: float
     time_to_limit_s: float        # inf when the limit is not reached within the horizon
+    held: bool = False            # the measurement was rejected and this is the last estimate
 
 
 class LTREstimator(PredictionMixin):
@@ -81,6 +83,11 @@ class LTREstimator(PredictionMixin):
                            (steering and speed continue at their current rates, the
                            driver's action extrapolated as in Richier et al. 2012)
     gains                  observer gains (K < 0, G < 0, R > 0), see :meth:`reset`
+    on_invalid             a required channel non-finite or out of range: ``"raise"``
+                           (:class:`MeasurementError`, the default: a log is checked
+                           strictly) or ``"hold"`` (online: the state is kept, the last
+                           estimate returned with ``held=True``, counted in
+                           ``held_samples``; never an exception, never NaN)
     =====================  ========================================================
     """
 
@@ -89,7 +96,7 @@ class LTREstimator(PredictionMixin):
                  ltr_limit: float = DEFAULT_LTR_LIMIT,
                  predict_every: int = 10, track_m: float | None = None,
                  gains: dict | None = None, c0_per_newton: float = 5.0,
-                 inputs: str = "hold"):
+                 inputs: str = "hold", on_invalid: str = "raise"):
         if variant not in VARIANTS:
             raise ValueError(f"variant = {variant!r} is unknown; allowed: {list(VARIANTS)}")
         if not (0.1 <= horizon_s <= 10.0):
@@ -100,7 +107,10 @@ class LTREstimator(PredictionMixin):
             raise ValueError(f"predict_every = {predict_every!r} must be an integer >= 1")
         if inputs not in ("hold", "extrapolate"):
             raise ValueError(f"inputs = {inputs!r} is unknown; allowed: ['hold', 'extrapolate']")
+        if on_invalid not in ("raise", "hold"):
+            raise ValueError(f"on_invalid = {on_invalid!r} is unknown; allowed: ['raise', 'hold']")
         self.inputs = inputs
+        self.on_invalid = on_invalid
         self.variant = variant
         self.horizon_s = horizon_s
         self.ltr_limit = ltr_limit
@@ -150,6 +160,7 @@ class LTREstimator(PredictionMixin):
         self._steer_d = 0.0
         self._vy = None
         self.dropout_samples = 0     # updates with an optional channel dropped out (NaN)
+        self.held_samples = 0        # rejected measurements answered by the last estimate
         self.last: Estimate | None = None
 
     def vehicle_params(self, tank_fill: float, cylinder_x_m: float) -> VehicleParams:
@@ -215,8 +226,14 @@ class LTREstimator(PredictionMixin):
         return roll, pitch
 
     def update(self, measurement) -> Estimate:
-        """Advance the estimator to the measurement's time stamp; returns the estimate."""
-        z = self._validate(measurement)           # raises before any state changes
+        """Advance the estimator to the measurement's time stamp; returns the estimate
+        (a rejected measurement: see ``on_invalid``)."""
+        try:
+            z = self._validate(measurement)       # raises before any state changes
+        except MeasurementError:
+            if self.on_invalid == "raise":
+                raise
+            return self._hold()
         p = self.vehicle_params(z["tank_fill"], z["cylinder_output_m"])
         t = z["t_s"]
         dt = 0.01 if self._t is None else min(t - self._t, 0.2)
@@ -254,6 +271,13 @@ class LTREstimator(PredictionMixin):
                        self._pred[1] if max(abs(la), abs(lo)) < self.ltr_limit else 0.0)
         self.last = est
         return est
+
+    def _hold(self) -> Estimate:
+        """The answer to a rejected measurement in ``on_invalid="hold"`` mode: the last
+        estimate (before any: the at-rest prior, LTR 0), marked ``held``."""
+        self.held_samples += 1
+        last = self.last or Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
+        return dataclasses.replace(last, held=True)
 
     # ---- yaw observer (Richier et al. 2011, Figure 3 of the seed) -----------------------
     def _split(self, C: float, p: VehicleParams) -> tuple[float, float]:

@@ -1,5 +1,6 @@
 """SprayerRollover-v0: API, determinism, reward/cost bookkeeping, scenarios, suites."""
 
+import math
 import multiprocessing as mp
 import warnings
 from pathlib import Path
@@ -356,3 +357,30 @@ def test_safe_rl_six_tuple_recipe_and_round_trip():
     _, r, _, _, info = lag.step(np.zeros(3, np.float32))
     assert r == pytest.approx(info["reward_progress"] + info["reward_tracking"]
                               + info["reward_intent"] + info["reward_smoothness"] - 2.0 * 1.0)
+
+
+def test_a_faulty_required_sensor_does_not_stop_the_episode():
+    """NaN bursts in the gyro / accelerometer / roll channels (a faulty sensor): the env's
+    estimator holds its last estimate (info["estimate_held"]), the episode goes on, the LTR
+    it reports stays finite."""
+    env = make(scenario="smoke_uturn", action_mode="residual")
+    env.reset(seed=0)
+    sim = env.unwrapped.sim
+    clean = sim.read_sensors
+    bad_steps = set(range(5, 12))
+    step = {"i": 0}
+
+    def faulty():
+        m = clean()
+        if step["i"] in bad_steps:
+            m = {**m, "yaw_rate_radps": float("nan"), "roll_rad": float("nan")}
+        return m
+    sim.read_sensors = faulty
+    held = []
+    for i in range(20):
+        step["i"] = i
+        _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
+        held.append(info["estimate_held"])
+        assert math.isfinite(info["ltr_la"]) and math.isfinite(info["ltr_lo"])
+    assert held == [i in bad_steps for i in range(20)]
+    assert env.unwrapped.estimator.held_samples == len(bad_steps)

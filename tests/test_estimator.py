@@ -187,6 +187,26 @@ def test_bad_measurement_rejected_without_corrupting_state(bad, needle):
     assert a.update(_meas(0.1)) == b.update(_meas(0.1))
 
 
+@pytest.mark.parametrize("bad", [dict(yaw_rate_radps=float("nan")), dict(roll_rad=float("inf")),
+                                 dict(acc_y_mps2=1e300), dict(t_s=0.05)])
+def test_hold_mode_answers_a_bad_sample_with_the_last_estimate(bad):
+    """``on_invalid="hold"`` (the env's): a rejected sample returns the last estimate,
+    marked held and counted; the state is untouched (the next good sample gives exactly
+    what it gives without the bad one); never an exception, never NaN."""
+    a, b = LTREstimator(MAPS, on_invalid="hold"), LTREstimator(MAPS)
+    for i in range(10):
+        a.update(_meas(0.01 * i))
+        last = b.update(_meas(0.01 * i))
+    held = a.update(_meas(0.095, **bad) if "t_s" not in bad else _meas(bad["t_s"]))
+    assert held.held and a.held_samples == 1 and held.ltr_la == last.ltr_la
+    assert all(math.isfinite(v) for v in (held.ltr_la, held.ltr_lo, held.beta))
+    assert a.update(_meas(0.1)) == b.update(_meas(0.1))
+    first = LTREstimator(MAPS, on_invalid="hold").update(_meas(0.0, yaw_rate_radps=math.nan))
+    assert first.held and first.ltr_la == 0.0 and first.ltr_lo == 0.0     # the at-rest prior
+    with pytest.raises(ValueError, match="on_invalid"):
+        LTREstimator(MAPS, on_invalid="ignore")
+
+
 def test_missing_field_rejected():
     m = _meas(0.0)
     del m["pitch_rad"]

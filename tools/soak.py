@@ -143,9 +143,11 @@ class _Faults:
 
 
 class _SensorFaults:
-    """Faults of the simulated sensors the estimator reads (what today's contract covers,
-    docs/reliability.md): dropouts (NaN) of the optional channels, a stuck gyro or
-    inclinometer, a bias step of the lateral accelerometer or the roll angle."""
+    """Faults of the simulated sensors the estimator reads: dropouts (NaN) of the optional
+    channels, NaN bursts in required ones (gyro, lateral accelerometer, roll: the env's
+    estimator holds its last estimate), a stuck gyro or inclinometer, a bias step of the
+    lateral accelerometer or the roll angle. The driver's own channels (RTK, yaw, speed)
+    are left alone: the pure-pursuit driver has no fault handling."""
 
     OPTIONAL = ("vel_lat_mps", "bellows_fl_m", "bellows_fr_m", "bellows_rl_m", "bellows_rr_m",
                 "boom_tip_left_m", "boom_tip_right_m")
@@ -158,7 +160,7 @@ class _SensorFaults:
         meas = dict(meas)
         if self.left == 0 and self.rng.random() < self.rate:
             self.left = int(self.rng.integers(4, 21))                 # 0.2-1 s at 20 Hz
-            self.kind = int(self.rng.integers(3))
+            self.kind = int(self.rng.integers(4))
             self.held = {k: meas[k] for k in ("yaw_rate_radps", "roll_rad")}
         if self.left:
             self.left -= 1
@@ -168,6 +170,9 @@ class _SensorFaults:
                     meas[k] = float("nan")
             elif self.kind == 1:
                 meas.update(self.held)                                 # stuck channels
+            elif self.kind == 2:
+                for k in ("yaw_rate_radps", "acc_y_mps2", "roll_rad"):
+                    meas[k] = float("nan")                             # required: held
             else:
                 meas["acc_y_mps2"] += 0.5                               # bias steps
                 meas["roll_rad"] += 0.02

@@ -180,7 +180,8 @@ class SprayerRolloverEnv(gym.Env):
         self.estimator = LTREstimator(self._maps, boom_folded=self.scenario.boom_folded,
                                       variant=e.variant, horizon_s=e.horizon_s,
                                       ltr_limit=self.cfg.cost.ltr_limit,
-                                      predict_every=e.predict_every, inputs=e.inputs)
+                                      predict_every=e.predict_every, inputs=e.inputs,
+                                      on_invalid="hold")    # a faulty sensor: never raises
         self._meas = self.sim.read_sensors()
         self._est = self.estimator.update(self._meas)
         self._s = 0.0
@@ -314,7 +315,8 @@ class SprayerRolloverEnv(gym.Env):
                 "x_m": float(t.position_m[0]), "y_m": float(t.position_m[1]),
                 "yaw_rad": t.yaw_rad, "yaw_rate_radps": t.yaw_rate_radps,
                 "lat_acc_mps2": t.lat_acc_mps2, "roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad,
-                "steer_rad": t.steer_rad, "progress_m": self._s, "scenario": self.scenario.name}
+                "steer_rad": t.steer_rad, "progress_m": self._s, "scenario": self.scenario.name,
+                "estimate_held": bool(self._est.held)}
         for k in REWARD_TERMS:
             info[f"reward_{k}"] = float(r[k])
         for k in COST_TERMS:
