@@ -191,6 +191,47 @@ def test_render_rgb_array_shows_the_machine():
     env.close()
 
 
+def _boom_pixels(frame):
+    """The boom is the only saturated blue in a frame (terrain grey/green, sky white)."""
+    return (frame[..., 2] > 110) & (frame[..., 0] < 90) & (frame[..., 2] > frame[..., 1] + 50)
+
+
+@pytest.mark.parametrize("camera", ["chase", "top"])
+def test_render_frames_the_unfolded_boom(camera):
+    # issue 18: the 36 m boom spans >= 60 % of the width (the camera's distance is chosen for
+    # 75 %; the margin is perspective: the boom is nearer than the target in the chase view)
+    env = make(render_mode="rgb_array", render_width=480, render_height=320,
+               render_camera=camera, render_overlay=False, scenario="field_sbend_6kmh_full_boom_high")
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros(3, np.float32))
+    frame = env.render()
+    cols = np.flatnonzero(_boom_pixels(frame).any(axis=0))
+    assert cols.size and (cols[-1] - cols[0]) / frame.shape[1] >= 0.60, cols[[0, -1]]
+    # the path is drawn (yellow) and the overlay is off: no black panel in the top-left corner
+    yellow = (frame[..., 0] > 220) & (frame[..., 1] > 200) & (frame[..., 2] < 90)
+    assert yellow.sum() > 50
+    env.close()
+
+
+def test_render_overlay_shows_gauges_and_latched_events():
+    env = make(render_mode="rgb_array", scenario="acc_road_90deg_25kmh_full")
+    _, info = env.reset(seed=0)
+    plain = env.unwrapped._renderer.frame(env.unwrapped.sim, 320, 240)
+    with_overlay = env.render()
+    corner = (slice(0, 20), slice(0, 120))
+    assert with_overlay[corner].mean() < plain[corner].mean() - 20     # the dark gauge panel
+    red_rows = lambda f: (((f[..., 0] > 150) & (f[..., 1] < 60) & (f[..., 2] < 60)).mean(axis=1) > 0.6).sum()
+    assert red_rows(with_overlay) == 0                                  # no event yet
+    while not info["tip_up"]:                                           # the driver tips it
+        _, _, term, trunc, info = env.step(info["driver_action"])
+        assert not trunc
+    assert red_rows(env.render()) >= 5                                  # the TIP-UP banner
+    env.close()
+    with pytest.raises(ValueError, match="render_camera = 'fisheye'; allowed"):
+        make(render_mode="rgb_array", render_camera="fisheye")
+
+
 def test_render_size_is_the_users_and_checked():
     env = make(render_mode="rgb_array", render_width=640, render_height=360)
     env.reset(seed=0)

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from estimator import LTREstimator, ParamMaps, VehicleParams
+from estimator.models import G_MPS2
 
 from ..params import ParameterError
 from ..scenarios import Scenario, load
@@ -23,6 +24,7 @@ from .config import EnvConfig, load_config
 from .context import ControlContext
 from .driver import PurePursuitDriver
 from .observation import OBS_MODES, ObservationBuilder
+from .overlay import FrameOverlay
 from .render import Renderer
 from .rewards import COST_TERMS, REWARD_TERMS, CostTerms, reward_terms, zero_terms
 
@@ -106,7 +108,11 @@ class SprayerRolloverEnv(gym.Env):
     ## Arguments
     ``gymnasium.make("rollover_gym:SprayerRollover-v0", scenario="smoke_uturn",
     config=None, render_mode=None, action_mode="absolute", obs_mode="estimator",
-    render_width=320, render_height=240)``;
+    render_width=320, render_height=240, render_camera="chase", render_overlay=True)``;
+    ``render_camera``: ``"chase"`` (behind and above, the boom's span fills ~75 % of the
+    width), ``"top"`` or ``"side"`` (:mod:`.render`); ``render_overlay``: LTR gauges (true
+    bar, estimated tick, limit), wheel loads, speed and latched events drawn on the frame
+    (:mod:`.overlay`); ``env.unwrapped.render_label`` adds a label (e.g. the controller);
     ``scenario``: a name of :func:`rollover_gym.scenarios.list_scenarios` or a YAML path;
     ``config``: an :class:`~rollover_gym.envs.config.EnvConfig`, a (partial, deep-merged) dict
     or a YAML path. ``reset(options={"scenario": ..., "config": {...}})`` changes them for
@@ -127,7 +133,8 @@ class SprayerRolloverEnv(gym.Env):
     def __init__(self, scenario: str | Scenario = "smoke_uturn", config=None,
                  render_mode: str | None = None, action_mode: str = "absolute",
                  obs_mode: str = "estimator", render_width: int = 320,
-                 render_height: int = 240):
+                 render_height: int = 240, render_camera: str = "chase",
+                 render_overlay: bool = True):
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode = {action_mode!r}; allowed: {list(ACTION_MODES)}")
         if obs_mode not in OBS_MODES:
@@ -153,7 +160,8 @@ class SprayerRolloverEnv(gym.Env):
         self._maps = ParamMaps.load()
         self.sim: SprayerSim | None = None
         self._done = False
-        self._renderer = Renderer()
+        self._renderer = Renderer(render_camera, render_overlay)
+        self.render_label = ""      # shown after the scenario name on the overlay (a controller)
 
     # ---- episode ----------------------------------------------------------------------
     def _sim_config(self) -> SimConfig:
@@ -368,11 +376,23 @@ class SprayerRolloverEnv(gym.Env):
     def render(self):
         if self.render_mode is None or self.sim is None:
             return None
-        return self._renderer.render(self.sim, self.render_mode, *self.render_size)
+        return self._renderer.render(self.sim, self.render_mode, *self.render_size,
+                                     path_xy=self.route.xy, overlay=self._overlay())
 
     def _frame(self, width: int | None = None, height: int | None = None) -> np.ndarray:
         w, h = self.render_size
-        return self._renderer.frame(self.sim, width or w, height or h)
+        return self._renderer.frame(self.sim, width or w, height or h, self.route.xy,
+                                    self._overlay())
+
+    def _overlay(self) -> FrameOverlay:
+        t = self.sim.truth()
+        events = tuple(n for n, on in (("tip-up", t.tip_up), ("rollover", t.rollover),
+                                       ("boom strike", t.boom_strike)) if on)
+        static_n = self.sim.total_mass_kg * G_MPS2 / 4.0
+        return FrameOverlay(t.t_s, t.speed_mps, t.ltr_la, self._est.ltr_la, t.ltr_lo,
+                            self._est.ltr_lo, self.cfg.cost.ltr_limit,
+                            tuple(float(f) for f in t.wheel_loads_n), static_n, events,
+                            f"{self.scenario.name}  {self.render_label}".strip())
 
     def close(self):
         if self.sim is not None:

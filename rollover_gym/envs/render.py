@@ -1,4 +1,18 @@
-"""Rendering of the env: a chase camera on PyBullet's TinyRenderer (headless)."""
+"""Rendering of the env, headless on PyBullet's TinyRenderer.
+
+Three cameras (``render_camera``):
+
+| camera  | where it looks from                                          | shows best            |
+|---------|--------------------------------------------------------------|-----------------------|
+| chase   | behind and above the machine, along its heading, distance    | the boom, the path    |
+|         | chosen so the boom's span fills ~75 % of the frame width     | ahead, the cross-slope|
+| top     | straight above, heading up the frame                         | path tracking         |
+| side    | behind-left, low, 20 m away                                  | roll and wheel lift   |
+
+The path is drawn on the ground (projected through the camera's matrices, hidden where the
+depth buffer says the machine or the terrain is in front of it); the overlay
+(:mod:`.overlay`: LTR gauges true vs estimated, wheel loads, speed, events) is optional.
+"""
 
 from __future__ import annotations
 
@@ -6,18 +20,32 @@ import math
 
 import numpy as np
 
+from .overlay import FrameOverlay, draw_overlay
+
 WINDOW_TITLE = "SprayerRollover-v0"
+CAMERAS = ("chase", "top", "side")
+FOV_DEG = 50.0                  # vertical field of view of every camera
+NEAR_M, FAR_M = 0.5, 400.0
+BOOM_FILL = 0.75                # chase/top: fraction of the frame width the boom's span takes
+FOLDED_SPAN_M = 20.0            # what "the span" is with the boom folded: the machine and around
+PATH_RGB = (250, 230, 40)       # the path: yellow, like a tramline marker
+PATH_DEPTH_MARGIN_M = 0.6       # a heightfield facet may lie this far above its samples
 
 
 class Renderer:
     """``rgb_array`` frames and a matplotlib window for ``human`` mode."""
 
-    def __init__(self):
+    def __init__(self, camera: str = "chase", overlay: bool = True):
+        if camera not in CAMERAS:
+            raise ValueError(f"render_camera = {camera!r}; allowed: {list(CAMERAS)}")
+        self.camera = camera
+        self.overlay = bool(overlay)
         self._fig = None
         self._im = None
 
-    def render(self, sim, mode: str, width: int = 320, height: int = 240):
-        frame = self.frame(sim, width, height)
+    def render(self, sim, mode: str, width: int = 320, height: int = 240, path_xy=None,
+               overlay: FrameOverlay | None = None):
+        frame = self.frame(sim, width, height, path_xy, overlay)
         if mode == "rgb_array":
             return frame
         import matplotlib.pyplot as plt            # "human": a window (needs a display)
@@ -30,24 +58,110 @@ class Renderer:
         plt.pause(0.001)
         return None
 
-    @staticmethod
-    def frame(sim, width: int = 320, height: int = 240) -> np.ndarray:
+    def frame(self, sim, width: int = 320, height: int = 240, path_xy=None,
+              overlay: FrameOverlay | None = None) -> np.ndarray:
+        """One RGB frame (height, width, 3) uint8 of the machine, the path and the overlay."""
         import pybullet as pb
-        p = sim.client
-        t = sim.truth()
-        x, y, z = t.position_m
-        yaw = math.degrees(t.yaw_rad)
-        view = p.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=(x + 1.5 * math.cos(t.yaw_rad), y + 1.5 * math.sin(t.yaw_rad), z + 1.5),
-            distance=22.0, yaw=yaw - 140.0, pitch=-25.0, roll=0.0, upAxisIndex=2)
-        proj = p.computeProjectionMatrixFOV(fov=50.0, aspect=width / height, nearVal=0.5,
-                                            farVal=200.0)
-        img = p.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)
-        rgba = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))
-        return np.ascontiguousarray(rgba[:, :, :3])
+        view, proj = camera_matrices(sim, self.camera, width / height)
+        img = sim.client.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)
+        rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
+        if path_xy is not None and len(path_xy) > 1:
+            depth = np.reshape(np.asarray(img[3], dtype=np.float32), (height, width))
+            draw_path(rgb, depth, sim.terrain, np.asarray(path_xy, dtype=float), view, proj)
+        if self.overlay and overlay is not None:
+            rgb = draw_overlay(rgb, overlay)
+        return np.ascontiguousarray(rgb)
 
     def close(self) -> None:
         if self._fig is not None:
             import matplotlib.pyplot as plt
             plt.close(self._fig)
             self._fig = None
+
+
+def boom_span_m(sim) -> float:
+    """The width the camera has to fit: the boom's working width unfolded, else the machine."""
+    return FOLDED_SPAN_M if sim.config.boom_folded else float(sim.mp.boom_width_m)
+
+
+def camera_matrices(sim, camera: str, aspect: float) -> tuple[list, list]:
+    """PyBullet view and projection matrices (column-major, 16 floats each)."""
+    p = sim.client
+    t = sim.truth()
+    x, y, z = (float(v) for v in t.position_m)
+    heading_deg = math.degrees(t.yaw_rad)
+    # half the horizontal field of view; the distance at which the span fills BOOM_FILL
+    tan_half_h = aspect * math.tan(math.radians(FOV_DEG / 2))
+    fit_m = 0.5 * boom_span_m(sim) / BOOM_FILL / tan_half_h
+    c, s = math.cos(t.yaw_rad), math.sin(t.yaw_rad)
+    if camera == "chase":
+        # PyBullet's camera yaw: 0 looks along +y, so heading h is seen from behind at h - 90
+        target = (x + 4.0 * c, y + 4.0 * s, z + 1.0)
+        view = p.computeViewMatrixFromYawPitchRoll(target, fit_m, heading_deg - 90.0, -28.0,
+                                                   0.0, 2)
+    elif camera == "top":
+        target = (x + 1.5 * c, y + 1.5 * s, z)
+        view = p.computeViewMatrixFromYawPitchRoll(target, fit_m, heading_deg - 90.0, -89.0,
+                                                   0.0, 2)
+    else:  # side
+        target = (x + 1.5 * c, y + 1.5 * s, z + 1.5)
+        view = p.computeViewMatrixFromYawPitchRoll(target, 20.0, heading_deg - 140.0, -18.0,
+                                                   0.0, 2)
+    proj = p.computeProjectionMatrixFOV(fov=FOV_DEG, aspect=aspect, nearVal=NEAR_M, farVal=FAR_M)
+    return view, proj
+
+
+def project(points_xyz: np.ndarray, view, proj, width: int, height: int):
+    """World points (N, 3) -> pixel columns, rows, depth-buffer values and an in-front mask.
+
+    OpenGL convention (what PyBullet's matrices follow): clip = P V [x y z 1]^T,
+    ndc = clip[:3] / clip[3], the depth buffer holds (ndc_z + 1) / 2.
+    """
+    V = np.asarray(view, dtype=float).reshape(4, 4).T          # column-major -> row-major
+    P = np.asarray(proj, dtype=float).reshape(4, 4).T
+    hom = np.c_[points_xyz, np.ones(len(points_xyz))]
+    clip = hom @ (P @ V).T
+    w = clip[:, 3]
+    front = w > NEAR_M
+    w = np.where(front, w, 1.0)
+    ndc = clip[:, :3] / w[:, None]
+    u = (ndc[:, 0] + 1.0) * 0.5 * width
+    v = (1.0 - ndc[:, 1]) * 0.5 * height
+    return u, v, (ndc[:, 2] + 1.0) * 0.5, front
+
+
+def eye_distance_m(depth_buffer):
+    """Depth-buffer value -> distance along the view axis (inverse of the perspective map)."""
+    d = np.asarray(depth_buffer, dtype=float)
+    return FAR_M * NEAR_M / (FAR_M - (FAR_M - NEAR_M) * d)
+
+
+def draw_path(rgb: np.ndarray, depth: np.ndarray, terrain, path_xy: np.ndarray, view,
+              proj) -> None:
+    """Paint the path (a 2-px polyline at 480 px width) where it is not hidden by what the camera sees first."""
+    h, w = depth.shape
+    # resample to ~0.25 m so the line is continuous at every camera distance
+    seg = np.linalg.norm(np.diff(path_xy, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    fine_s = np.arange(0.0, s[-1], 0.25)
+    xy = np.c_[np.interp(fine_s, s, path_xy[:, 0]), np.interp(fine_s, s, path_xy[:, 1])]
+    z = np.asarray(terrain.height_fast_m(xy[:, 0], xy[:, 1]), dtype=float) + 0.05
+    u, v, d, front = project(np.c_[xy, z], view, proj, w, h)
+    inside = front & (u >= -w) & (u < 2 * w) & (v >= -h) & (v < 2 * h)
+    ui = np.clip(u, 0, w - 1).astype(int)
+    vi = np.clip(v, 0, h - 1).astype(int)
+    on_screen = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    # visible when no closer surface: the eye distance of the depth buffer's value at that
+    # pixel is not shorter, within a margin for the line lying on the terrain's facets
+    visible = inside & (~on_screen | (eye_distance_m(d) <= eye_distance_m(depth[vi, ui])
+                                      + PATH_DEPTH_MARGIN_M))
+    from PIL import Image, ImageDraw
+    img = Image.fromarray(rgb)
+    draw = ImageDraw.Draw(img)
+    lw = max(2, w // 240)
+    # polylines through the runs of consecutive visible samples
+    edges = np.flatnonzero(np.diff(np.r_[0, visible.astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= 2:
+            draw.line(list(zip(u[a:b].tolist(), v[a:b].tolist())), fill=PATH_RGB, width=lw)
+    rgb[...] = np.asarray(img)
