@@ -16,6 +16,28 @@ class ControllerSpecError(ValueError):
     """A bad controller (or estimator) spec; the message names it and what is allowed."""
 
 
+def split_specs(text: str) -> list[str]:
+    """``"driver,mpc(horizon_s=2,margin=0.15),ppo"`` -> the three specs: commas inside
+    parentheses belong to a spec (what ``tune-mpc`` prints can be pasted)."""
+    specs, depth, cur = [], 0, []
+    for ch in text:
+        if ch == "(":
+            depth += 1
+        elif ch == ")":
+            depth -= 1
+            if depth < 0:
+                raise ControllerSpecError(f"controllers {text!r}: a ')' without its '('")
+        if ch == "," and depth == 0:
+            specs.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    if depth != 0:
+        raise ControllerSpecError(f"controllers {text!r}: a '(' without its ')'")
+    specs.append("".join(cur).strip())
+    return [s for s in specs if s]
+
+
 def import_spec(spec: str, what: str):
     if ":" not in spec:
         raise ControllerSpecError(f"{what} {spec!r}: expected a built-in name or 'package.module:Class'")

@@ -111,33 +111,37 @@ def _resume_arguments(folder: str) -> dict:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from controllers.registry import ControllerSpecError, split_specs
+
     from .bench import BenchError, BenchInterrupted, bench, invalid_user_outputs, summarise
+    from .bench.video import list_videos
     try:
         if args.resume:        # the recorded run's options; --workers/--backend may change
             old = _resume_arguments(args.resume)
             suites, controllers, seeds = old["suites"], old["controllers"], old["seeds"]
             quick, estimator, out_dir = old["quick"], old["estimator"], args.resume
             ep_to, step_to = old.get("episode_timeout_s"), old.get("step_timeout_s")
+            video = bool(old.get("video", False))
         else:
             suites = [s for s in args.suite.split(",") if s]
             if not suites:
                 raise BenchError(f"--suite {args.suite!r} names no suite")
-            controllers = ([c for c in args.controllers.split(",") if c] if args.controllers
-                           else None)
+            controllers = split_specs(args.controllers) if args.controllers else None
             seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
-            ep_to, step_to = args.episode_timeout, args.step_timeout
+            ep_to, step_to, video = args.episode_timeout, args.step_timeout, args.video
         rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
                           quick, estimator, progress=not args.no_progress,
                           resume=bool(args.resume), episode_timeout_s=ep_to,
-                          step_timeout_s=step_to)
-    except BenchError as e:
+                          step_timeout_s=step_to, video=video)
+    except (BenchError, ControllerSpecError) as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
     except BenchInterrupted as e:
         print(f"rollover-gym bench: {e}", file=sys.stderr)
         return 130
-    print(summarise(rows))
-    log.info(f"wrote {out}/episodes.csv, summary.md, plots/, manifest.json")
+    print(summarise(rows, list_videos(out)))
+    log.info(f"wrote {out}/episodes.csv, summary.md, report.html, plots/, manifest.json"
+             + (", videos/" if list_videos(out) else ""))
     errors = [r for r in rows if r["error"]]
     bad_est = invalid_user_outputs(rows)
     if bad_est:
@@ -264,10 +268,11 @@ def _add_estimate(sub) -> None:
 
 
 def _add_scenarios(sub) -> None:
+    from .scenarios import SUITES
     s = sub.add_parser("scenarios", help="list or show the shipped scenarios")
     ssub = s.add_subparsers(dest="action", required=True)
     sl = ssub.add_parser("list", help="scenario names")
-    sl.add_argument("--suite", default=None, choices=["static", "campaign", "accident", "smoke"])
+    sl.add_argument("--suite", default=None, choices=list(SUITES))
     ss = ssub.add_parser("show", help="print a scenario (and draw it)")
     ss.add_argument("name", help="scenario name or YAML path")
     ss.add_argument("--png", default=None, help="draw the path on the terrain (PNG)")
@@ -275,11 +280,13 @@ def _add_scenarios(sub) -> None:
 
 
 def _add_bench(sub) -> None:
+    from .scenarios import SUITES
     b = sub.add_parser("bench", help="compare preventers on the calibrated suites (the main job)")
     b.add_argument("--suite", default="campaign,accident",
-                   help="comma-separated suites (static, campaign, accident, smoke)")
+                   help=f"comma-separated suites ({', '.join(SUITES)}; default "
+                        "campaign,accident)")
     b.add_argument("--controllers", default=None,
-                   help="comma-separated: driver, speed_limiter, mpc, mpc_filter, ppo, "
+                   help="comma-separated (commas inside parentheses belong to the spec): driver, speed_limiter, mpc, mpc_filter, ppo, "
                         "mpc(key=value,...), sb3(RUN_DIR) (a trained policy), or "
                         "package.module:Class (default: every built-in one available)")
     b.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-2 or 0,3 (default 0)")
@@ -295,6 +302,9 @@ def _add_bench(sub) -> None:
                         "'timeout' (default: none)")
     b.add_argument("--step-timeout", type=float, default=None, metavar="S",
                    help="wall-clock seconds per controller step (default: none)")
+    b.add_argument("--video", action="store_true",
+                   help="film each accident scenario x controller (first seed) into "
+                        "OUT/videos/*.mp4, linked from summary.md and report.html")
     b.add_argument("--resume", default=None, metavar="DIR",
                    help="complete an interrupted or killed run in DIR (its recorded options; "
                         "only the missing episodes run)")

@@ -25,7 +25,7 @@ def _rows(path):
 def test_quick_bench_writes_all_outputs(tmp_path):
     out = tmp_path / "b"
     rc = main(["bench", "--quick", "--suite", "smoke,accident", "--controllers",
-               "driver,speed_limiter", "--out", str(out), "--no-progress"])
+               "driver,speed_limiter", "--out", str(out), "--no-progress", "--video"])
     assert rc == 0
     rows = _rows(out / "episodes.csv")
     assert list(rows[0]) == list(COLUMNS)
@@ -42,6 +42,69 @@ def test_quick_bench_writes_all_outputs(tmp_path):
     for n in names:
         assert f"ltr_{n}.png" in plots and f"trajectory_{n}.png" in plots
     assert any(p.startswith("accident_") for p in plots)
+    assert man["git"]["commit"] is None or len(man["git"]["commit"]) == 40
+    assert man["dependencies"]["pybullet"] and man["arguments"]["video"] is True
+    _check_videos_and_report(out, rows, summary)
+
+
+def _check_videos_and_report(out, rows, summary):
+    """--video (issue 18): one decodable MP4 per accident scenario x controller, linked from
+    summary.md; report.html self-contained (every image and video a data URI that decodes),
+    every other link resolving inside out/."""
+    import base64
+    from html.parser import HTMLParser
+
+    from rollover_gym.bench.video import read_first_frame
+    acc = {(r["scenario"], r["controller"]) for r in rows if r["suite"] == "accident"}
+    videos = sorted((out / "videos").glob("*.mp4"))
+    assert len(videos) == len(acc) == 4                  # smoke episodes are not filmed
+    for v in videos:
+        frame = read_first_frame(v)
+        assert frame.shape == (320, 480, 3) and frame.std() > 10   # a picture, not a blank
+        assert f"(videos/{v.name})" in summary
+
+    class Collect(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.refs, self.stack, self.tables = [], [], 0
+
+        def handle_starttag(self, tag, attrs):
+            a = dict(attrs)
+            self.refs += [(tag, a[k]) for k in ("src", "href") if k in a]
+            self.tables += tag == "table"
+            if tag not in ("meta", "img", "br"):
+                self.stack.append(tag)
+
+        def handle_endtag(self, tag):
+            assert self.stack and self.stack.pop() == tag, f"unbalanced </{tag}>"
+    page = (out / "report.html").read_text(encoding="utf-8")
+    parser = Collect()
+    parser.feed(page)
+    assert page.startswith("<!DOCTYPE html>") and parser.stack == []
+    assert parser.tables >= 3                           # two suites + the accident table
+    kinds = {"img": 0, "video": 0}
+    for tag, ref in parser.refs:
+        if ref.startswith("data:"):
+            head, data = ref.split(",", 1)
+            blob = base64.b64decode(data, validate=True)
+            if tag == "img":
+                assert head == "data:image/png;base64" and blob[:8] == b"\x89PNG\r\n\x1a\n"
+            else:
+                assert head == "data:video/mp4;base64" and blob[4:8] == b"ftyp"
+            kinds[tag] += 1
+        else:
+            assert (out / ref).is_file(), ref
+    assert kinds["img"] == len(list((out / "plots").glob("*.png"))) and kinds["video"] == 4
+
+
+def test_filming_does_not_change_the_episode():
+    """The frames come from a second PyBullet client: same row with and without video."""
+    from rollover_gym.bench import Job, run_job
+    job = Job("driver", "accident", "acc_road_90deg_25kmh_full", 0)
+    plain = run_job(job)
+    filmed = run_job(Job(**{**job.__dict__, "video": True}), trace_dir=None)
+    assert not plain["error"] and plain["tip_up"]
+    assert _comparable([plain]) == _comparable([filmed])
 
 
 @pytest.mark.parametrize("argv", [

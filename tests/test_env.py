@@ -217,10 +217,12 @@ def test_render_frames_the_unfolded_boom(camera):
 def test_render_overlay_shows_gauges_and_latched_events():
     env = make(render_mode="rgb_array", scenario="acc_road_90deg_25kmh_full")
     _, info = env.reset(seed=0)
-    plain = env.unwrapped._renderer.frame(env.unwrapped.sim, 320, 240)
+    plain = env.unwrapped._renderer.frame(env.unwrapped.sim, 320, 240, env.unwrapped.route.xy)
     with_overlay = env.render()
     corner = (slice(0, 20), slice(0, 120))
-    assert with_overlay[corner].mean() < plain[corner].mean() - 20     # the dark gauge panel
+    diff = np.abs(with_overlay.astype(int) - plain.astype(int))
+    assert diff[corner].mean() > 15                                     # the gauge panel
+    assert diff[100:180, 130:190].max() == 0                            # the machine untouched
     red_rows = lambda f: (((f[..., 0] > 150) & (f[..., 1] < 60) & (f[..., 2] < 60)).mean(axis=1) > 0.6).sum()
     assert red_rows(with_overlay) == 0                                  # no event yet
     while not info["tip_up"]:                                           # the driver tips it

@@ -12,6 +12,8 @@ import json
 import shutil
 from pathlib import Path
 
+from rollover_gym.bench import accident_table
+
 ROOT = Path(__file__).resolve().parents[1]
 FIG = ROOT / "docs" / "figures" / "results"
 
@@ -19,27 +21,6 @@ FIG = ROOT / "docs" / "figures" / "results"
 def _rows(out: Path) -> list[dict]:
     with open(out / "episodes.csv") as f:
         return list(csv.DictReader(f))
-
-
-def accident_table(rows: list[dict]) -> list[str]:
-    ctls = list(dict.fromkeys(r["controller"] for r in rows))
-    lines = ["| accident scenario | " + " | ".join(ctls) + " |", "|---|" + "---|" * len(ctls)]
-    for sc in dict.fromkeys(r["scenario"] for r in rows if r["suite"] == "accident"):
-        cells = []
-        for c in ctls:
-            rs = [r for r in rows if r["scenario"] == sc and r["controller"] == c]
-            if not rs:
-                cells.append("–")
-                continue
-            r = rs[0]
-            if r["error"]:
-                cells.append("error")
-                continue
-            worst = max(float(r["max_abs_ltr_la_true"]), float(r["max_abs_ltr_lo_true"]))
-            ev = "**rollover**" if r["rollover"] == "True" else ("**tip-up**" if r["tip_up"] == "True" else "safe")
-            cells.append(f"{ev}, {worst:.2f}")
-        lines.append(f"| `{sc}` | " + " | ".join(cells) + " |")
-    return lines
 
 
 def main() -> None:

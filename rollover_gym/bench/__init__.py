@@ -18,15 +18,18 @@ from controllers.registry import (BUILTIN_CONTROLLERS, ControllerSpecError,
 from estimator.atomic import check_writable_dir, real_dir
 
 from .errors import BenchError, BenchInterrupted
-from .report import invalid_user_outputs, mean_ci, plot_outputs, summarise, write_csv
+from .report import plot_outputs, write_csv
+from .summary import accident_table, invalid_user_outputs, mean_ci, summarise
 from .runner import (COLUMNS, TRACE_KEYS, EpisodeTimeout, Job, count_total, make_jobs, run_job,
                      run_jobs, trace_name)
+from .html import write_report
+from .video import VideoError, check_encoder
 from .store import (OWNED_FILES, PARTIAL, clear_owned, job_key, manifest, read_partial,
                     resume_state, write_manifest, write_tables)
 
 DEFAULT_SUITES = ("campaign", "accident")
 
-__all__ = ["BUILTIN_CONTROLLERS", "BenchError", "BenchInterrupted", "COLUMNS", "DEFAULT_SUITES",
+__all__ = ["BUILTIN_CONTROLLERS", "accident_table", "BenchError", "BenchInterrupted", "COLUMNS", "DEFAULT_SUITES",
            "EpisodeTimeout", "Job", "OWNED_FILES", "PARTIAL", "TRACE_KEYS", "available_controllers",
            "bench", "check_controller", "clear_owned", "count_total", "invalid_user_outputs",
            "make_controller", "make_jobs", "manifest", "mean_ci", "plot_outputs", "read_partial",
@@ -36,8 +39,10 @@ __all__ = ["BUILTIN_CONTROLLERS", "BenchError", "BenchInterrupted", "COLUMNS", "
 def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
           out_dir="out/bench", quick=False, estimator=None, progress=True,
           plots=True, resume=False, episode_timeout_s=None,
-          step_timeout_s=None) -> tuple[list[dict], Path]:
-    """Run the benchmark and write episodes.csv, summary.md, plots/ and manifest.json.
+          step_timeout_s=None, video=False) -> tuple[list[dict], Path]:
+    """Run the benchmark and write episodes.csv, summary.md, report.html, plots/ and
+    manifest.json (and videos/ with ``video``: each accident scenario x controller, the
+    first seed, :mod:`.video`).
 
     Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
     stops the workers at once, writes ``episodes.csv``/``summary.md`` of the finished
@@ -49,12 +54,19 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     out = Path(out_dir)
     _check_request(suites, controllers, estimator, backend, out, episode_timeout_s,
                    step_timeout_s)
+    if video:
+        try:
+            check_encoder()
+        except VideoError as e:
+            raise BenchError(str(e)) from None
     t0 = time.perf_counter()
     jobs = make_jobs(suites, controllers, seeds, estimator, quick,
-                     episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
+                     episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
+                     video=video)
     args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
                 workers=workers, backend=backend, quick=quick, estimator=estimator,
-                episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s)
+                episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
+                video=bool(video))
     if resume:
         finished = {job_key(r): r for r in resume_state(out, args)}
     else:
@@ -68,6 +80,7 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     if plots:
         plot_outputs(rows, trace_dir, out / "plots", ltr_limit=_run_ltr_limit(jobs))
     write_manifest(out, args, jobs, t0, "complete", len(rows))
+    write_report(out, rows)
     (out / PARTIAL).unlink()
     return rows, out
 

@@ -1,4 +1,5 @@
-"""The benchmark's outputs: episodes.csv, the Markdown summary (mean +- 95 % CI) and plots."""
+"""The benchmark's outputs: episodes.csv and the plots (the Markdown summary is in
+:mod:`.summary`, the HTML report in :mod:`.html`)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from estimator.atomic import atomic_write_text, real_dir, save_figure
 
-from .runner import COLUMNS, Job, count_total, trace_name
+from .runner import COLUMNS, Job, trace_name
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -27,84 +28,6 @@ def _fmt(v):
     if isinstance(v, float):
         return "" if math.isnan(v) else f"{v:.6g}"
     return v
-
-
-_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
-         2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069,
-         2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
-
-
-def mean_ci(values) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % confidence interval (Student t, NaNs dropped)."""
-    v = np.asarray([x for x in values if x is not None and not
-                    (isinstance(x, float) and math.isnan(x))], dtype=float)
-    if len(v) == 0:
-        return float("nan"), float("nan")
-    if len(v) == 1:
-        return float(v[0]), float("nan")
-    t = _T975[len(v) - 2] if len(v) - 1 <= len(_T975) else 1.96
-    return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(len(v)))
-
-
-def _is_number(v) -> bool:
-    try:
-        return math.isfinite(float(v))
-    except (TypeError, ValueError):
-        return False
-
-
-def _invalid_note(rows: list[dict]) -> str:
-    n = count_total(r.get("user_est_invalid", float("nan")) for r in rows)
-    return f" ({n} non-finite outputs)" if n else ""
-
-
-def invalid_user_outputs(rows: list[dict]) -> int:
-    """Steps at which the user's estimator returned a non-finite LTR, over all rows."""
-    return count_total(r.get("user_est_invalid", float("nan")) for r in rows)
-
-
-def summarise(rows: list[dict]) -> str:
-    """Markdown: one table per suite, one line per controller (mean +- 95 % CI)."""
-    out = []
-    suites = list(dict.fromkeys(r["suite"] for r in rows))
-    ctls = list(dict.fromkeys(r["controller"] for r in rows))
-    user = any(_is_number(r.get("user_est_invalid")) for r in rows)
-    for suite in suites:
-        base = {(r["scenario"], r["seed"]): r for r in rows
-                if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
-        out += [f"### {suite}", "",
-                "| controller | episodes | errors | tip-ups | rollovers | max abs LTR_La | "
-                "max abs LTR_Lo | time above limit s | reached end | completion time vs "
-                "driver | path RMS m | mean speed m/s | estimator RMSE La | step ms p95 | "
-                "fallbacks |" + (" your estimator RMSE La |" if user else ""),
-                "|" + "---|" * (16 if user else 15)]
-        for c in ctls:
-            rs = [r for r in rows if r["suite"] == suite and r["controller"] == c]
-            ok = [r for r in rs if not r["error"]]
-            ratio = [r["completion_time_s"] / base[(r["scenario"], r["seed"])]["completion_time_s"]
-                     for r in ok if (r["scenario"], r["seed"]) in base
-                     and r["reached_end"] and base[(r["scenario"], r["seed"])]["reached_end"]]
-
-            def mc(key, fmt="{:.2f}", src=ok):
-                m, h = mean_ci([r[key] for r in src])
-                return "–" if math.isnan(m) else (fmt.format(m) + ("" if math.isnan(h) else
-                                                                    " ± " + fmt.format(h)))
-            rm, rh = mean_ci(ratio)
-            out.append(
-                f"| {c} | {len(rs)} | {len(rs) - len(ok)} | {sum(bool(r['tip_up']) for r in ok)} "
-                f"| {sum(bool(r['rollover']) for r in ok)} | {mc('max_abs_ltr_la_true')} | "
-                f"{mc('max_abs_ltr_lo_true')} | {mc('time_above_limit_s')} | "
-                f"{sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
-                + ("–" if math.isnan(rm) else f"{rm:.3f}" + ("" if math.isnan(rh) else f" ± {rh:.3f}"))
-                + f" | {mc('path_rms_m')} | {mc('mean_speed_mps')} | {mc('est_rmse_la', '{:.3f}')} "
-                f"| {mc('step_ms_p95')} | {count_total(r['fallbacks'] for r in ok)} |"
-                + (f" {mc('user_est_rmse_la', '{:.3f}')}{_invalid_note(ok)} |" if user else ""))
-        out.append("")
-    errs = [r for r in rows if r["error"]]
-    if errs:
-        out += ["### errors", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: "
-                                     f"{r['error']}" for r in errs] + [""]
-    return "\n".join(out)
 
 
 def plot_outputs(rows: list[dict], trace_dir: Path, out_dir: Path,

@@ -20,10 +20,12 @@ from controllers.registry import import_spec, make_controller
 from estimator.atomic import atomic_writer
 
 from .. import ENV_ID
+from .video import VIDEO_FPS, VIDEO_SIZE, VIDEO_SUITES, FrameRecorder, write_video
 
-COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover",
+COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boom_strike",
            "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
-           "completion_time_s", "reached_end", "episode_time_s", "path_rms_m", "mean_speed_mps",
+           "completion_time_s", "reached_end", "truncated", "episode_time_s", "path_rms_m",
+           "max_path_error_m", "min_boom_clearance_m", "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
            "user_est_invalid",
            "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "error")
@@ -41,6 +43,7 @@ class Job:
     config: dict = field(default_factory=dict)
     episode_timeout_s: float | None = None   # wall clock for the whole episode
     step_timeout_s: float | None = None      # wall clock for one controller.act
+    video: bool = False                      # film it into <trace_dir>/../videos/
 
 
 class EpisodeTimeout(Exception):
@@ -81,11 +84,10 @@ def _timed_act(ctl, obs, info, budget_s: float | None):
     return a
 
 
-def _path_rms(route, xs, ys) -> float:
-    """RMS distance [m] of the trajectory to the path polyline (nearest sample)."""
+def _path_distances(route, xs, ys) -> np.ndarray:
+    """Distance [m] of each trajectory point to the path polyline (nearest sample)."""
     xy = route.xy
-    d = [float(np.min(np.hypot(xy[:, 0] - x, xy[:, 1] - y))) for x, y in zip(xs, ys)]
-    return float(np.sqrt(np.mean(np.square(d))))
+    return np.array([float(np.min(np.hypot(xy[:, 0] - x, xy[:, 1] - y))) for x, y in zip(xs, ys)])
 
 
 def _est_value(out, key):
@@ -119,8 +121,11 @@ def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401  (registers the env)
-    env = gym.make(ENV_ID, scenario=job.scenario, config=job.config or None)
+    render = dict(render_mode="rgb_array", render_width=VIDEO_SIZE[0],
+                  render_height=VIDEO_SIZE[1]) if job.video else {}
+    env = gym.make(ENV_ID, scenario=job.scenario, config=job.config or None, **render)
     envs.append(env)
+    env.unwrapped.render_label = job.controller if len(job.controller) <= 40 else "user policy"
     ctl = make_controller(job.controller, env)
     user_est = import_spec(job.estimator, "estimator")(env) if job.estimator else None
     user: list[tuple[float, float]] = []
@@ -132,8 +137,12 @@ def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
         def observe(env_, info):     # the user's estimator on the step's sensor readings
             out = user_est.update(dict(env_.unwrapped.last_measurement))
             user.append((_est_value(out, "ltr_la"), _est_value(out, "ltr_lo")))
-    trace = run_episode(env, ctl, seed=job.seed, observe=observe,
+    recorder = FrameRecorder(every=max(1, round(env.unwrapped.cfg.sim.ctrl_hz / VIDEO_FPS))) \
+        if job.video else None
+    trace = run_episode(env, ctl, seed=job.seed, observe=_both(observe, recorder),
                         act=lambda c, obs, info: _timed_act(c, obs, info, job.step_timeout_s))
+    if recorder is not None and trace_dir is not None:
+        write_video(Path(trace_dir).parent / "videos" / video_name(job), recorder.finish())
     metrics = _metrics(env.unwrapped, trace, user, ctl.stats())
     if trace_dir is not None:
         cols = {k: np.array([t[k] for t in trace], dtype=float) for k in TRACE_KEYS}
@@ -143,6 +152,22 @@ def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
         with atomic_writer(Path(trace_dir) / trace_name(job), "wb") as f:
             np.savez_compressed(f, **cols)
     return metrics
+
+
+def _both(first, second):
+    """One observe hook calling both (either may be None)."""
+    hooks = [h for h in (first, second) if h is not None]
+    if not hooks:
+        return None
+
+    def observe(env, info) -> None:
+        for h in hooks:
+            h(env, info)
+    return observe
+
+
+def video_name(job: Job) -> str:
+    return trace_name(job)[:-len(".npz")] + ".mp4"
 
 
 def trace_name(job: Job) -> str:
@@ -179,15 +204,22 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
     dt = 1.0 / env.cfg.sim.ctrl_hz
     limit = env.cfg.cost.ltr_limit
     last = trace[-1]
+    path_d = _path_distances(env.route, [t["x_m"] for t in trace], [t["y_m"] for t in trace])
+    clearance = np.array([t["boom_clearance_m"] for t in trace], dtype=float)
+    ended = bool(last["is_success"]) or bool(last["rollover"])
     out = {"tip_up": bool(last["tip_up"]), "rollover": bool(last["rollover"]),
+           "boom_strike": bool(last["boom_strike"]),
            "max_abs_ltr_la_true": float(np.abs(la).max()),
            "max_abs_ltr_lo_true": float(np.abs(lo).max()),
            "time_above_limit_s": float(dt * np.sum(np.maximum(np.abs(la), np.abs(lo)) > limit)),
            "reached_end": bool(last["is_success"]),
            "completion_time_s": float(last["t_s"]) if last["is_success"] else float("nan"),
+           "truncated": not ended,          # the scenario's time ran out before the end
            "episode_time_s": float(last["t_s"]),
-           "path_rms_m": _path_rms(env.route, [t["x_m"] for t in trace],
-                                   [t["y_m"] for t in trace]),
+           "path_rms_m": float(np.sqrt(np.mean(path_d ** 2))),
+           "max_path_error_m": float(path_d.max()),
+           "min_boom_clearance_m": float(np.nanmin(clearance)) if np.isfinite(clearance).any()
+           else float("nan"),
            "mean_speed_mps": float(np.mean([t["speed_mps"] for t in trace])),
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),
@@ -204,7 +236,9 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
 
 
 def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=None,
-              episode_timeout_s=None, step_timeout_s=None) -> list[Job]:
+              episode_timeout_s=None, step_timeout_s=None, video=False) -> list[Job]:
+    """One job per suite scenario x controller x seed; with ``video``, the first seed of
+    each scenario of the :data:`~.video.VIDEO_SUITES` is filmed."""
     from ..scenarios import list_scenarios
     jobs = []
     for suite in suites:
@@ -214,8 +248,9 @@ def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=No
         for name in names:
             for ctl in controllers:
                 for seed in seeds:
+                    film = bool(video) and suite in VIDEO_SUITES and seed == seeds[0]
                     jobs.append(Job(ctl, suite, name, int(seed), estimator, dict(config or {}),
-                                    episode_timeout_s, step_timeout_s))
+                                    episode_timeout_s, step_timeout_s, film))
     return jobs
 
 

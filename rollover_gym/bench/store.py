@@ -10,11 +10,44 @@ from pathlib import Path
 from estimator.atomic import atomic_write_text
 
 from .errors import BenchError
-from .report import summarise, write_csv
+from .report import write_csv
+from .summary import summarise
+from .video import list_videos
 from .runner import Job
 
 PARTIAL = "episodes.partial.jsonl"   # one JSON row per finished episode, appended as it ends
-OWNED_FILES = ("episodes.csv", "summary.md", "manifest.json", PARTIAL)
+OWNED_FILES = ("episodes.csv", "summary.md", "report.html", "manifest.json", PARTIAL)
+
+
+DEPENDENCIES = ("numpy", "pybullet", "gymnasium", "casadi", "matplotlib", "pyyaml",
+                "stable-baselines3", "torch", "ray", "optuna", "imageio-ffmpeg")
+
+
+def dependency_versions() -> dict[str, str | None]:
+    """The installed version of each dependency that can change a result (None: absent)."""
+    import importlib.metadata as md
+    out: dict[str, str | None] = {}
+    for name in DEPENDENCIES:
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_state() -> dict[str, str | bool | None]:
+    """The source's git commit and whether the tree had uncommitted changes (None outside
+    a git checkout, e.g. an installed wheel)."""
+    import subprocess
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit, "dirty": bool(dirty)}
 
 
 def manifest(args: dict, jobs: list[Job], duration_s: float) -> dict:
@@ -30,6 +63,7 @@ def manifest(args: dict, jobs: list[Job], duration_s: float) -> dict:
             "controllers": list(dict.fromkeys(j.controller for j in jobs)),
             "machine": {"platform": platform.platform(), "python": platform.python_version(),
                         "cpus": os.cpu_count(), "processor": platform.processor()},
+            "git": git_state(), "dependencies": dependency_versions(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "duration_s": round(duration_s, 1)}
 
 
@@ -46,7 +80,7 @@ def clear_owned(out: Path) -> None:
         p = out / name
         if p.is_symlink() or p.is_file():
             p.unlink()
-    for sub, pattern in (("traces", "*.npz"), ("plots", "*.png")):
+    for sub, pattern in (("traces", "*.npz"), ("plots", "*.png"), ("videos", "*.mp4")):
         d = out / sub
         if d.is_dir() and not d.is_symlink():
             for p in d.glob(pattern):
@@ -76,19 +110,21 @@ def resume_state(out: Path, args: dict) -> list[dict]:
     except (OSError, json.JSONDecodeError):
         raise BenchError(f"--resume {str(out)!r}: no readable manifest.json of an earlier "
                          "run there") from None
-    keys = ("suites", "controllers", "seeds", "quick", "estimator")
+    keys = ("suites", "controllers", "seeds", "quick", "estimator", "video")
     old_args = old.get("arguments", {})
-    diff = [k for k in keys if old_args.get(k) != args.get(k)]
+    defaults = {"video": False}          # a run recorded before the option existed
+    diff = [k for k in keys if old_args.get(k, defaults.get(k)) != args.get(k)]
     if diff:
         raise BenchError(f"--resume {str(out)!r}: the run there had other options "
                          f"({', '.join(f'{k}={old_args.get(k)!r}' for k in diff)}); "
-                         "resume with the same suites, controllers, seeds, quick, estimator")
+                         "resume with the same suites, controllers, seeds, quick, estimator, video")
     return read_partial(out)
 
 
 def write_tables(out: Path, rows: list[dict]) -> None:
     write_csv(rows, out / "episodes.csv")
-    atomic_write_text(out / "summary.md", f"# rollover_gym benchmark\n\n{summarise(rows)}\n")
+    atomic_write_text(out / "summary.md",
+                      f"# rollover_gym benchmark\n\n{summarise(rows, list_videos(out))}\n")
 
 
 def write_manifest(out: Path, args: dict, jobs: list[Job], t0: float, status: str,

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from ..envs.config import CostConfig
-from .report import mean_ci
+from .summary import mean_ci
 from .runner import count_total, make_jobs, run_jobs
 
 

@@ -9,7 +9,9 @@ Three cameras (``render_camera``):
 | top     | straight above, heading up the frame                         | path tracking         |
 | side    | behind-left, low, 20 m away                                  | roll and wheel lift   |
 
-The path is drawn on the ground (projected through the camera's matrices, hidden where the
+The picture is taken in a separate PyBullet client (:mod:`.render_world`: the machine's URDF
+posed like the simulated one over a coarse two-tone ground), so rendering never touches the
+physics. The path is drawn on the ground (projected through the camera's matrices, hidden where the
 depth buffer says the machine or the terrain is in front of it); the overlay
 (:mod:`.overlay`: LTR gauges true vs estimated, wheel loads, speed, events) is optional.
 """
@@ -21,6 +23,7 @@ import math
 import numpy as np
 
 from .overlay import FrameOverlay, draw_overlay
+from .render_world import RenderWorld
 
 WINDOW_TITLE = "SprayerRollover-v0"
 CAMERAS = ("chase", "top", "side")
@@ -42,6 +45,7 @@ class Renderer:
         self.overlay = bool(overlay)
         self._fig = None
         self._im = None
+        self._world = RenderWorld()
 
     def render(self, sim, mode: str, width: int = 320, height: int = 240, path_xy=None,
                overlay: FrameOverlay | None = None):
@@ -62,8 +66,10 @@ class Renderer:
               overlay: FrameOverlay | None = None) -> np.ndarray:
         """One RGB frame (height, width, 3) uint8 of the machine, the path and the overlay."""
         import pybullet as pb
+        client = self._world.sync(sim)
         view, proj = camera_matrices(sim, self.camera, width / height)
-        img = sim.client.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)
+        img = client.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                                    flags=pb.ER_NO_SEGMENTATION_MASK)
         rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
         if path_xy is not None and len(path_xy) > 1:
             depth = np.reshape(np.asarray(img[3], dtype=np.float32), (height, width))
@@ -73,6 +79,7 @@ class Renderer:
         return np.ascontiguousarray(rgb)
 
     def close(self) -> None:
+        self._world.close()
         if self._fig is not None:
             import matplotlib.pyplot as plt
             plt.close(self._fig)
