@@ -121,6 +121,7 @@ def test_filming_does_not_change_the_episode():
     ["bench", "--seeds", "0-100000000"],
     ["bench", "--controllers", "sb3(no/such/run)"],
     ["bench", "--controllers", "sb3()"],
+    ["bench", "--controllers", "driver,mpc(horizon_s=2"],
 ])
 def test_bad_arguments_are_usage_errors(argv, tmp_path, capsys):
     argv = argv + ["--out", str(tmp_path / "x")]

@@ -331,3 +331,15 @@ def test_episode_score_prefers_safe_and_fast():
     assert episode_score({**ok, "tip_up": True}, 20.0, 0.8) == pytest.approx(11.1)
     assert episode_score({**ok, "reached_end": False}, 20.0, 0.8) == pytest.approx(2.0)
     assert episode_score({**ok, "error": "boom"}, 20.0, 0.8) == 12.0
+
+
+def test_controller_lists_split_outside_parentheses():
+    """Issue 18: the README's `--controllers 'mpc(horizon_s=2,margin=0.15,steer=20)'` and
+    what tune-mpc prints can be pasted; unbalanced parentheses are a clear error."""
+    from controllers.registry import ControllerSpecError, check_controller, split_specs
+    specs = split_specs("driver, mpc(horizon_s=2,margin=0.15,steer=20),ppo,")
+    assert specs == ["driver", "mpc(horizon_s=2,margin=0.15,steer=20)", "ppo"]
+    check_controller(specs[1])
+    for bad in ("mpc(horizon_s=2", "driver),mpc"):
+        with pytest.raises(ControllerSpecError, match="without its"):
+            split_specs(bad)

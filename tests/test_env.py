@@ -427,3 +427,28 @@ def test_a_faulty_required_sensor_does_not_stop_the_episode():
         assert math.isfinite(info["ltr_la"]) and math.isfinite(info["ltr_lo"])
     assert held == [i in bad_steps for i in range(20)]
     assert env.unwrapped.estimator.held_samples == len(bad_steps)
+
+
+def test_time_limit_leaves_a_slow_preventer_room():
+    """Issue 18: truncation at max(duration_s, 2 x the driver's time to the end of the
+    path); a machine standing still is truncated there, not at duration_s."""
+    from rollover_gym.scenarios import TIME_LIMIT_SLACK, load
+    sc = load("acc_road_90deg_25kmh_full")
+    length = sc.route().length_m
+    # the driver's time: the arc length over the stepwise intent (closed form here)
+    starts = [p[0] for p in sc.speed_points] + [length]
+    expect = sum((b - a) / v for (a, v), b in zip(sc.speed_points, starts[1:]))
+    assert sc.driver_time_s() == pytest.approx(expect, rel=1e-3)
+    limit = sc.time_limit_s()
+    assert limit == pytest.approx(max(sc.duration_s, TIME_LIMIT_SLACK * expect), rel=1e-3)
+    assert limit > sc.duration_s                              # 15 s was too short
+    assert load("smoke_static").time_limit_s() == load("smoke_static").duration_s
+    env = make(scenario="acc_road_90deg_25kmh_full", config={"sim": {"ctrl_hz": 10}})
+    env.reset(seed=0)
+    stop = np.array([-1.0, 0.0, 0.0], np.float32)            # brake and stand
+    for k in range(10_000):
+        _, _, term, trunc, info = env.step(stop)
+        if term or trunc:
+            break
+    assert trunc and not term and info["t_s"] == pytest.approx(limit, abs=0.1 + 1e-9)
+    env.close()

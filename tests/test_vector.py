@@ -44,3 +44,17 @@ def test_low_latency_worker_reports_env_errors():
 def test_make_vector_env_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_vector_env(**kwargs)
+
+
+def test_a_script_without_the_main_guard_gets_a_clear_error(tmp_path):
+    """Issue 18: spawned workers re-import the script; without `if __name__ == "__main__":`
+    the user gets an error that names the guard (not multiprocessing's bootstrap error)."""
+    import subprocess
+    import sys
+    script = tmp_path / "noguard.py"
+    script.write_text("from rollover_gym.envs.vector import make_vector_env\n"
+                      "venv = make_vector_env(2, scenario='smoke_static')\nvenv.close()\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=240, cwd=tmp_path)
+    assert r.returncode != 0
+    assert 'if __name__ == "__main__":' in r.stderr and "RuntimeError" in r.stderr.splitlines()[-1]

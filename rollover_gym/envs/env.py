@@ -86,7 +86,9 @@ class SprayerRolloverEnv(gym.Env):
     (1 per step at full speed), squared lateral error / (2 m)^2 (saturated at 1, i.e. 2 m
     off the path), squared deviation from the driver's command, squared action rate.
 
-    ## Cost (safety-gymnasium convention, inside the 5-tuple)
+    ## Cost (in ``info``; the step stays Gymnasium's 5-tuple)
+    safety-gymnasium's 6-tuple ``(obs, reward, cost, terminated, truncated, info)`` is
+    :class:`rollover_gym.wrappers.SafetyGymnasiumStep` around this env.
     ``info["cost"] = cost_ltr + cost_tip_up + cost_rollover + cost_boom_strike`` from the
     true LTR: an indicator of max(|LTR_La|, |LTR_Lo|) > ``config.cost.ltr_limit`` (default
     0.8) or its normalised excess (``mode="excess"``), plus weighted one-off event costs.
@@ -94,8 +96,9 @@ class SprayerRolloverEnv(gym.Env):
 
     ## Episode End
     ``terminated``: rollover (tilt to the terrain > 45 deg or body on the ground) or the
-    end of the path reached (``info["is_success"]``). ``truncated``: the scenario's
-    ``duration_s`` only.
+    end of the path reached (``info["is_success"]``). ``truncated``: the scenario's time
+    limit only, ``Scenario.time_limit_s()``: its ``duration_s`` or twice the driver's time
+    to the end of the path, whichever is longer.
 
     ## Controller interface
     What a controller may use besides ``obs`` and ``info`` (all public, documented here):
@@ -183,6 +186,7 @@ class SprayerRolloverEnv(gym.Env):
         self.actions = ActionMap.for_machine(self.sim.mp, self.cfg.speed_max_kmh)
         self._v_max = self.actions.speed_max_mps
         self.route = self.scenario.route()
+        self._time_limit_s = self.scenario.time_limit_s()
         self.driver = PurePursuitDriver(self.sim.mp, self.route)
         e = self.cfg.estimator
         self.estimator = LTREstimator(self._maps, boom_folded=self.scenario.boom_folded,
@@ -266,7 +270,7 @@ class SprayerRolloverEnv(gym.Env):
         reward = float(sum(r.values()))
         success = self._s >= self.route.length_m - 1.0                        # episode end
         terminated = bool(truth.rollover or success)
-        truncated = bool(not terminated and self.sim.t_s >= self.scenario.duration_s - 1e-9)
+        truncated = bool(not terminated and self.sim.t_s >= self._time_limit_s - 1e-9)
         info = self._info(r, c, success)
         self._done = terminated or truncated
         if self.render_mode == "human":

@@ -13,10 +13,18 @@ throughput of ``AsyncVectorEnv`` × 2 (× 0.6–0.7 of one env on this VM).
 command is picked up without a wake-up. Spinning costs CPU time while the worker waits, so
 :func:`make_vector_env` enables it only when there are no more workers than cores.
 
-Example::
+Example (the guard is required: the workers are *spawned*, and a spawned worker imports
+the main script again; without the guard that import would start workers of its own.
+:func:`make_vector_env` detects that case and raises a :class:`RuntimeError` saying so)::
 
     from rollover_gym.envs.vector import make_vector_env
-    venv = make_vector_env(2, scenario="field_uturn_6kmh_full_boom_high")
+
+    if __name__ == "__main__":
+        venv = make_vector_env(2, scenario="field_uturn_6kmh_full_boom_high")
+
+There is no native (batched) vector env, so no ``vector_entry_point`` is registered:
+``gymnasium.make_vec(ENV_ID, n, vectorization_mode="async")`` works and equals
+``make_vector_env(n, low_latency=False)``.
 """
 
 from __future__ import annotations
@@ -65,6 +73,18 @@ def _make_env(env_id: str, kwargs: dict) -> gym.Env:
     return gym.make(env_id, **kwargs)
 
 
+def _check_not_bootstrapping() -> None:
+    """A spawned worker re-imports ``__main__``; a script that calls this at import time
+    (no ``if __name__ == "__main__":``) would recurse. Say so instead of multiprocessing's
+    bootstrapping error."""
+    import multiprocessing as mp
+    if getattr(mp.current_process(), "_inheriting", False):
+        raise RuntimeError(
+            "make_vector_env was called while a worker process was starting: the script "
+            "that creates the vector env must do it under `if __name__ == \"__main__\":` "
+            "(its workers are spawned and import the script again)")
+
+
 def make_vector_env(num_envs: int, env_id: str = ENV_ID, *, low_latency: bool | None = None,
                     spin_s: float = DEFAULT_SPIN_S, context: str = "spawn",
                     **env_kwargs) -> gym.vector.AsyncVectorEnv:
@@ -76,6 +96,7 @@ def make_vector_env(num_envs: int, env_id: str = ENV_ID, *, low_latency: bool | 
     """
     if not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    _check_not_bootstrapping()
     if not 0.0 <= spin_s <= 0.1:
         raise ValueError(f"spin_s must be within [0, 0.1] s, got {spin_s!r}")
     if low_latency is None:
@@ -84,4 +105,10 @@ def make_vector_env(num_envs: int, env_id: str = ENV_ID, *, low_latency: bool | 
     if low_latency and _GYM_WORKER is not None and spin_s > 0:
         worker = functools.partial(low_latency_worker, spin_s=spin_s)
     fns = [functools.partial(_make_env, env_id, dict(env_kwargs)) for _ in range(num_envs)]
-    return gym.vector.AsyncVectorEnv(fns, context=context, worker=worker)
+    try:
+        return gym.vector.AsyncVectorEnv(fns, context=context, worker=worker)
+    except (EOFError, ConnectionResetError, BrokenPipeError) as e:
+        raise RuntimeError(
+            f"a vector-env worker died while starting ({type(e).__name__}); if the script "
+            "has no `if __name__ == \"__main__\":` guard around make_vector_env, add it "
+            "(the workers' own error above says so)") from e

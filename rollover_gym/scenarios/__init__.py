@@ -23,7 +23,8 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
     speed_kmh: float | [{s_m: float, speed_kmh: float}, ...]   # by arc length, stepwise
     boom: {schedule: [{t_s, height_m}, ...]} | {cycle: {low_m, high_m, period_s}}   # optional
     noise: bool                  # sensor noise on/off
-    duration_s: float            # time limit (truncation)
+    duration_s: float            # time limit (truncation), at least TIME_LIMIT_SLACK x the
+                                 #   driver's time to the end of the path (Scenario.time_limit_s)
     seed: int
 """
 
@@ -43,6 +44,7 @@ from .route import Segment
 from ..params import MachineParams, ParameterError, read_yaml_text
 from ..sim.terrain import TerrainConfig
 
+TIME_LIMIT_SLACK = 2.0      # a preventer may take twice the driver's time to the end
 SUITES = ("static", "campaign", "accident", "smoke", "train")   # train: generated, not shipped
 MECHANISMS = ("lateral", "longitudinal", "boom_height", "slosh", "slope", "bump", "speed")
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -80,6 +82,23 @@ class Scenario:
     def route(self) -> RoutePath:
         return RoutePath(list(self.segments), x0=self.x_m, y0=self.y_m,
                          heading0=self.heading_rad)
+
+    def driver_time_s(self) -> float:
+        """Time [s] to the end of the path at the driver's speed intent, integral of
+        ds / v(s) (inf where the intent is to stand still)."""
+        length = self.route().length_m
+        s = np.linspace(0.0, length, 2001)
+        v = np.asarray(self.speed_at(s), dtype=float)
+        if length <= 0 or np.any(v <= 0.0):
+            return math.inf
+        return float(np.sum(0.5 * (1 / v[1:] + 1 / v[:-1]) * np.diff(s)))
+
+    def time_limit_s(self) -> float:
+        """The env's truncation time: ``duration_s``, or :data:`TIME_LIMIT_SLACK` times the
+        driver's time to the end if longer, so that a preventer which slows down is not
+        cut short (issue 18: 14.1 s of 15 s left no room)."""
+        t = self.driver_time_s()
+        return max(self.duration_s, TIME_LIMIT_SLACK * t) if math.isfinite(t) else self.duration_s
 
     def speed_at(self, s_m):
         """Driver's speed intent [m/s] at arc length(s) s (stepwise: the value of the last
