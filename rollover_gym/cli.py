@@ -32,7 +32,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .lab.calibrate import fit_maps, plot_figure10, run_campaign, write_maps
-    points = run_campaign(workers=args.workers)
+    points = run_campaign(workers=args.workers, progress=not args.no_progress)
     data, report = fit_maps(points)
     for line in report:
         print(line)
@@ -62,7 +62,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         print(f"rollover-gym scenarios: error: {e}", file=sys.stderr)
         return 2
     import yaml
-    print(yaml.safe_dump(sc.raw, sort_keys=False), end="")
+    print(yaml.safe_dump(sc.raw, sort_keys=False, allow_unicode=True), end="")
     if args.png:
         from .scenarios.plot import plot_scenario
         plot_scenario(sc, Path(args.png))
@@ -248,8 +248,11 @@ def _add_demo(sub) -> None:
 
 def _add_calibrate(sub) -> None:
     c = sub.add_parser("calibrate", help="virtual static tests -> the estimator's parameter maps")
-    from estimator.params import DEFAULT_MAPS
-    c.add_argument("--out", default=str(DEFAULT_MAPS), help="parameter file to write (JSON)")
+    c.add_argument("--out", default="out/calibration.json",
+                   help="parameter file to write (JSON; default out/calibration.json — the "
+                        "shipped maps, estimator/data/calibration.json, change only when "
+                        "named here); use it with `rollover-gym estimate --params FILE`")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
     c.add_argument("--plot", default=None, help="also draw the Figure-10 plot (PNG)")
     c.add_argument("--workers", type=int, default=2, help="processes")
     c.set_defaults(func=cmd_calibrate)

@@ -215,3 +215,23 @@ def test_quiet_and_verbose_flags(tmp_path, capsys):
     assert "name: smoke_uturn" in out and "wrote" not in out
     assert main(["-v", "scenarios", "list", "--suite", "smoke"]) == 0
     assert "smoke_uturn" in capsys.readouterr().out
+
+
+def test_small_cli_fixes_of_issue_18(capsys):
+    """calibrate writes to a user path by default (the shipped maps only when named);
+    `scenarios show` prints the section sign, not a YAML escape; --suite help lists every
+    suite the command accepts."""
+    from rollover_gym.cli import build_parser, main
+    from rollover_gym.scenarios import SUITES
+    args = build_parser().parse_args(["calibrate"])
+    assert args.out == "out/calibration.json"
+    import json
+
+    from rollover_gym.scenarios import list_scenarios, load
+    name = next(n for n in list_scenarios("campaign")
+                if "§" in json.dumps(load(n).raw, ensure_ascii=False))
+    assert main(["scenarios", "show", name]) == 0
+    out = capsys.readouterr().out
+    assert "§" in out and "\\xA7" not in out
+    helps = {a.dest: a.help for a in build_parser()._subparsers._group_actions[0].choices["bench"]._actions}
+    assert all(s in helps["suite"] for s in SUITES)

@@ -122,12 +122,15 @@ def static_point(args: tuple[float, bool, float]) -> StaticPoint:
         sim.close()
 
 
-def run_campaign(workers: int = 2) -> list[StaticPoint]:
+def run_campaign(workers: int = 2, progress: bool = False) -> list[StaticPoint]:
+    """The static points of every configuration x boom height (tqdm bar with ``progress``)."""
+    from tqdm import tqdm
     jobs = [(f, fo, h) for fo in (True, False) for f in TANK_LEVELS for h in BOOM_HEIGHTS_M]
+    bar = dict(total=len(jobs), disable=not progress, desc="static tests", unit="test")
     if workers <= 1:
-        return [static_point(j) for j in jobs]
+        return [static_point(j) for j in tqdm(jobs, **bar)]
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        return list(ex.map(static_point, jobs))
+        return list(tqdm(ex.map(static_point, jobs), **bar))
 
 
 def fit_maps(points: list[StaticPoint]) -> tuple[dict, list[str]]:
