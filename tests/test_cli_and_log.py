@@ -71,6 +71,9 @@ def test_replay_reproduces_the_logged_drive(tmp_path, capsys):
     assert np.corrcoef(res["log_ltr_la_true"], res["ltr_la_true"])[0, 1] > 0.9
     assert (out / "ltr_replay.png").stat().st_size > 10_000
     assert (out / "trajectory_replay.png").is_file()
+    # the logged path is carried along (drawn under the replay): within a few metres
+    drift = np.hypot(res["log_x_m"] - res["x_m"], res["log_y_m"] - res["y_m"])
+    assert drift[0] < 0.5 and drift.max() < 5.0
 
 
 def test_replay_of_a_malformed_log_exits_2(tmp_path, capsys):
@@ -235,3 +238,14 @@ def test_small_cli_fixes_of_issue_18(capsys):
     assert "§" in out and "\\xA7" not in out
     helps = {a.dest: a.help for a in build_parser()._subparsers._group_actions[0].choices["bench"]._actions}
     assert all(s in helps["suite"] for s in SUITES)
+
+
+def test_bench_plots_tell_identical_runs_apart():
+    """Issue 18: overlapping runs get different line styles, and an identical one says so."""
+    from rollover_gym.bench.report import _styles
+    a = {"x_m": np.arange(5.0), "y_m": np.zeros(5)}
+    b = {"x_m": np.arange(5.0) + 1, "y_m": np.zeros(5)}
+    st = _styles({"driver": a, "speed_limiter": dict(a), "mpc": b})
+    assert st["speed_limiter"]["label"] == "speed_limiter (= driver)"
+    assert st["mpc"]["label"] == "mpc"
+    assert len({s["ls"] for s in st.values()}) == 3

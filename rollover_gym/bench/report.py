@@ -68,9 +68,9 @@ def _plot_ltr(tr: dict, name: str, seed: int, path: Path) -> Path:
         ax.plot(d["t_s"], d[f"ltr_{k}"], "r--", lw=1.0, label="estimated")
         if "user_ltr_la" in d:
             ax.plot(d["t_s"], d[f"user_ltr_{k}"], "b:", lw=1.0, label="user estimator")
-        ax.set_ylabel(f"LTR_{'La' if k == 'la' else 'Lo'}")
+        ax.set_ylabel(f"LTR_{'La' if k == 'la' else 'Lo'} [-]")
         ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=7, loc="best")
+    axs[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     axs[0].set_title(f"{name}: estimated vs true LTR ({first}, seed {seed})", fontsize=9)
     axs[1].set_xlabel("t [s]")
     fig.tight_layout()
@@ -79,8 +79,26 @@ def _plot_ltr(tr: dict, name: str, seed: int, path: Path) -> Path:
     return path
 
 
+STYLES = ("-", "--", "-.", ":")        # per controller, so that overlapping runs stay visible
+FLAT_TERRAIN_M = 0.05                  # below this height range the terrain is not coloured
+
+
+def _styles(tr: dict) -> dict[str, dict]:
+    """Line style per controller; a run identical to an earlier one says so in its label."""
+    out, seen = {}, []
+    for i, (c, t) in enumerate(tr.items()):
+        same = next((s for s, u in seen if len(u["x_m"]) == len(t["x_m"])
+                     and np.array_equal(u["x_m"], t["x_m"]) and np.array_equal(u["y_m"], t["y_m"])),
+                    None)
+        out[c] = dict(ls=STYLES[i % len(STYLES)], lw=2.4 - 0.4 * (i % 4),
+                      label=c if same is None else f"{c} (= {same})")
+        seen.append((c, t))
+    return out
+
+
 def _plot_trajectories(tr: dict, name: str, path: Path) -> Path:
-    """Every controller's trajectory over the scenario's terrain."""
+    """Every controller's trajectory over the scenario's terrain (coloured by height only
+    where it is not flat), legend outside the axes."""
     import matplotlib.pyplot as plt
 
     from ..scenarios import load
@@ -91,14 +109,21 @@ def _plot_trajectories(tr: dict, name: str, path: Path) -> Path:
     ally = np.concatenate([xy[:, 1]] + [t["y_m"] for t in tr.values()])
     X, Y = np.meshgrid(np.linspace(allx.min() - 10, allx.max() + 10, 100),
                        np.linspace(ally.min() - 10, ally.max() + 10, 100))
-    fig, ax = plt.subplots(figsize=(6.5, 5))
-    cs = ax.contourf(X, Y, Terrain(sc.terrain).height_m(X, Y), levels=16, cmap="terrain")
-    fig.colorbar(cs, ax=ax, label="terrain height [m]")
-    ax.plot(xy[:, 0], xy[:, 1], "k--", lw=1, label="path")
+    Z = Terrain(sc.terrain).height_m(X, Y)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    if float(np.ptp(Z)) > FLAT_TERRAIN_M:
+        cs = ax.contourf(X, Y, Z, levels=16, cmap="terrain")
+        fig.colorbar(cs, ax=ax, label="terrain height [m]", fraction=0.04)
+    ax.plot(xy[:, 0], xy[:, 1], color="0.3", ls=(0, (1, 1)), lw=1, label="path")
+    styles = _styles(tr)
     for c, t in tr.items():
-        ax.plot(t["x_m"], t["y_m"], lw=1.3, label=c)
+        st = styles[c]
+        ax.plot(t["x_m"], t["y_m"], ls=st["ls"], lw=st["lw"], label=st["label"])
     ax.set_aspect("equal")
-    ax.legend(fontsize=7)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+              frameon=False)
     ax.set_title(f"{name}: trajectories", fontsize=9)
     fig.tight_layout()
     save_figure(fig, path, dpi=90)
@@ -109,16 +134,17 @@ def _plot_trajectories(tr: dict, name: str, path: Path) -> Path:
 def _plot_accident(tr: dict, name: str, ltr_limit: float, path: Path) -> Path:
     """max(|LTR_La|, |LTR_Lo|) of every controller against the limit."""
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    styles = _styles(tr)
     for c, t in tr.items():
         ax.plot(t["t_s"], np.maximum(np.abs(t["ltr_la_true"]), np.abs(t["ltr_lo_true"])),
-                lw=1.2, label=c)
-    ax.axhline(ltr_limit, color="r", ls=":", lw=1, label="limit")
+                ls=styles[c]["ls"], lw=styles[c]["lw"] * 0.6, label=styles[c]["label"])
+    ax.axhline(ltr_limit, color="r", ls=":", lw=1, label=f"limit {ltr_limit:g}")
     ax.set_ylim(0, 1.05)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("max(|LTR_La|, |LTR_Lo|) true")
+    ax.set_ylabel("max(|LTR_La|, |LTR_Lo|) true [-]")
     ax.set_title(f"{name}: all preventers", fontsize=9)
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path, dpi=90)

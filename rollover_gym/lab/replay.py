@@ -52,7 +52,7 @@ def _config(cols: dict, scenario: str | None) -> SimConfig:
 def replay_log(path, scenario: str | None = None, seed: int = 0) -> dict[str, np.ndarray]:
     """Replay ``path``; returns the columns t_s, x_m, y_m, ltr_la_true, ltr_lo_true (the
     replay's truth), ltr_la, ltr_lo (the estimator on the replay), and log_ltr_la_true /
-    log_ltr_lo_true when the log has reference channels."""
+    log_ltr_lo_true / log_x_m / log_y_m when the log has those channels."""
     cols = read_log(path)
     cfg = _config(cols, scenario)
     m = cfg.machine
@@ -88,8 +88,8 @@ def replay_log(path, scenario: str | None = None, seed: int = 0) -> dict[str, np
     finally:
         sim.close()
     res = {k: np.asarray(v) for k, v in out.items()}
-    for key in ("ltr_la_true", "ltr_lo_true"):
-        if key in cols:
+    for key in ("ltr_la_true", "ltr_lo_true", "x_m", "y_m"):
+        if key in cols and np.all(np.isfinite(cols[key])):
             res[f"log_{key}"] = np.interp(res["t_s"], t_log, cols[key])
     return res
 
@@ -118,7 +118,11 @@ def write_replay(res: dict[str, np.ndarray], out_dir: Path) -> list[Path]:
     plt.close(fig)
     paths.append(p)
     fig, ax = plt.subplots(figsize=(6, 5))
-    ax.plot(res["x_m"], res["y_m"], "k-")
+    if "log_x_m" in res:      # the logged path under the replay: where they part is visible
+        ax.plot(res["log_x_m"], res["log_y_m"], "-", color="tab:blue", lw=3, alpha=0.4,
+                label="log")
+    ax.plot(res["x_m"], res["y_m"], "k-", lw=1.2, label="replay")
+    ax.legend(fontsize=7, loc="best")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
