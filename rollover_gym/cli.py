@@ -176,11 +176,15 @@ def cmd_tune_mpc(args: argparse.Namespace) -> int:
         print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
               "'sqp']", file=sys.stderr)
         return 2
-    if args.trials and not args.grid:
+    sampler = "grid" if args.grid else args.sampler or ("optuna" if args.trials else "grid")
+    if sampler != "grid":
+        if args.trials < 1:
+            args.trials = DEFAULT_TRIALS
+        args.sampler = "tpe" if sampler in ("optuna", "tpe") else sampler
         return _tune_mpc_search(args)
     try:
         rows, text = tune(args.suite, args.horizons, args.margins, args.steer_weights, solvers,
-                          args.seeds, args.workers, "process", args.quick,
+                          args.seeds, args.workers, args.backend, args.quick,
                           progress=not args.no_progress)
     except BenchError as e:
         print(f"rollover-gym tune-mpc: error: {e}", file=sys.stderr)
@@ -195,21 +199,37 @@ def cmd_tune_mpc(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
-def _tune_mpc_search(args: argparse.Namespace) -> int:
-    """The Optuna search (``--trials N``), resumable from ``--storage``."""
-    try:
-        from .bench.search import search, study_table
-        study = search(args.suite, args.trials, args.seeds, args.quick, args.storage,
-                       args.study, workers=args.workers, progress=not args.no_progress)
-    except ImportError as e:
-        print(f"rollover-gym tune-mpc: error: --trials needs Optuna ({e.name} is missing; "
-              "pip install -e '.[tune]')", file=sys.stderr)
-        return 2
-    text = study_table(study)
+DEFAULT_TRIALS = 20
+
+
+def _print_table(args: argparse.Namespace, text: str) -> int:
     print(text)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")
+    return 0
+
+
+def _tune_mpc_search(args: argparse.Namespace) -> int:
+    """The Optuna search (``--trials N``), resumable from ``--storage``; on Ray Tune with
+    ``--backend ray``."""
+    try:
+        from .bench.search import ray_table, search, search_ray, study_table
+        if args.backend == "ray":
+            results = search_ray(args.suite, args.trials, args.seeds, args.quick,
+                                 args.storage or "out/ray_tune", args.study,
+                                 workers=args.workers, progress=not args.no_progress,
+                                 sampler=args.sampler)
+            return _print_table(args, ray_table(results))
+        study = search(args.suite, args.trials, args.seeds, args.quick, args.storage,
+                       args.study, workers=args.workers, progress=not args.no_progress,
+                       sampler=args.sampler)
+    except ImportError as e:
+        need = "ray[tune]" if args.backend == "ray" else "optuna"
+        print(f"rollover-gym tune-mpc: error: the search needs {need} ({e.name} is missing; "
+              "pip install -e '.[tune]')", file=sys.stderr)
+        return 2
+    _print_table(args, study_table(study))
     try:
         log.info(f"best: {study.best_trial.user_attrs['spec']} (score {study.best_value:.3f})")
     except ValueError:                  # every trial pruned: no best one
@@ -338,6 +358,13 @@ def _add_tune_mpc(sub) -> None:
     t.add_argument("--grid", action="store_true",
                    help="the exhaustive grid of --horizons x --margins x --steer-weights x "
                         "--solvers (the default without --trials)")
+    t.add_argument("--sampler", default=None, choices=["grid", "optuna", "tpe", "random"],
+                   help="grid (default without --trials), optuna = tpe (default with "
+                        f"--trials), random; a sampler without --trials runs {DEFAULT_TRIALS}")
+    t.add_argument("--backend", default="process", choices=["process", "ray"],
+                   help="ray: the grid's episodes on the bench's Ray backend, a search as Ray "
+                        "Tune trials (--storage is then the experiment folder, default "
+                        "out/ray_tune; the same command restores it)")
     t.set_defaults(func=cmd_tune_mpc)
 
 

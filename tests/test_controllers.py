@@ -301,25 +301,68 @@ def test_tune_mpc_prints_a_table(capsys):
     assert main(["tune-mpc", "--solvers", "cplex"]) == 2
 
 
-def test_tune_mpc_optuna_search_resumes_from_its_storage(tmp_path, capsys):
-    """``tune-mpc --trials N`` (issue 18.5): a seeded TPE study over the MPC's settings,
-    kept in an SQLite storage; the same command resumes it (the trials add up)."""
+def test_tune_mpc_optuna_search_resumes_after_a_kill(tmp_path, capsys):
+    """``tune-mpc --sampler optuna --trials N`` (issue 18.5): a seeded TPE study over the MPC's
+    settings kept in an SQLite storage. The sweep is SIGKILLed after its first finished
+    trial; the same command resumes the study: the finished trials are kept and N more run
+    (the trial cut by the kill stays RUNNING in the storage, visible, not rerun)."""
     pytest.importorskip("optuna")
+    import signal
+    import subprocess
+    import sys
+    import time
+
     import optuna
 
     from rollover_gym.cli import main
     db = f"sqlite:///{tmp_path / 'tune.db'}"
-    argv = ["tune-mpc", "--suite", "smoke", "--quick", "--trials", "2", "--storage", db,
+    argv = ["tune-mpc", "--suite", "smoke", "--quick", "--sampler", "optuna", "--storage", db,
             "--workers", "1", "--no-progress", "--out", str(tmp_path / "t.md")]
-    assert main(argv) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "rollover_gym.cli", *argv, "--trials", "8"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    t_end = time.monotonic() + 300
+    done_before = 0
+    try:
+        while time.monotonic() < t_end and proc.poll() is None and done_before < 1:
+            time.sleep(1.0)
+            try:
+                trials = optuna.load_study(study_name="tune-mpc", storage=db).trials
+                done_before = sum(t.state in finished for t in trials)
+            except Exception:          # the study is not created yet (or is being written)
+                pass
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert done_before >= 1
+    assert main(argv + ["--trials", "2"]) == 0
     out = capsys.readouterr().out
     assert "| trial | MPC configuration |" in out and "mpc(horizon_s=" in out
-    assert main(argv) == 0
-    study = optuna.load_study(study_name="tune-mpc", storage=db)
-    assert len(study.trials) == 4
-    assert all(t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-               for t in study.trials)
-    assert (tmp_path / "t.md").read_text().count("mpc(horizon_s=") == 4
+    trials = optuna.load_study(study_name="tune-mpc", storage=db).trials
+    done_after = sum(t.state in finished for t in trials)
+    assert done_after >= done_before + 2
+    assert (tmp_path / "t.md").read_text().count("mpc(horizon_s=") == done_after
+
+
+def test_tune_mpc_on_ray_tune_runs_and_restores(tmp_path, capsys):
+    """``tune-mpc --backend ray`` (issue 18.5): the search as Ray Tune trials (Optuna's TPE
+    as Ray's search algorithm); the same command restores the finished experiment."""
+    pytest.importorskip("ray.tune")
+    import ray
+
+    from rollover_gym.cli import main
+    argv = ["tune-mpc", "--suite", "smoke", "--quick", "--trials", "2", "--backend", "ray",
+            "--storage", str(tmp_path / "rt"), "--workers", "2", "--no-progress"]
+    try:
+        assert main(argv) == 0
+        first = capsys.readouterr().out
+        assert first.count("mpc(horizon_s=") == 2 and "| MPC configuration |" in first
+        assert (tmp_path / "rt" / "tune-mpc").is_dir()
+        assert main(argv) == 0                     # restored: the same two trials
+        again = capsys.readouterr().out
+        assert sorted(first.splitlines()) == sorted(again.splitlines()[-len(first.splitlines()):])
+    finally:
+        ray.shutdown()
 
 
 def test_episode_score_prefers_safe_and_fast():
