@@ -190,3 +190,37 @@ def test_rl_zoo3_trains_from_the_shipped_yaml(tmp_path):
     with pytest.raises(ValueError, match="env_wrapper"):
         from train.train import from_rl_zoo
         from_rl_zoo({"env_wrapper": ["my.Wrapper"]})
+
+
+def test_train_optimize_is_rl_zoo3s_search_on_the_shipped_yaml():
+    """`python -m train.train --optimize` (issue 18.5) hands the search to rl-zoo3's Optuna
+    integration: its own parser accepts the command line, the file is the shipped YAML."""
+    pytest.importorskip("rl_zoo3")
+    import argparse
+
+    from train.train import optimize_argv
+    ns = argparse.Namespace(algo="sac", n_trials=3, n_evaluations=2, n_timesteps=1000, seed=1,
+                            out=None, storage="sqlite:///x.db", study_name="s", env_kwargs=[])
+    argv = optimize_argv(ns)
+    conf = Path(argv[argv.index("--conf-file") + 1])
+    assert conf.is_file() and conf.name == "sac.yml"
+    assert argv[argv.index("--env") + 1] == "rollover_gym:SprayerRollover-v0"
+    assert "-optimize" in argv and argv[argv.index("--storage") + 1] == "sqlite:///x.db"
+    with pytest.raises(argparse.ArgumentTypeError, match="--n-trials"):
+        optimize_argv(argparse.Namespace(**{**vars(ns), "n_trials": 0}))
+
+
+@pytest.mark.slow
+def test_train_optimize_runs_one_trial(tmp_path):
+    """End to end (slow: rl-zoo3 samples n_steps up to 2048 x n_envs, whatever -n says)."""
+    pytest.importorskip("rl_zoo3")
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    db = f"sqlite:///{tmp_path / 'opt.db'}"
+    r = subprocess.run([sys.executable, "-m", "train.train", "--optimize", "--n-trials", "1",
+                        "--n-evaluations", "1", "--n-timesteps", "64", "--out", str(tmp_path),
+                        "--storage", db, "--study-name", "t"], capture_output=True, text=True,
+                       timeout=3000, cwd=root)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    import optuna
+    assert len(optuna.load_study(study_name="t", storage=db).trials) == 1
