@@ -431,3 +431,20 @@ def test_a_user_estimator_returning_nan_is_counted_and_fails_the_command(tmp_pat
         assert int(float(r["user_est_invalid"])) > 0
         assert float(r["user_est_rmse_la"]) > 0                 # over the finite outputs
     assert "non-finite outputs" in (out / "summary.md").read_text()
+
+
+def test_bench_quick_prints_only_the_progress_bar_and_the_summary(tmp_path):
+    """Issue 18.1 done-when: a real `rollover-gym bench --quick` subprocess (PyBullet per
+    episode, the ipopt MPC and the qpOASES variant): stdout is the summary, stderr the
+    progress bar; no argv[0]=, no banner, no per-step warning."""
+    import subprocess
+    cmd = [sys.executable, "-m", "rollover_gym.cli", "bench", "--quick", "--suite", "smoke",
+           "--controllers", "driver,mpc,mpc(solver=sqp)", "--out", str(tmp_path / "q")]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("### smoke") and "| mpc(solver=sqp) |" in r.stdout
+    for noise in ("argv[0]", "pybullet build time", "qpOASES", "EXIT:", "Ipopt", "CasADi",
+                  "WARNING", "Warning"):
+        assert noise not in r.stdout + r.stderr, noise
+    bar = [ln for ln in r.stderr.replace("\r", "\n").splitlines() if ln.strip()]
+    assert bar and all(ln.startswith("episodes:") for ln in bar), bar[:5]

@@ -178,7 +178,7 @@ def test_rl_zoo3_trains_from_the_shipped_yaml(tmp_path):
     root = Path(__file__).resolve().parents[1]
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env",
            "rollover_gym:SprayerRollover-v0", "--gym-packages", "rollover_gym", "--conf-file",
-           str(root / "train" / "hyperparams" / "ppo.yml"), "-n", "64", "--eval-freq", "-1",
+           str(root / "train" / "hyperparams" / "ppo.yml"), "-n", "1024", "--eval-freq", "-1",
            "--save-freq", "-1", "-params", "n_steps:64", "batch_size:64", "n_envs:1",
            "-f", str(tmp_path), "--seed", "0", "--device", "cpu"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=root)
