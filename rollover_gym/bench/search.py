@@ -141,8 +141,11 @@ def search_ray(suite: str = "accident", trials: int = 20, seeds=(0,), quick: boo
     root = Path(storage).resolve()
     path = root / study_name
     if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                 logging_level="ERROR", configure_logging=False)
+        if os.environ.get("RAY_ADDRESS"):       # a running cluster (`ray start`): join it
+            ray.init(log_to_driver=False, logging_level="ERROR", configure_logging=False)
+        else:                                   # this machine, `workers` CPUs
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                     logging_level="ERROR", configure_logging=False)
     if tune.Tuner.can_restore(str(path)):
         tuner = tune.Tuner.restore(str(path), trainable, resume_unfinished=True,
                                    resume_errored=True)
