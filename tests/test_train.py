@@ -199,7 +199,7 @@ def test_train_optimize_is_rl_zoo3s_search_on_the_shipped_yaml():
     import argparse
 
     from train.train import optimize_argv
-    ns = argparse.Namespace(algo="sac", n_trials=3, n_evaluations=2, n_timesteps=1000, seed=1,
+    ns = argparse.Namespace(algo="sac", n_trials=3, n_evaluations=2, n_timesteps=10_000, seed=1,
                             out=None, storage="sqlite:///x.db", study_name="s", env_kwargs=[])
     argv = optimize_argv(ns)
     conf = Path(argv[argv.index("--conf-file") + 1])
@@ -208,17 +208,21 @@ def test_train_optimize_is_rl_zoo3s_search_on_the_shipped_yaml():
     assert "-optimize" in argv and argv[argv.index("--storage") + 1] == "sqlite:///x.db"
     with pytest.raises(argparse.ArgumentTypeError, match="--n-trials"):
         optimize_argv(argparse.Namespace(**{**vars(ns), "n_trials": 0}))
+    with pytest.raises(argparse.ArgumentTypeError, match=">= 4096"):     # not a 10-min stall
+        optimize_argv(argparse.Namespace(**{**vars(ns), "n_timesteps": 64}))
 
 
 @pytest.mark.slow
 def test_train_optimize_runs_one_trial(tmp_path):
-    """End to end (slow: rl-zoo3 samples n_steps up to 2048 x n_envs, whatever -n says)."""
+    """End to end (slow). rl-zoo3 evaluates every n_timesteps / n_evaluations / n_envs steps
+    and samples n_steps up to 2048: with a small -n it evaluates dozens of times inside one
+    rollout (64 steps took > 10 min), so -n is one full rollout of the largest n_steps."""
     pytest.importorskip("rl_zoo3")
     import subprocess
     root = Path(__file__).resolve().parents[1]
     db = f"sqlite:///{tmp_path / 'opt.db'}"
     r = subprocess.run([sys.executable, "-m", "train.train", "--optimize", "--n-trials", "1",
-                        "--n-evaluations", "1", "--n-timesteps", "64", "--out", str(tmp_path),
+                        "--n-evaluations", "1", "--n-timesteps", "4096", "--out", str(tmp_path),
                         "--storage", db, "--study-name", "t"], capture_output=True, text=True,
                        timeout=3000, cwd=root)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]

@@ -242,11 +242,21 @@ def _kv(items: list[str]) -> dict:
     return out
 
 
+MIN_STEPS_PER_EVALUATION = 4096
+
+
 def optimize_argv(args: argparse.Namespace) -> list[str]:
     """rl-zoo3's command line for a search over the shipped hyperparameter file."""
     from rollover_gym import ENV_ID
     if args.n_trials < 1 or args.n_evaluations < 1 or args.n_timesteps < 1:
         raise argparse.ArgumentTypeError("--n-trials, --n-evaluations and --n-timesteps must be >= 1")
+    if args.n_timesteps / args.n_evaluations < MIN_STEPS_PER_EVALUATION:
+        # rl-zoo3 evaluates every n_timesteps / n_evaluations / n_envs steps, also inside a
+        # rollout: with fewer steps than one rollout it evaluates dozens of times per rollout
+        raise argparse.ArgumentTypeError(
+            f"--n-timesteps / --n-evaluations = {args.n_timesteps / args.n_evaluations:g} must "
+            f"be >= {MIN_STEPS_PER_EVALUATION} (one rollout of rl-zoo3's largest n_steps, 2048, "
+            "x the YAML's n_envs, 2)")
     conf = Path(__file__).resolve().parent / "hyperparams" / f"{args.algo}.yml"
     argv = ["--algo", args.algo, "--env", ENV_ID, "--gym-packages", "rollover_gym",
             "--conf-file", str(conf), "-n", str(args.n_timesteps), "-optimize",
