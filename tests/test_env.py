@@ -452,3 +452,67 @@ def test_time_limit_leaves_a_slow_preventer_room():
             break
     assert trunc and not term and info["t_s"] == pytest.approx(limit, abs=0.1 + 1e-9)
     env.close()
+
+
+def _spiral_scenario(tmp_path, radii=(10.0, 9.6, 9.2)):
+    """Full circles of shrinking radius: the laps pass 0.4-0.8 m apart."""
+    sc = {"name": "spiral", "suite": "smoke", "description": "laps 0.4 m apart",
+          "seed_design": "test", "configuration": {"tank_fill": 0.0, "boom_folded": True,
+                                                   "boom_height_m": 1.0},
+          "terrain": {"kind": "plane", "surface": "asphalt"},
+          "start": {"x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0},
+          "path": [{"arc": {"radius_m": r, "angle_deg": 360.0}} for r in radii],
+          "speed_kmh": 6.0, "noise": False, "duration_s": 200.0, "seed": 0}
+    path = tmp_path / "spiral.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    return path
+
+
+def test_progress_follows_the_path_in_order(tmp_path):
+    """Issue 16.6: on a spiral whose laps pass 0.4 m apart, progress can grow only by what
+    the machine drove (it cannot skip a lap), and the episode ends at the true end."""
+    env = make(scenario=str(_spiral_scenario(tmp_path)))
+    _, info = env.reset(seed=0)
+    driven, last_xy, last_s = 0.0, (info["x_m"], info["y_m"]), info["progress_m"]
+    while True:
+        _, _, term, trunc, info = env.step(info["driver_action"])
+        driven += math.hypot(info["x_m"] - last_xy[0], info["y_m"] - last_xy[1])
+        last_xy = (info["x_m"], info["y_m"])
+        # the nearest sample is 0.25 m apart; a path inside the machine's arc is shorter
+        assert info["progress_m"] - last_s <= 1.0, (info["t_s"], info["progress_m"], last_s)
+        last_s = info["progress_m"]
+        if term or trunc:
+            break
+    length = env.unwrapped.route.length_m
+    assert info["is_success"] and driven > 0.9 * length, (driven, length)
+    env.close()
+
+
+def test_leaving_the_field_is_its_own_event(tmp_path):
+    """Issue 16.6: driving off the field's edge ends the episode as `left_field` (with its
+    cost), not as a tip-up plus rollover from falling off the heightfield."""
+    sc = yaml.safe_load((Path(rollover_gym.__file__).parent / "scenarios" / "data" / "smoke"
+                         / "smoke_field.yaml").read_text())
+    sc.update(name="off_the_edge", path=[{"straight": 3.0}, {"uturn": {"radius_m": 6.0,
+                                                                       "direction": "left"}}],
+              speed_kmh=12.0, duration_s=30.0, start={"x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0})
+    sc["terrain"]["size_m"] = 50.0                     # the edge 25 m ahead of the start
+    path = tmp_path / "edge.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    env = make(scenario=str(path))
+    _, info = env.reset(seed=0)
+    costs = 0.0
+    while True:           # the driver's speed, but straight on instead of into the U-turn
+        action = np.array(info["driver_action"], np.float32)
+        action[1] = 0.0                                  # zero steering (symmetric range)
+        _, _, term, trunc, info = env.step(action)
+        costs += info["cost_left_field"]
+        if term or trunc:
+            break
+    assert term and info["left_field"] and not info["is_success"]
+    assert not info["tip_up"] and not info["rollover"] and costs == 1.0
+    # latched in the substep a front wheel comes within 1.5 m of the edge at x = 25 m; the
+    # step ends <= 0.17 m later at 12 km/h
+    wheelbase = env.unwrapped.sim.mp.wheelbase_m
+    assert 25.0 - 1.5 - 0.6 <= info["x_m"] + wheelbase <= 25.0 - 1.5 + 0.25   # + one step
+    env.close()

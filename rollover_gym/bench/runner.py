@@ -23,6 +23,7 @@ from .. import ENV_ID
 from .video import VIDEO_FPS, VIDEO_SIZE, VIDEO_SUITES, FrameRecorder, write_video
 
 COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boom_strike",
+           "left_field",
            "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
            "completion_time_s", "reached_end", "truncated", "episode_time_s", "path_rms_m",
            "max_path_error_m", "min_boom_clearance_m", "mean_speed_mps",
@@ -206,9 +207,9 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
     last = trace[-1]
     path_d = _path_distances(env.route, [t["x_m"] for t in trace], [t["y_m"] for t in trace])
     clearance = np.array([t["boom_clearance_m"] for t in trace], dtype=float)
-    ended = bool(last["is_success"]) or bool(last["rollover"])
+    ended = bool(last["is_success"]) or bool(last["rollover"]) or bool(last["left_field"])
     out = {"tip_up": bool(last["tip_up"]), "rollover": bool(last["rollover"]),
-           "boom_strike": bool(last["boom_strike"]),
+           "boom_strike": bool(last["boom_strike"]), "left_field": bool(last["left_field"]),
            "max_abs_ltr_la_true": float(np.abs(la).max()),
            "max_abs_ltr_lo_true": float(np.abs(lo).max()),
            "time_above_limit_s": float(dt * np.sum(np.maximum(np.abs(la), np.abs(lo)) > limit)),

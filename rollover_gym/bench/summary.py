@@ -69,7 +69,8 @@ def _fmt_ci(m: float, h: float, fmt: str = "{:.2f}") -> str:
     return fmt.format(m) + ("" if math.isnan(h) else " ± " + fmt.format(h))
 
 
-HEADER = ("| controller | episodes | errors | tip-ups | rollovers | boom strikes | max abs LTR_La "
+HEADER = ("| controller | episodes | errors | tip-ups | rollovers | boom strikes | left field "
+          "| max abs LTR_La "
           "| max abs LTR_Lo | time above limit s | reached end | truncated | off path | "
           "completion time vs driver (n) | path RMS m | min boom clearance m | mean speed m/s "
           "| estimator RMSE La | step ms p95 | fallbacks |")
@@ -89,7 +90,7 @@ def _controller_line(c: str, rs: list[dict], base: dict, user: bool) -> str:
         return sum(truthy(r.get(key)) for r in ok)
     rm, rh = mean_ci(ratio)
     return (f"| {c} | {len(rs)} | {len(rs) - len(ok)} | {n('tip_up')} | {n('rollover')} | "
-            f"{n('boom_strike')} | {mc('max_abs_ltr_la_true')} | {mc('max_abs_ltr_lo_true')} | "
+            f"{n('boom_strike')} | {n('left_field')} | {mc('max_abs_ltr_la_true')} | {mc('max_abs_ltr_lo_true')} | "
             f"{mc('time_above_limit_s')} | {n('reached_end')}/{len(ok)} | {n('truncated')} | "
             f"{sum(_off_path(r) for r in ok)} | {_fmt_ci(rm, rh, '{:.3f}')} ({len(ratio)}) | "
             f"{mc('path_rms_m')} | {mc('min_boom_clearance_m')} | {mc('mean_speed_mps')} | "
@@ -122,7 +123,7 @@ def accident_cell(r: dict | None) -> str:
         return "error"
     worst = max(float(r["max_abs_ltr_la_true"]), float(r["max_abs_ltr_lo_true"]))
     ev = ("**rollover**" if truthy(r["rollover"]) else "**tip-up**" if truthy(r["tip_up"])
-          else "safe")
+          else "**left field**" if truthy(r.get("left_field")) else "safe")
     flags = [f for f, on in (("boom strike", truthy(r.get("boom_strike"))),
                              ("truncated", truthy(r.get("truncated"))),
                              (f"off path {float(r['max_path_error_m']):.1f} m", _off_path(r)))

@@ -84,7 +84,8 @@ class CostConfig:
     ``mode="indicator"``: cost_ltr = 1 when max(|LTR_La|, |LTR_Lo|) > ltr_limit;
     ``mode="excess"``: cost_ltr = max(0, max |LTR| - ltr_limit) / (1 - ltr_limit).
     cost_tip_up and cost_rollover are 1 at the step the event first happens, times their
-    weights; cost_boom_strike likewise.
+    weights; cost_boom_strike and cost_left_field (a wheel at the field's edge: the episode
+    ends there) likewise.
     """
 
     ltr_limit: float = DEFAULT_LTR_LIMIT      # the estimator's default too (one value)
@@ -92,12 +93,13 @@ class CostConfig:
     w_tip_up: float = 1.0
     w_rollover: float = 1.0
     w_boom_strike: float = 0.5
+    w_left_field: float = 1.0                 # as a rollover: leaving is never an escape
 
     def __post_init__(self) -> None:
         check_range("cost.ltr_limit", self.ltr_limit, 0.1, 0.99)
         if self.mode not in ("indicator", "excess"):
             raise ParameterError(f"cost.mode = {self.mode!r}; allowed: ['indicator', 'excess']")
-        for n in ("w_tip_up", "w_rollover", "w_boom_strike"):
+        for n in ("w_tip_up", "w_rollover", "w_boom_strike", "w_left_field"):
             check_range(f"cost.{n}", getattr(self, n), 0.0, 100.0)
 
 

@@ -11,16 +11,22 @@ import math
 from ..params import MachineParams
 from ..scenarios.route import Path
 
+MIN_WINDOW_M = 5.0     # the least arc length the nearest path point may advance per call
+
 
 class PurePursuitDriver:
     """Pure pursuit (Coulter 1992): delta = atan(2 L sin(alpha) / l_d), l_d = max(l_min, k v)."""
 
     def __init__(self, machine: MachineParams, path: Path, lookahead_min_m: float = 4.0,
-                 lookahead_time_s: float = 1.2):
+                 lookahead_time_s: float = 1.2, ctrl_dt_s: float = 0.05):
         self.m = machine
         self.path = path
         self.l_min = lookahead_min_m
         self.k = lookahead_time_s
+        # how far along the path the nearest point may move in one call: twice what the
+        # machine can drive in a control period, at least 5 m (issue 16: a 100 m window
+        # jumped to the next lap of a spiral whose laps pass 0.4 m apart)
+        self.window_m = max(MIN_WINDOW_M, 2.0 * machine.speed_max_mps * ctrl_dt_s)
         self._idx = 0
 
     def reset(self) -> None:
@@ -28,7 +34,7 @@ class PurePursuitDriver:
 
     def steer(self, x: float, y: float, yaw: float, speed_mps: float) -> tuple[float, float]:
         """(steering angle [rad], arc length progress [m]) for the rear-axle pose."""
-        self._idx = self.path.nearest(x, y, self._idx)
+        self._idx = self.path.nearest(x, y, self._idx, ahead_m=self.window_m)
         s = float(self.path.s[self._idx])
         ld = max(self.l_min, self.k * abs(speed_mps))
         tx, ty = self.path.point_at(s + ld)

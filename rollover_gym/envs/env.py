@@ -95,7 +95,8 @@ class SprayerRolloverEnv(gym.Env):
     0 at reset.
 
     ## Episode End
-    ``terminated``: rollover (tilt to the terrain > 45 deg or body on the ground) or the
+    ``terminated``: rollover (tilt to the terrain > 45 deg or body on the ground), a wheel at
+    the edge of the field (``info["left_field"]``; not a tip-up or rollover) or the
     end of the path reached (``info["is_success"]``). ``truncated``: the scenario's time
     limit only, ``Scenario.time_limit_s()``: its ``duration_s`` or twice the driver's time
     to the end of the path, whichever is longer.
@@ -187,7 +188,8 @@ class SprayerRolloverEnv(gym.Env):
         self._v_max = self.actions.speed_max_mps
         self.route = self.scenario.route()
         self._time_limit_s = self.scenario.time_limit_s()
-        self.driver = PurePursuitDriver(self.sim.mp, self.route)
+        self.driver = PurePursuitDriver(self.sim.mp, self.route,
+                                        ctrl_dt_s=1.0 / self.cfg.sim.ctrl_hz)
         e = self.cfg.estimator
         self.estimator = LTREstimator(self._maps, boom_folded=self.scenario.boom_folded,
                                       variant=e.variant, horizon_s=e.horizon_s,
@@ -269,7 +271,7 @@ class SprayerRolloverEnv(gym.Env):
         c = self._costs(truth)                                                # cost
         reward = float(sum(r.values()))
         success = self._s >= self.route.length_m - 1.0                        # episode end
-        terminated = bool(truth.rollover or success)
+        terminated = bool(truth.rollover or truth.left_field or success)
         truncated = bool(not terminated and self.sim.t_s >= self._time_limit_s - 1e-9)
         info = self._info(r, c, success)
         self._done = terminated or truncated
@@ -319,7 +321,8 @@ class SprayerRolloverEnv(gym.Env):
                 "ltr_la_true": t.ltr_la, "ltr_lo_true": t.ltr_lo,
                 "ltr_abs_max": max(abs(t.ltr_la), abs(t.ltr_lo)),
                 "cost": float(sum(c.values())), "tip_up": t.tip_up, "rollover": t.rollover,
-                "boom_strike": t.boom_strike, "is_success": bool(success),
+                "boom_strike": t.boom_strike, "left_field": t.left_field,
+                "is_success": bool(success),
                 "boom_clearance_m": float(np.min(t.boom_tip_clearance_m)),
                 "speed_mps": t.speed_mps, "boom_height_m": t.boom_height_m,
                 "tank_fill": t.tank_fill, "t_s": t.t_s,

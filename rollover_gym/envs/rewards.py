@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 REWARD_TERMS = ("progress", "tracking", "intent", "smoothness")
-COST_TERMS = ("ltr", "tip_up", "rollover", "boom_strike")
+COST_TERMS = ("ltr", "tip_up", "rollover", "boom_strike", "left_field")
 TRACKING_SATURATION_M = 2.0     # the tracking term saturates this far off the path
 
 
@@ -45,7 +45,7 @@ class CostTerms:
             c_ltr = max(0.0, worst - cc.ltr_limit) / (1.0 - cc.ltr_limit)
         out = {"ltr": c_ltr}
         for ev, wgt in (("tip_up", cc.w_tip_up), ("rollover", cc.w_rollover),
-                        ("boom_strike", cc.w_boom_strike)):
+                        ("boom_strike", cc.w_boom_strike), ("left_field", cc.w_left_field)):
             happened = getattr(truth, ev)
             out[ev] = wgt if (happened and ev not in self.events_seen) else 0.0
             if happened:

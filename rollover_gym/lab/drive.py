@@ -17,7 +17,7 @@ def drive_route(sim: SprayerSim, route: Path, speed_mps: float,
     """``n_steps`` control steps: read the sensors, steer, command (speed, steering, boom
     height ``boom_at(t)``), step, then ``on_step(truth)``. With ``stop_at_end`` the loop
     ends 1 m before the route's end."""
-    driver = PurePursuitDriver(sim.mp, route)
+    driver = PurePursuitDriver(sim.mp, route, ctrl_dt_s=1.0 / sim.config.ctrl_hz)
     for _ in range(n_steps):
         meas = sim.read_sensors()
         steer, s = driver.steer(meas["rtk_x_m"], meas["rtk_y_m"], meas["yaw_rad"],

@@ -87,9 +87,17 @@ class Path:
         """Path curvature [1/m] at arc length(s) ``s_m`` (scalar or array), interpolated."""
         return np.interp(s_m, self.s, self.curvature)
 
-    def nearest(self, x: float, y: float, hint: int = 0, window: int = 400) -> int:
+    def nearest(self, x: float, y: float, hint: int = 0, window: int = 400,
+                ahead_m: float | None = None) -> int:
+        """Index of the path sample nearest to (x, y) among those from ``hint`` - 10 up to
+        ``window`` samples (or ``ahead_m`` metres of arc length) ahead: progress follows the
+        path in order, it cannot jump to a later part that passes close by."""
         lo = max(0, hint - 10)
-        hi = min(len(self.xy), hint + window)
+        if ahead_m is not None:
+            hi = int(np.searchsorted(self.s, self.s[hint] + ahead_m, side="right")) + 1
+        else:
+            hi = hint + window
+        hi = min(len(self.xy), max(hi, lo + 1))
         d = np.hypot(self.xy[lo:hi, 0] - x, self.xy[lo:hi, 1] - y)
         return lo + int(np.argmin(d))
 

@@ -90,7 +90,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self.t_s = 0.0
         self._read_base(finite_difference=False)
         self.events: list[tuple[str, float]] = []
-        self._tip_up = self._rollover = self._boom_strike = False
+        self._tip_up = self._rollover = self._boom_strike = self._left_field = False
         self._update_truth()
         self._sensor_hold: dict[str, tuple[float, np.ndarray]] = {}
 

@@ -15,6 +15,8 @@ from .frames import euler_zyx, rotmat
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
 ROLLOVER_TILT_RAD = math.radians(45.0)   # rollover: tilt relative to the terrain > 45 deg
+FIELD_EDGE_MARGIN_M = 1.5   # left_field: a wheel this close to the edge of the field's square
+                            # (0.55 m per 20 Hz step at 40 km/h: latched before it drops off)
 DIVERGED_SPEED_MPS = 50.0    # 4x the machine's top speed; a tumbling chassis stays < 15
 DIVERGED_RATE_RADPS = 30.0   # a rolling-over chassis turns at 2-5 rad/s
 
@@ -64,6 +66,8 @@ class Truth:
     boom_tip_clearance_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     #: (2,) left, right wing tip (nozzle line) height above the terrain below it
     boom_slant_rad: float = 0.0        # slant joint angle, boom relative to the chassis
+    left_field: bool = False           # latched: a wheel reached the field's edge (no tip-up
+    #: or rollover is latched after it: falling off the edge is not a rollover)
 
 
 class TruthMixin:
@@ -109,10 +113,13 @@ class TruthMixin:
         body = self._gate_on[-1] and bool(p.getContactPoints(self.robot, self.ground, -1))
         boom = any(self._gate_on[k] and p.getContactPoints(self.robot, self.ground, k)
                    for k in self.boom_links)
-        if tip_now and not self._tip_up:
+        if not self._left_field and self._off_field(origin, R):
+            self._left_field = True
+            self.events.append(("left_field", self.t_s))
+        if tip_now and not self._tip_up and not self._left_field:
             self._tip_up = True
             self.events.append(("tip_up", self.t_s))
-        if (tilt > ROLLOVER_TILT_RAD or body) and not self._rollover:
+        if (tilt > ROLLOVER_TILT_RAD or body) and not self._rollover and not self._left_field:
             self._rollover = True
             self.events.append(("rollover", self.t_s))
         if boom and not self._boom_strike:
@@ -133,7 +140,23 @@ class TruthMixin:
             boom_height_m=self.boom_height_m,
             cylinder_output_m=m.cylinder_output_m(self.boom_height_m), tank_fill=self.tank_fill,
             total_mass_kg=m.total_mass_kg(self.tank_fill), events=list(self.events),
-            boom_tip_clearance_m=self.boom_tip_clearance_m(), boom_slant_rad=self._spring_q[4])
+            boom_tip_clearance_m=self.boom_tip_clearance_m(), boom_slant_rad=self._spring_q[4],
+            left_field=self._left_field)
+
+    def _off_field(self, origin: np.ndarray, R: np.ndarray) -> bool:
+        """A wheel (rear-axle pose + wheelbase/track) within the margin of the field's edge;
+        a plane has no edge."""
+        if self.terrain.cfg.kind != "field":
+            return False
+        m = self.mp
+        half = 0.5 * self.terrain.cfg.size_m - FIELD_EDGE_MARGIN_M
+        for dx in (0.0, m.wheelbase_m):
+            for dy in (-0.5 * m.track_m, 0.5 * m.track_m):
+                x = origin[0] + R[0, 0] * dx + R[0, 1] * dy
+                y = origin[1] + R[1, 0] * dx + R[1, 1] * dy
+                if abs(x) > half or abs(y) > half:
+                    return True
+        return False
 
     def truth(self) -> Truth:
         return self._truth
