@@ -9,7 +9,8 @@ import importlib.util
 import inspect
 from pathlib import Path
 
-BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo")
+BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "oracle")
+OPT_IN_CONTROLLERS = ("oracle",)   # built in, not in the default list (it searches offline)
 
 
 class ControllerSpecError(ValueError):
@@ -49,7 +50,8 @@ def import_spec(spec: str, what: str):
 
 
 def available_controllers() -> list[str]:
-    """The built-in controller names usable here (``ppo`` only when its policy ships)."""
+    """The built-in controller names a default bench runs (``ppo`` only when its policy
+    ships; the ``oracle`` is built in but opt-in: name it)."""
     names = ["driver", "speed_limiter", "mpc", "mpc_filter"]
     try:
         from .sb3 import shipped_policy_path
@@ -139,7 +141,7 @@ def check_controller(spec: str) -> None:
             raise ControllerSpecError(f"controller {spec!r}: {e}") from None
         return
     if spec in BUILTIN_CONTROLLERS:
-        if spec not in available_controllers():
+        if spec not in available_controllers() and spec not in OPT_IN_CONTROLLERS:
             raise ControllerSpecError(f"controller {spec!r} is not available here (no shipped policy "
                              "or stable-baselines3 missing)")
         return
@@ -163,6 +165,9 @@ def make_controller(spec: str, env):
         return DriverOnly(env)
     if spec == "speed_limiter":
         return SpeedLimiter(env)
+    if spec == "oracle":
+        from .oracle import OracleController
+        return OracleController(env)
     if spec == "mpc":
         return MPCController(env)
     if spec == "mpc_filter":

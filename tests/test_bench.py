@@ -448,3 +448,31 @@ def test_bench_quick_prints_only_the_progress_bar_and_the_summary(tmp_path):
         assert noise not in r.stdout + r.stderr, noise
     bar = [ln for ln in r.stderr.replace("\r", "\n").splitlines() if ln.strip()]
     assert bar and all(ln.startswith("episodes:") for ln in bar), bar[:5]
+
+
+def test_summary_ranks_by_safe_completions_and_compares_with_the_oracle():
+    """Issue 16.2: preventers ranked by safe completions, then time vs the driver; the time
+    vs the oracle over the episodes both completed; the oracle's cap per accident."""
+    from rollover_gym.bench.summary import summarise
+
+    def row(c, sc, t, safe, **kw):
+        r = {"controller": c, "suite": "accident", "scenario": sc, "seed": 0, "error": "",
+             "tip_up": not safe, "rollover": False, "boom_strike": False, "left_field": False,
+             "max_abs_ltr_la_true": 0.7, "max_abs_ltr_lo_true": 0.2, "time_above_limit_s": 0.0,
+             "reached_end": True, "truncated": False, "completion_time_s": t,
+             "path_rms_m": 0.2, "max_path_error_m": 0.5, "min_boom_clearance_m": 0.5,
+             "mean_speed_mps": 5.0, "est_rmse_la": 0.03, "step_ms_p95": 1.0, "fallbacks": 0,
+             "safe_completion": safe, "oracle_cap_mps": float("nan"), "oracle_feasible": ""}
+        r.update(kw)
+        return r
+    rows = [row("driver", "a", 10.0, False), row("speed_limiter", "a", 11.0, False),
+            row("mpc", "a", 12.0, True),
+            row("oracle", "a", 13.0, True, oracle_cap_mps=5.0, oracle_feasible=True)]
+    text = summarise(rows)
+    order = [ln.split("|")[1].strip() for ln in text.splitlines()
+             if ln.startswith("| ") and ln.split("|")[1].strip() in {"driver", "mpc", "oracle",
+                                                                    "speed_limiter"}][:4]
+    assert order == ["mpc", "oracle", "driver", "speed_limiter"]
+    mpc = next(ln for ln in text.splitlines() if ln.startswith("| mpc |"))
+    assert "| 1/1 |" in mpc and "0.923 (1)" in mpc                       # 12 s / 13 s
+    assert "cap 18.0 km/h" in text

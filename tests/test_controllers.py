@@ -386,3 +386,28 @@ def test_controller_lists_split_outside_parentheses():
     for bad in ("mpc(horizon_s=2", "driver),mpc"):
         with pytest.raises(ControllerSpecError, match="without its"):
             split_specs(bad)
+
+
+def test_oracle_finds_the_highest_safe_speed_cap():
+    """Issue 16.1: the oracle's offline search on one smoke scenario. With a 0.12 LTR limit
+    the driver alone is unsafe on the U-turn; the oracle's cap makes its own episode safe,
+    and a cap one resolution step above it is not (the bisection found the boundary)."""
+    import gymnasium as gym
+
+    from controllers.oracle import OracleController, _Capped, episode_is_safe
+    from rollover_gym import ENV_ID
+    env = gym.make(ENV_ID, scenario="smoke_uturn", config={"cost": {"ltr_limit": 0.12}})
+    oracle = OracleController(env, tol_mps=0.2)
+    trace = run_episode(env, oracle, seed=0)
+    st = oracle.stats()
+    assert st["oracle_feasible"] and not st["oracle_uncapped"]
+    top = max(p[1] for p in env.unwrapped.scenario.speed_points)
+    assert 0.5 <= st["oracle_cap_mps"] < top
+    assert episode_is_safe(trace, 0.12) and trace[-1]["is_success"]
+    above = run_episode(env, _Capped(env, st["oracle_cap_mps"] + 0.2), seed=0)
+    assert not episode_is_safe(above, 0.12)
+    assert max(t["speed_mps"] for t in trace) <= st["oracle_cap_mps"] + 0.3   # the cap held
+    assert not episode_is_safe(run_episode(env, DriverOnly(env), seed=0), 0.12)
+    env.close()
+    with pytest.raises(ValueError, match="min_speed_mps"):
+        OracleController(gym.make(ENV_ID, scenario="smoke_uturn"), min_speed_mps=0.0)

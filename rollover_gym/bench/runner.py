@@ -29,7 +29,9 @@ COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boo
            "max_path_error_m", "min_boom_clearance_m", "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
            "user_est_invalid",
-           "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "error")
+           "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "safe_completion",
+           "oracle_cap_mps", "oracle_feasible", "error")
+TRAMLINE_M = 1.0        # "on the path": within this of it all the way (a tramline's tolerance)
 TRACE_KEYS = ("t_s", "x_m", "y_m", "ltr_la_true", "ltr_lo_true", "ltr_la", "ltr_lo",
               "speed_mps", "boom_height_m")
 
@@ -184,7 +186,8 @@ def _stat_columns(stats: Any) -> dict[str, float]:
     key is a blank (NaN) cell, never a failed episode."""
     stats = stats if isinstance(stats, dict) else {}
     out = {}
-    for key in ("step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks"):
+    for key in ("step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "oracle_cap_mps",
+                "oracle_feasible"):
         try:
             out[key] = float(stats[key])
         except (KeyError, TypeError, ValueError):
@@ -225,6 +228,12 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),
            **_stat_columns(stats)}
+    # safe completion (issue 16.2): the end reached on the path (a tramline: <= TRAMLINE_M
+    # from it throughout), with no event and the true |LTR| within the limit
+    out["safe_completion"] = bool(
+        out["reached_end"] and out["max_path_error_m"] <= TRAMLINE_M and not out["tip_up"]
+        and not out["rollover"] and not out["boom_strike"] and not out["left_field"]
+        and max(out["max_abs_ltr_la_true"], out["max_abs_ltr_lo_true"]) <= limit)
     if user:
         u = np.array(user)
         # a non-finite output is counted, not hidden: the RMSE is over the finite ones

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import count_total
+from .runner import TRAMLINE_M, count_total
 
-TRAMLINE_M = 1.0        # "on the path": max distance to the path <= this (a tramline's tolerance)
 MIN_CI_N = 3            # no confidence interval over fewer values (t(0.975, 1) = 12.7)
-CI_NOTE = ("± is the half-width of the 95 % confidence interval of the mean over the "
+CI_NOTE = ("Ranked by safe completions (the end reached on the path, no event, true |LTR| "
+           "within the limit), then by the time vs the driver. ± is the half-width of the 95 % confidence interval of the mean over the "
            "episodes (scenarios × seeds; Student t), shown from 3 episodes on. `truncated`: "
            "the scenario's time ran out before the end of the path; `off path`: the machine "
            f"was more than {TRAMLINE_M:g} m from the path (a tramline) at some time; "
@@ -69,18 +69,25 @@ def _fmt_ci(m: float, h: float, fmt: str = "{:.2f}") -> str:
     return fmt.format(m) + ("" if math.isnan(h) else " ± " + fmt.format(h))
 
 
-HEADER = ("| controller | episodes | errors | tip-ups | rollovers | boom strikes | left field "
+HEADER = ("| controller | safe completions | episodes | errors | tip-ups | rollovers | boom strikes "
+          "| left field "
           "| max abs LTR_La "
           "| max abs LTR_Lo | time above limit s | reached end | truncated | off path | "
-          "completion time vs driver (n) | path RMS m | min boom clearance m | mean speed m/s "
-          "| estimator RMSE La | step ms p95 | fallbacks |")
+          "completion time vs driver (n) | time vs oracle (n) | path RMS m | min boom clearance m "
+          "| mean speed m/s | estimator RMSE La | step ms p95 | fallbacks |")
 
 
-def _controller_line(c: str, rs: list[dict], base: dict, user: bool) -> str:
+def _time_ratios(ok: list[dict], base: dict) -> list[float]:
+    """Completion time over the reference's, over the episodes both reached the end of."""
+    return [float(r["completion_time_s"]) / float(base[(r["scenario"], r["seed"])]["completion_time_s"])
+            for r in ok if (r["scenario"], r["seed"]) in base
+            and truthy(r["reached_end"]) and truthy(base[(r["scenario"], r["seed"])]["reached_end"])]
+
+
+def _controller_line(c: str, rs: list[dict], base: dict, oracle: dict, user: bool) -> str:
     ok = [r for r in rs if not r["error"]]
-    ratio = [float(r["completion_time_s"]) / float(base[(r["scenario"], r["seed"])]["completion_time_s"])
-             for r in ok if (r["scenario"], r["seed"]) in base
-             and truthy(r["reached_end"]) and truthy(base[(r["scenario"], r["seed"])]["reached_end"])]
+    ratio = _time_ratios(ok, base)
+    vs_oracle = _time_ratios(ok, oracle)
 
     def mc(key, fmt="{:.2f}"):
         return _fmt_ci(*mean_ci([float(r[key]) if _is_number(r[key]) else float("nan")
@@ -89,14 +96,25 @@ def _controller_line(c: str, rs: list[dict], base: dict, user: bool) -> str:
     def n(key):
         return sum(truthy(r.get(key)) for r in ok)
     rm, rh = mean_ci(ratio)
-    return (f"| {c} | {len(rs)} | {len(rs) - len(ok)} | {n('tip_up')} | {n('rollover')} | "
-            f"{n('boom_strike')} | {n('left_field')} | {mc('max_abs_ltr_la_true')} | {mc('max_abs_ltr_lo_true')} | "
+    om, oh = mean_ci(vs_oracle)
+    return (f"| {c} | {n('safe_completion')}/{len(rs)} | {len(rs)} | {len(rs) - len(ok)} | "
+            f"{n('tip_up')} | {n('rollover')} | "
+            f"{n('boom_strike')} | {n('left_field')} | {mc('max_abs_ltr_la_true')} | "
+            f"{mc('max_abs_ltr_lo_true')} | "
             f"{mc('time_above_limit_s')} | {n('reached_end')}/{len(ok)} | {n('truncated')} | "
             f"{sum(_off_path(r) for r in ok)} | {_fmt_ci(rm, rh, '{:.3f}')} ({len(ratio)}) | "
+            + (f"{_fmt_ci(om, oh, '{:.3f}')} ({len(vs_oracle)})" if oracle else "–") + " | "
             f"{mc('path_rms_m')} | {mc('min_boom_clearance_m')} | {mc('mean_speed_mps')} | "
             f"{mc('est_rmse_la', '{:.3f}')} | {mc('step_ms_p95')} | "
             f"{count_total(r['fallbacks'] for r in ok)} |"
             + (f" {mc('user_est_rmse_la', '{:.3f}')}{_invalid_note(ok)} |" if user else ""))
+
+
+def rank_key(rs: list[dict], base: dict) -> tuple:
+    """Preventers ranked by safe completions (most first), then time vs the driver."""
+    ok = [r for r in rs if not r["error"]]
+    m, _ = mean_ci(_time_ratios(ok, base))
+    return (-sum(truthy(r.get("safe_completion")) for r in ok), m if not math.isnan(m) else math.inf)
 
 
 def suite_tables(rows: list[dict]) -> list[str]:
@@ -104,13 +122,16 @@ def suite_tables(rows: list[dict]) -> list[str]:
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
     user = any(_is_number(r.get("user_est_invalid")) for r in rows)
     for suite in dict.fromkeys(r["suite"] for r in rows):
-        base = {(r["scenario"], r["seed"]): r for r in rows
-                if r["suite"] == suite and r["controller"] == "driver" and not r["error"]}
+        def ref(name):
+            return {(r["scenario"], r["seed"]): r for r in rows
+                    if r["suite"] == suite and r["controller"] == name and not r["error"]}
+        base, oracle = ref("driver"), ref("oracle")
+        of = {c: [r for r in rows if r["suite"] == suite and r["controller"] == c] for c in ctls}
         ncol = HEADER.count("|") - 1 + (1 if user else 0)
         out += [f"### {suite}", "", HEADER + (" your estimator RMSE La |" if user else ""),
                 "|" + "---|" * ncol]
-        out += [_controller_line(c, [r for r in rows if r["suite"] == suite
-                                     and r["controller"] == c], base, user) for c in ctls]
+        out += [_controller_line(c, of[c], base, oracle, user)
+                for c in sorted(ctls, key=lambda c: rank_key(of[c], base))]
         out.append("")
     return out
 
@@ -128,6 +149,10 @@ def accident_cell(r: dict | None) -> str:
                              ("truncated", truthy(r.get("truncated"))),
                              (f"off path {float(r['max_path_error_m']):.1f} m", _off_path(r)))
              if on]
+    if r.get("controller") == "oracle" and str(r.get("oracle_feasible", "")) != "":
+        cap = r.get("oracle_cap_mps")
+        flags.append("no safe cap" if not truthy(r["oracle_feasible"]) else
+                     f"cap {float(cap) * 3.6:.1f} km/h" if _is_number(cap) else "uncapped")
     return f"{ev}, {worst:.2f}" + "".join(f", {f}" for f in flags)
 
 
