@@ -50,18 +50,38 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                         args.variant, progress=not args.no_progress)
 
 
+def _write_generated(args: argparse.Namespace) -> int:
+    """``scenarios generate``: the names (and the YAML files with ``--out``)."""
+    from .scenarios.generate import write_generated
+    for name in write_generated(args.n, args.seed, Path(args.out) if args.out else None):
+        print(name)
+    if args.out:
+        log.info(f"wrote {args.n} scenarios to {args.out}/ (bench --suite "
+                 f"generated:accident:{args.n}:{args.seed} runs them without the files)")
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from .scenarios import ScenarioError, list_scenarios, load
     try:
-        if args.action == "list":
+        if args.action == "generate":
+            if args.suite != "accident" or not 1 <= args.n <= 10_000 or args.seed < 0:
+                raise ScenarioError(f"scenarios generate: --suite accident (got {args.suite!r}), "
+                                    f"--n in [1, 10000] (got {args.n}), --seed >= 0 "
+                                    f"(got {args.seed})")
+            sc = None
+        elif args.action == "list":
             for name in list_scenarios(args.suite):
                 print(name)
             return 0
-        sc = load(args.name)
+        if args.action == "show":
+            sc = load(args.name)
     except ScenarioError as e:
         print(f"rollover-gym scenarios: error: {e}", file=sys.stderr)
         return 2
     import yaml
+    if args.action == "generate":
+        return _write_generated(args)
     print(yaml.safe_dump(sc.raw, sort_keys=False, allow_unicode=True), end="")
     if args.png:
         from .scenarios.plot import plot_scenario
@@ -163,78 +183,8 @@ def _floats(text: str) -> list[float]:
 
 
 def cmd_tune_mpc(args: argparse.Namespace) -> int:
-    from .bench import BenchError
-    from .scenarios import SUITES
-    from .bench.tune import tune
-    if args.suite not in SUITES:
-        print(f"rollover-gym tune-mpc: error: suite {args.suite!r} is unknown; allowed: "
-              f"{list(SUITES)}", file=sys.stderr)
-        return 2
-    solvers = [s for s in args.solvers.split(",") if s]
-    bad = [s for s in solvers if s not in ("ipopt", "sqp")]
-    if bad:
-        print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
-              "'sqp']", file=sys.stderr)
-        return 2
-    sampler = "grid" if args.grid else args.sampler or ("optuna" if args.trials else "grid")
-    if sampler != "grid":
-        if args.trials < 1:
-            args.trials = DEFAULT_TRIALS
-        args.sampler = "tpe" if sampler in ("optuna", "tpe") else sampler
-        return _tune_mpc_search(args)
-    try:
-        rows, text = tune(args.suite, args.horizons, args.margins, args.steer_weights, solvers,
-                          args.seeds, args.workers, args.backend, args.quick,
-                          progress=not args.no_progress)
-    except BenchError as e:
-        print(f"rollover-gym tune-mpc: error: {e}", file=sys.stderr)
-        return 2
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
-    errors = [r for r in rows if r["error"]]
-    for r in errors[:3]:
-        print(f"{r['controller']} / {r['scenario']}: {r['error']}", file=sys.stderr)
-    return 1 if errors else 0
-
-
-DEFAULT_TRIALS = 20
-
-
-def _print_table(args: argparse.Namespace, text: str) -> int:
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
-    return 0
-
-
-def _tune_mpc_search(args: argparse.Namespace) -> int:
-    """The Optuna search (``--trials N``), resumable from ``--storage``; on Ray Tune with
-    ``--backend ray``."""
-    try:
-        from .bench.search import ray_table, search, search_ray, study_table
-        if args.backend == "ray":
-            results = search_ray(args.suite, args.trials, args.seeds, args.quick,
-                                 args.storage or "out/ray_tune", args.study,
-                                 workers=args.workers, progress=not args.no_progress,
-                                 sampler=args.sampler)
-            return _print_table(args, ray_table(results))
-        study = search(args.suite, args.trials, args.seeds, args.quick, args.storage,
-                       args.study, workers=args.workers, progress=not args.no_progress,
-                       sampler=args.sampler)
-    except ImportError as e:
-        need = "ray[tune]" if args.backend == "ray" else "optuna"
-        print(f"rollover-gym tune-mpc: error: the search needs {need} ({e.name} is missing; "
-              "pip install -e '.[tune]')", file=sys.stderr)
-        return 2
-    _print_table(args, study_table(study))
-    try:
-        log.info(f"best: {study.best_trial.user_attrs['spec']} (score {study.best_value:.3f})")
-    except ValueError:                  # every trial pruned: no best one
-        log.warning("every trial was pruned (a tip-up in each): no configuration is safe here")
-    return 0
+    from .bench.tune import tune_command
+    return tune_command(args)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -292,13 +242,19 @@ def _add_estimate(sub) -> None:
 
 def _add_scenarios(sub) -> None:
     from .scenarios import SUITES
-    s = sub.add_parser("scenarios", help="list or show the shipped scenarios")
+    s = sub.add_parser("scenarios", help="list, show or generate scenarios")
     ssub = s.add_subparsers(dest="action", required=True)
     sl = ssub.add_parser("list", help="scenario names")
     sl.add_argument("--suite", default=None, choices=list(SUITES))
     ss = ssub.add_parser("show", help="print a scenario (and draw it)")
     ss.add_argument("name", help="scenario name or YAML path")
     ss.add_argument("--png", default=None, help="draw the path on the terrain (PNG)")
+    sg = ssub.add_parser("generate", help="held-out generated accidents (names; YAML with --out)")
+    sg.add_argument("--suite", default="accident", help="accident (the only generated suite)")
+    sg.add_argument("--n", type=int, default=50, help="how many (default 50)")
+    sg.add_argument("--seed", type=int, default=1000,
+                    help="generator seed (evaluation: >= 1000; tuning: below)")
+    sg.add_argument("--out", default=None, help="folder for the YAML files")
     s.set_defaults(func=cmd_scenarios)
 
 
@@ -360,7 +316,8 @@ def _add_tune_mpc(sub) -> None:
                         "--solvers (the default without --trials)")
     t.add_argument("--sampler", default=None, choices=["grid", "optuna", "tpe", "random"],
                    help="grid (default without --trials), optuna = tpe (default with "
-                        f"--trials), random; a sampler without --trials runs {DEFAULT_TRIALS}")
+                        "--trials), random; a sampler without --trials runs "
+                        "rollover_gym.bench.tune.DEFAULT_TRIALS (20)")
     t.add_argument("--backend", default="process", choices=["process", "ray"],
                    help="ray: the grid's episodes on the bench's Ray backend, a search as Ray "
                         "Tune trials (--storage is then the experiment folder, default "

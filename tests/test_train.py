@@ -198,7 +198,7 @@ def test_train_optimize_is_rl_zoo3s_search_on_the_shipped_yaml():
     pytest.importorskip("rl_zoo3")
     import argparse
 
-    from train.train import optimize_argv
+    from train.optimize import optimize_argv
     ns = argparse.Namespace(algo="sac", n_trials=3, n_evaluations=2, n_timesteps=10_000, seed=1,
                             out=None, storage="sqlite:///x.db", study_name="s", env_kwargs=[])
     argv = optimize_argv(ns)

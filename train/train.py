@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+from .optimize import add_optimize_arguments, optimize
+
 import numpy as np
 import yaml
 
@@ -242,59 +244,6 @@ def _kv(items: list[str]) -> dict:
     return out
 
 
-MIN_STEPS_PER_EVALUATION = 4096
-
-
-def optimize_argv(args: argparse.Namespace) -> list[str]:
-    """rl-zoo3's command line for a search over the shipped hyperparameter file."""
-    from rollover_gym import ENV_ID
-    if args.n_trials < 1 or args.n_evaluations < 1 or args.n_timesteps < 1:
-        raise argparse.ArgumentTypeError("--n-trials, --n-evaluations and --n-timesteps must be >= 1")
-    if args.n_timesteps / args.n_evaluations < MIN_STEPS_PER_EVALUATION:
-        # rl-zoo3 evaluates every n_timesteps / n_evaluations / n_envs steps, also inside a
-        # rollout: with fewer steps than one rollout it evaluates dozens of times per rollout
-        raise argparse.ArgumentTypeError(
-            f"--n-timesteps / --n-evaluations = {args.n_timesteps / args.n_evaluations:g} must "
-            f"be >= {MIN_STEPS_PER_EVALUATION} (one rollout of rl-zoo3's largest n_steps, 2048, "
-            "x the YAML's n_envs, 2)")
-    conf = Path(__file__).resolve().parent / "hyperparams" / f"{args.algo}.yml"
-    argv = ["--algo", args.algo, "--env", ENV_ID, "--gym-packages", "rollover_gym",
-            "--conf-file", str(conf), "-n", str(args.n_timesteps), "-optimize",
-            "--n-trials", str(args.n_trials), "--n-evaluations", str(args.n_evaluations),
-            "--sampler", "tpe", "--pruner", "median", "--n-jobs", "1", "--seed", str(args.seed),
-            "--device", "cpu", "-f", str(args.out or "out/train_optimize")]
-    if args.storage:
-        argv += ["--storage", args.storage]
-    if args.study_name:
-        argv += ["--study-name", args.study_name]
-    if args.env_kwargs:
-        argv += ["--env-kwargs", *args.env_kwargs]
-    return argv
-
-
-def optimize(args: argparse.Namespace) -> int:
-    """``--optimize``: rl-zoo3's trainer with ``-optimize`` (a kept library's search:
-    sampler, pruner, storage, report) on the same YAML ``train.train`` reads."""
-    try:
-        import rl_zoo3.train as zoo
-    except ImportError:
-        print("python -m train.train: error: --optimize needs rl_zoo3 (pip install -e '.[zoo]')",
-              file=sys.stderr)
-        return 2
-    try:
-        argv = optimize_argv(args)
-    except argparse.ArgumentTypeError as e:
-        print(f"python -m train.train: error: {e}", file=sys.stderr)
-        return 2
-    old = sys.argv
-    sys.argv = ["rl_zoo3.train", *argv]
-    try:
-        zoo.train()
-    finally:
-        sys.argv = old
-    return 0
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m train.train", description=__doc__.split("\n")[0])
     ap.add_argument("--algo", choices=ALGOS, default="ppo")
@@ -321,16 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hyperparams", nargs="*", default=[],
                     help="key:value overrides of the yml, e.g. learning_rate:1e-4 "
                          "lagrangian:{budget:1.0,lr:0.5,init:2.0,max_multiplier:50.0}")
-    ap.add_argument("--optimize", action="store_true",
-                    help="hyperparameter search instead of one run: rl-zoo3's Optuna "
-                         "integration on train/hyperparams/<algo>.yml (TPE, median pruner), "
-                         "--n-timesteps per trial")
-    ap.add_argument("--n-trials", type=int, default=20, help="--optimize: trials")
-    ap.add_argument("--n-evaluations", type=int, default=2,
-                    help="--optimize: evaluations per trial (the pruner's checkpoints)")
-    ap.add_argument("--storage", default=None,
-                    help="--optimize: Optuna storage (e.g. sqlite:///out/ppo_opt.db; resumable)")
-    ap.add_argument("--study-name", default=None, help="--optimize: the study's name")
+    add_optimize_arguments(ap)
     args = ap.parse_args(argv)
     if args.optimize:
         return optimize(args)

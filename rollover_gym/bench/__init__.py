@@ -88,10 +88,16 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
 def _check_request(suites, controllers, estimator, backend, out: Path, episode_timeout_s,
                    step_timeout_s) -> None:
     """Every option checked before any episode runs (:class:`BenchError` names it)."""
-    from ..scenarios import SUITES
+    from ..scenarios import SUITES, ScenarioError, is_generated_suite, list_scenarios
     for s in suites:
-        if s not in SUITES:
-            raise BenchError(f"suite {s!r} is unknown; allowed: {list(SUITES)}")
+        if is_generated_suite(s):
+            try:
+                list_scenarios(s)
+            except ScenarioError as e:
+                raise BenchError(str(e)) from None
+        elif s not in SUITES:
+            raise BenchError(f"suite {s!r} is unknown; allowed: {list(SUITES)} or "
+                             "generated:accident:N:S")
     try:
         for c in controllers:
             check_controller(c)

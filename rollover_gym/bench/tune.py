@@ -8,12 +8,17 @@ run through the benchmark's jobs (same episodes, same seeds, any backend).
 
 from __future__ import annotations
 
+import argparse
 import itertools
+import logging
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from ..envs.config import CostConfig
+from .errors import BenchError
 from .summary import mean_ci
 from .runner import count_total, make_jobs, run_jobs
 
@@ -55,3 +60,92 @@ def table(rows: list[dict], specs: list[str], ltr_limit: float) -> str:
             + f" | {sum(bool(r['reached_end']) for r in ok)}/{len(ok)} | "
             f"{p50:.1f} / {p95:.1f} / {mx:.0f} | {count_total(r['fallbacks'] for r in ok)} |")
     return "\n".join(out)
+
+
+log = logging.getLogger("rollover_gym")
+DEFAULT_TRIALS = 20          # a search named by --sampler without --trials
+
+
+def tune_command(args: argparse.Namespace) -> int:
+    """The ``rollover-gym tune-mpc`` command: the grid, or a search (Optuna / Ray Tune)."""
+    from ..scenarios import SUITES, ScenarioError, is_generated_suite, list_scenarios
+    from ..scenarios.generate import HELD_OUT_SEED_MIN, SUITE_RE
+    if is_generated_suite(args.suite):
+        try:
+            list_scenarios(args.suite)
+        except ScenarioError as e:
+            print(f"rollover-gym tune-mpc: error: {e}", file=sys.stderr)
+            return 2
+        if int(SUITE_RE.match(args.suite).group(2)) >= HELD_OUT_SEED_MIN:
+            print(f"rollover-gym tune-mpc: error: generator seeds >= {HELD_OUT_SEED_MIN} are "
+                  "held out for evaluation; tune on a seed below it", file=sys.stderr)
+            return 2
+    elif args.suite not in SUITES:
+        print(f"rollover-gym tune-mpc: error: suite {args.suite!r} is unknown; allowed: "
+              f"{list(SUITES)} or generated:accident:N:S", file=sys.stderr)
+        return 2
+    solvers = [s for s in args.solvers.split(",") if s]
+    bad = [s for s in solvers if s not in ("ipopt", "sqp")]
+    if bad:
+        print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
+              "'sqp']", file=sys.stderr)
+        return 2
+    sampler = "grid" if args.grid else args.sampler or ("optuna" if args.trials else "grid")
+    if sampler != "grid":
+        if args.trials < 1:
+            args.trials = DEFAULT_TRIALS
+        args.sampler = "tpe" if sampler in ("optuna", "tpe") else sampler
+        return _tune_mpc_search(args)
+    try:
+        rows, text = tune(args.suite, args.horizons, args.margins, args.steer_weights, solvers,
+                          args.seeds, args.workers, args.backend, args.quick,
+                          progress=not args.no_progress)
+    except BenchError as e:
+        print(f"rollover-gym tune-mpc: error: {e}", file=sys.stderr)
+        return 2
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    errors = [r for r in rows if r["error"]]
+    for r in errors[:3]:
+        print(f"{r['controller']} / {r['scenario']}: {r['error']}", file=sys.stderr)
+    return 1 if errors else 0
+
+
+DEFAULT_TRIALS = 20
+
+
+def _print_table(args: argparse.Namespace, text: str) -> int:
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
+def _tune_mpc_search(args: argparse.Namespace) -> int:
+    """The Optuna search (``--trials N``), resumable from ``--storage``; on Ray Tune with
+    ``--backend ray``."""
+    try:
+        from .search import ray_table, search, search_ray, study_table
+        if args.backend == "ray":
+            results = search_ray(args.suite, args.trials, args.seeds, args.quick,
+                                 args.storage or "out/ray_tune", args.study,
+                                 workers=args.workers, progress=not args.no_progress,
+                                 sampler=args.sampler)
+            return _print_table(args, ray_table(results))
+        study = search(args.suite, args.trials, args.seeds, args.quick, args.storage,
+                       args.study, workers=args.workers, progress=not args.no_progress,
+                       sampler=args.sampler)
+    except ImportError as e:
+        need = "ray[tune]" if args.backend == "ray" else "optuna"
+        print(f"rollover-gym tune-mpc: error: the search needs {need} ({e.name} is missing; "
+              "pip install -e '.[tune]')", file=sys.stderr)
+        return 2
+    _print_table(args, study_table(study))
+    try:
+        log.info(f"best: {study.best_trial.user_attrs['spec']} (score {study.best_value:.3f})")
+    except ValueError:                  # every trial pruned: no best one
+        log.warning("every trial was pruned (a tip-up in each): no configuration is safe here")
+    return 0

@@ -317,8 +317,24 @@ def _files() -> dict[str, Path]:
     return out
 
 
+def is_generated_suite(suite: str) -> bool:
+    """``generated:accident:N:S`` (:mod:`.generate`)."""
+    return isinstance(suite, str) and suite.startswith("generated:")
+
+
 def list_scenarios(suite: str | None = None) -> list[str]:
-    """Names of the shipped scenarios (all, or one suite)."""
+    """Names of the shipped scenarios (all, or one suite), or of a generated suite
+    ``generated:accident:N:S`` (:mod:`.generate`)."""
+    if suite is not None and is_generated_suite(suite):
+        from .generate import suite_names
+        try:
+            names = suite_names(suite)
+        except ValueError as e:
+            raise ScenarioError(str(e)) from None
+        if names is None:
+            raise ScenarioError(f"suite {suite!r}: a generated suite is "
+                                "'generated:accident:N:S' (N scenarios of generator seed S)")
+        return names
     if suite is not None and suite not in SUITES:
         raise ScenarioError(f"suite {suite!r} is unknown; allowed: {list(SUITES)}")
     files = _files()
@@ -350,5 +366,10 @@ def load(name_or_path: str | Path | Scenario) -> Scenario:
         return load_file(s)
     files = _files()
     if s not in files:
-        raise ScenarioError(f"unknown scenario {s!r}; available: {sorted(files)}")
+        from .generate import generated
+        sc = generated(s)
+        if sc is not None:
+            return sc
+        raise ScenarioError(f"unknown scenario {s!r}; available: {sorted(files)} or a "
+                            "generated name gen_acc_s<S>_<i>")
     return load_file(files[s])
