@@ -142,6 +142,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             quick, estimator, out_dir = old["quick"], old["estimator"], args.resume
             ep_to, step_to = old.get("episode_timeout_s"), old.get("step_timeout_s")
             video = bool(old.get("video", False))
+            tramline = float(old.get("tramline_m", 1.0))
         else:
             suites = [s for s in args.suite.split(",") if s]
             if not suites:
@@ -149,10 +150,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             controllers = split_specs(args.controllers) if args.controllers else None
             seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
             ep_to, step_to, video = args.episode_timeout, args.step_timeout, args.video
+            tramline = args.tramline_m
         rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
                           quick, estimator, progress=not args.no_progress,
                           resume=bool(args.resume), episode_timeout_s=ep_to,
-                          step_timeout_s=step_to, video=video)
+                          step_timeout_s=step_to, video=video, tramline_m=tramline)
     except (BenchError, ControllerSpecError) as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
@@ -281,6 +283,9 @@ def _add_bench(sub) -> None:
                         "'timeout' (default: none)")
     b.add_argument("--step-timeout", type=float, default=None, metavar="S",
                    help="wall-clock seconds per controller step (default: none)")
+    b.add_argument("--tramline-m", type=float, default=1.0, metavar="M",
+                   help="on the path = within M metres of it all the way (safe completion; "
+                        "default 1.0, a tramline)")
     b.add_argument("--video", action="store_true",
                    help="film each accident scenario x controller (first seed) into "
                         "OUT/videos/*.mp4, linked from summary.md and report.html")

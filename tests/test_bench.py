@@ -122,6 +122,7 @@ def test_filming_does_not_change_the_episode():
     ["bench", "--controllers", "sb3(no/such/run)"],
     ["bench", "--controllers", "sb3()"],
     ["bench", "--controllers", "driver,mpc(horizon_s=2"],
+    ["bench", "--tramline-m", "0"],
 ])
 def test_bad_arguments_are_usage_errors(argv, tmp_path, capsys):
     argv = argv + ["--out", str(tmp_path / "x")]
@@ -460,7 +461,8 @@ def test_summary_ranks_by_safe_completions_and_compares_with_the_oracle():
              "tip_up": not safe, "rollover": False, "boom_strike": False, "left_field": False,
              "max_abs_ltr_la_true": 0.7, "max_abs_ltr_lo_true": 0.2, "time_above_limit_s": 0.0,
              "reached_end": True, "truncated": False, "completion_time_s": t,
-             "path_rms_m": 0.2, "max_path_error_m": 0.5, "min_boom_clearance_m": 0.5,
+             "path_rms_m": 0.2, "max_path_error_m": 0.5, "on_path": True,
+             "min_boom_clearance_m": 0.5,
              "mean_speed_mps": 5.0, "est_rmse_la": 0.03, "step_ms_p95": 1.0, "fallbacks": 0,
              "safe_completion": safe, "oracle_cap_mps": float("nan"), "oracle_feasible": ""}
         r.update(kw)
@@ -476,3 +478,15 @@ def test_summary_ranks_by_safe_completions_and_compares_with_the_oracle():
     mpc = next(ln for ln in text.splitlines() if ln.startswith("| mpc |"))
     assert "| 1/1 |" in mpc and "0.923 (1)" in mpc                       # 12 s / 13 s
     assert "cap 18.0 km/h" in text
+
+
+def test_the_tramline_decides_on_path_and_safe_completion():
+    """Issue 16.2: "on the path" is configurable (--tramline-m); the driver's U-turn is on a
+    20 m tramline and not on a 0.1 m one; safe completion follows."""
+    from rollover_gym.bench import Job, run_job
+    wide = run_job(Job("driver", "smoke", "smoke_uturn", 0, tramline_m=20.0))
+    narrow = run_job(Job("driver", "smoke", "smoke_uturn", 0, tramline_m=0.1))
+    assert wide["error"] == narrow["error"] == ""
+    assert 0.1 < wide["max_path_error_m"] < 20.0 and wide["reached_end"]
+    assert wide["on_path"] and wide["safe_completion"]
+    assert not narrow["on_path"] and not narrow["safe_completion"]

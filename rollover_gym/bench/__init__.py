@@ -20,7 +20,7 @@ from estimator.atomic import check_writable_dir, real_dir
 from .errors import BenchError, BenchInterrupted
 from .report import plot_outputs, write_csv
 from .summary import accident_table, invalid_user_outputs, mean_ci, summarise
-from .runner import (COLUMNS, TRACE_KEYS, EpisodeTimeout, Job, count_total, make_jobs, run_job,
+from .runner import (COLUMNS, TRACE_KEYS, TRAMLINE_M, EpisodeTimeout, Job, count_total, make_jobs, run_job,
                      run_jobs, trace_name)
 from .html import write_report
 from .video import VideoError, check_encoder
@@ -39,7 +39,7 @@ __all__ = ["BUILTIN_CONTROLLERS", "accident_table", "BenchError", "BenchInterrup
 def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
           out_dir="out/bench", quick=False, estimator=None, progress=True,
           plots=True, resume=False, episode_timeout_s=None,
-          step_timeout_s=None, video=False) -> tuple[list[dict], Path]:
+          step_timeout_s=None, video=False, tramline_m=TRAMLINE_M) -> tuple[list[dict], Path]:
     """Run the benchmark and write episodes.csv, summary.md, report.html, plots/ and
     manifest.json (and videos/ with ``video``: each accident scenario x controller, the
     first seed, :mod:`.video`).
@@ -54,6 +54,8 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     out = Path(out_dir)
     _check_request(suites, controllers, estimator, backend, out, episode_timeout_s,
                    step_timeout_s)
+    if not (isinstance(tramline_m, (int, float)) and 0.1 <= tramline_m <= 20.0):
+        raise BenchError(f"--tramline-m = {tramline_m!r}: metres in [0.1, 20]")
     if video:
         try:
             check_encoder()
@@ -62,11 +64,11 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     t0 = time.perf_counter()
     jobs = make_jobs(suites, controllers, seeds, estimator, quick,
                      episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
-                     video=video)
+                     video=video, tramline_m=tramline_m)
     args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
                 workers=workers, backend=backend, quick=quick, estimator=estimator,
                 episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
-                video=bool(video))
+                video=bool(video), tramline_m=float(tramline_m))
     if resume:
         finished = {job_key(r): r for r in resume_state(out, args)}
     else:

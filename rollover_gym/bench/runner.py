@@ -26,7 +26,7 @@ COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boo
            "left_field",
            "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
            "completion_time_s", "reached_end", "truncated", "episode_time_s", "path_rms_m",
-           "max_path_error_m", "min_boom_clearance_m", "mean_speed_mps",
+           "max_path_error_m", "on_path", "min_boom_clearance_m", "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
            "user_est_invalid",
            "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "safe_completion",
@@ -47,6 +47,7 @@ class Job:
     episode_timeout_s: float | None = None   # wall clock for the whole episode
     step_timeout_s: float | None = None      # wall clock for one controller.act
     video: bool = False                      # film it into <trace_dir>/../videos/
+    tramline_m: float = TRAMLINE_M           # "on the path": within this of it throughout
 
 
 class EpisodeTimeout(Exception):
@@ -146,7 +147,7 @@ def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
                         act=lambda c, obs, info: _timed_act(c, obs, info, job.step_timeout_s))
     if recorder is not None and trace_dir is not None:
         write_video(Path(trace_dir).parent / "videos" / video_name(job), recorder.finish())
-    metrics = _metrics(env.unwrapped, trace, user, ctl.stats())
+    metrics = _metrics(env.unwrapped, trace, user, ctl.stats(), job.tramline_m)
     if trace_dir is not None:
         cols = {k: np.array([t[k] for t in trace], dtype=float) for k in TRACE_KEYS}
         if user:
@@ -200,7 +201,7 @@ def count_total(values) -> int:
     return int(sum(v for v in (float(x) for x in values) if math.isfinite(v)))
 
 
-def _metrics(env, trace, user, stats) -> dict[str, Any]:
+def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[str, Any]:
     la = np.array([t["ltr_la_true"] for t in trace])
     lo = np.array([t["ltr_lo_true"] for t in trace])
     est_la = np.array([t["ltr_la"] for t in trace])
@@ -228,10 +229,11 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),
            **_stat_columns(stats)}
-    # safe completion (issue 16.2): the end reached on the path (a tramline: <= TRAMLINE_M
+    # safe completion (issue 16.2): the end reached on the path (a tramline: <= tramline_m
     # from it throughout), with no event and the true |LTR| within the limit
+    out["on_path"] = bool(out["max_path_error_m"] <= tramline_m)
     out["safe_completion"] = bool(
-        out["reached_end"] and out["max_path_error_m"] <= TRAMLINE_M and not out["tip_up"]
+        out["reached_end"] and out["on_path"] and not out["tip_up"]
         and not out["rollover"] and not out["boom_strike"] and not out["left_field"]
         and max(out["max_abs_ltr_la_true"], out["max_abs_ltr_lo_true"]) <= limit)
     if user:
@@ -246,7 +248,8 @@ def _metrics(env, trace, user, stats) -> dict[str, Any]:
 
 
 def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=None,
-              episode_timeout_s=None, step_timeout_s=None, video=False) -> list[Job]:
+              episode_timeout_s=None, step_timeout_s=None, video=False,
+              tramline_m=TRAMLINE_M) -> list[Job]:
     """One job per suite scenario x controller x seed; with ``video``, the first seed of
     each scenario of the :data:`~.video.VIDEO_SUITES` is filmed."""
     from ..scenarios import list_scenarios
@@ -260,7 +263,8 @@ def make_jobs(suites, controllers, seeds, estimator=None, quick=False, config=No
                 for seed in seeds:
                     film = bool(video) and suite in VIDEO_SUITES and seed == seeds[0]
                     jobs.append(Job(ctl, suite, name, int(seed), estimator, dict(config or {}),
-                                    episode_timeout_s, step_timeout_s, film))
+                                    episode_timeout_s, step_timeout_s, film,
+                                    float(tramline_m)))
     return jobs
 
 

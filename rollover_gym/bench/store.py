@@ -117,7 +117,7 @@ def resume_state(out: Path, args: dict) -> list[dict]:
     if diff:
         raise BenchError(f"--resume {str(out)!r}: the run there had other options "
                          f"({', '.join(f'{k}={old_args.get(k)!r}' for k in diff)}); "
-                         "resume with the same suites, controllers, seeds, quick, estimator, video")
+                         "resume with the same suites, controllers, seeds, quick, estimator, video, tramline")
     return read_partial(out)
 
 

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import TRAMLINE_M, count_total
+from .runner import count_total
 
 MIN_CI_N = 3            # no confidence interval over fewer values (t(0.975, 1) = 12.7)
 CI_NOTE = ("Ranked by safe completions (the end reached on the path, no event, true |LTR| "
-           "within the limit), then by the time vs the driver. ± is the half-width of the 95 % confidence interval of the mean over the "
-           "episodes (scenarios × seeds; Student t), shown from 3 episodes on. `truncated`: "
+           "within the limit), then by the time vs the driver. ± is the half-width of the "
+           "95 % confidence interval of the mean over the episodes (scenarios × seeds; Student t), shown from 3 episodes on. `truncated`: "
            "the scenario's time ran out before the end of the path; `off path`: the machine "
-           f"was more than {TRAMLINE_M:g} m from the path (a tramline) at some time; "
-           "`completion time vs driver`: over the episodes both reached the end of (n).")
+           "was farther from the path than the run's tramline (`--tramline-m`, default 1 m) at "
+           "some time; `completion time vs driver`: over the episodes both reached the end of (n).")
 
 _T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201,
          2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069,
@@ -60,7 +60,9 @@ def invalid_user_outputs(rows: list[dict]) -> int:
 
 
 def _off_path(r: dict) -> bool:
-    return _is_number(r.get("max_path_error_m")) and float(r["max_path_error_m"]) > TRAMLINE_M
+    """Not on the path (the worker decided it with the run's tramline)."""
+    v = r.get("on_path")
+    return v is False or (isinstance(v, str) and v.strip().lower() == "false")
 
 
 def _fmt_ci(m: float, h: float, fmt: str = "{:.2f}") -> str:
