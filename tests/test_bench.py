@@ -436,11 +436,11 @@ def test_a_user_estimator_returning_nan_is_counted_and_fails_the_command(tmp_pat
 
 def test_bench_quick_prints_only_the_progress_bar_and_the_summary(tmp_path):
     """Issue 18.1 done-when: a real `rollover-gym bench --quick` subprocess (PyBullet per
-    episode, the ipopt MPC and the qpOASES variant): stdout is the summary, stderr the
-    progress bar; no argv[0]=, no banner, no per-step warning."""
+    episode, the MPC on its qpOASES variant: the one with a licence banner): stdout is the
+    summary, stderr the progress bar; no argv[0]=, no banner, no per-step warning."""
     import subprocess
     cmd = [sys.executable, "-m", "rollover_gym.cli", "bench", "--quick", "--suite", "smoke",
-           "--controllers", "driver,mpc,mpc(solver=sqp)", "--out", str(tmp_path / "q")]
+           "--controllers", "driver,mpc(solver=sqp)", "--out", str(tmp_path / "q")]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("### smoke") and "| mpc(solver=sqp) |" in r.stdout

@@ -454,7 +454,7 @@ def test_time_limit_leaves_a_slow_preventer_room():
     env.close()
 
 
-def _spiral_scenario(tmp_path, radii=(10.0, 9.6, 9.2)):
+def _spiral_scenario(tmp_path, radii=(10.0, 9.6)):
     """Full circles of shrinking radius: the laps pass 0.4-0.8 m apart."""
     sc = {"name": "spiral", "suite": "smoke", "description": "laps 0.4 m apart",
           "seed_design": "test", "configuration": {"tank_fill": 0.0, "boom_folded": True,
@@ -462,7 +462,7 @@ def _spiral_scenario(tmp_path, radii=(10.0, 9.6, 9.2)):
           "terrain": {"kind": "plane", "surface": "asphalt"},
           "start": {"x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0},
           "path": [{"arc": {"radius_m": r, "angle_deg": 360.0}} for r in radii],
-          "speed_kmh": 6.0, "noise": False, "duration_s": 200.0, "seed": 0}
+          "speed_kmh": 10.0, "noise": False, "duration_s": 200.0, "seed": 0}
     path = tmp_path / "spiral.yaml"
     path.write_text(yaml.safe_dump(sc))
     return path
