@@ -185,7 +185,6 @@ class SprayerRolloverEnv(gym.Env):
         self._reset_sim(new_cfg, new_scenario, sim_seed)
         self._done = False
         self.actions = ActionMap.for_machine(self.sim.mp, self.cfg.speed_max_kmh)
-        self._v_max = self.actions.speed_max_mps
         self.route = self.scenario.route()
         self._time_limit_s = self.scenario.time_limit_s()
         self.driver = PurePursuitDriver(self.sim.mp, self.route,
@@ -263,10 +262,10 @@ class SprayerRolloverEnv(gym.Env):
         self._meas = self.sim.read_sensors()                                  # observe
         self._est = self.estimator.update(self._meas)
         self._driver_action = self._driver_command()
-        e_lat, _ = self._path_errors()
+        errors = self._path_errors()          # once a step: the reward and the observation
         r = reward_terms(self.cfg.reward, self._s - s_before,                 # reward
-                         self._v_max * (1.0 / self.cfg.sim.ctrl_hz), e_lat, applied, driver,
-                         self._prev_action)
+                         self.actions.speed_max_mps * (1.0 / self.cfg.sim.ctrl_hz), errors[0],
+                         applied, driver, self._prev_action)
         self._prev_action = applied
         c = self._costs(truth)                                                # cost
         reward = float(sum(r.values()))
@@ -277,7 +276,7 @@ class SprayerRolloverEnv(gym.Env):
         self._done = terminated or truncated
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, terminated, truncated, info
+        return self._observation(errors), reward, terminated, truncated, info
 
     def _checked_action(self, action) -> np.ndarray:
         """The action as float64 (3,), clipped to the box; NaN, a wrong shape or a step
@@ -307,10 +306,11 @@ class SprayerRolloverEnv(gym.Env):
     def _curvature(self, s: float) -> float:
         return float(self.route.curvature_at(s))
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, path_errors: tuple[float, float] | None = None) -> np.ndarray:
         la, s = self.cfg.lookahead_m, self._s
         return self._obs.build(
-            self._meas, self._driver_action, self._path_errors(),
+            self._meas, self._driver_action,
+            self._path_errors() if path_errors is None else path_errors,
             (self._curvature(s), self._curvature(s + la / 2), self._curvature(s + la)),
             self.scenario.speed_at(s), self.scenario.boom_folded, estimate=self._est,
             total_mass_kg=self.sim.total_mass_kg, truth=self.sim.truth())
