@@ -18,6 +18,7 @@ import numpy as np
 from controllers import run_episode
 from controllers.registry import make_controller
 from rollover_gym import ENV_ID
+from rollover_gym.bench.video import FrameRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,15 +28,9 @@ def frames_of(scenario: str, controller: str, every: int, size: tuple[int, int])
                    render_height=size[1])
     env.unwrapped.render_label = controller
     ctl = make_controller(controller, env)
-    frames: list[np.ndarray] = []
-    step = [0]
-
-    def film(env_, info):
-        if step[0] % every == 0:
-            frames.append(env_.render())
-        step[0] += 1
+    film = FrameRecorder(every)
     run_episode(env, ctl, seed=0, observe=film)
-    frames.append(env.render())
+    frames = film.finish()
     env.close()
     return frames
 

@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from controllers import run_episode
+from controllers.oracle import episode_is_safe
 from controllers.registry import import_spec, make_controller
 from estimator.atomic import atomic_writer
 
@@ -232,10 +233,8 @@ def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[st
     # safe completion (issue 16.2): the end reached on the path (a tramline: <= tramline_m
     # from it throughout), with no event and the true |LTR| within the limit
     out["on_path"] = bool(out["max_path_error_m"] <= tramline_m)
-    out["safe_completion"] = bool(
-        out["reached_end"] and out["on_path"] and not out["tip_up"]
-        and not out["rollover"] and not out["boom_strike"] and not out["left_field"]
-        and max(out["max_abs_ltr_la_true"], out["max_abs_ltr_lo_true"]) <= limit)
+    out["safe_completion"] = bool(out["reached_end"] and out["on_path"]
+                                  and episode_is_safe(trace, limit))   # the oracle's rule
     if user:
         u = np.array(user)
         # a non-finite output is counted, not hidden: the RMSE is over the finite ones

@@ -52,6 +52,15 @@ def _driver_times(suite, seeds, quick, workers, progress) -> dict:
 SAMPLERS = ("tpe", "random")
 
 
+def optuna_sampler(name: str, seed: int):
+    """The seeded Optuna sampler of ``name`` (:data:`SAMPLERS`), for both backends."""
+    import optuna
+    if name not in SAMPLERS:
+        raise ValueError(f"sampler = {name!r}; allowed: {list(SAMPLERS)}")
+    return (optuna.samplers.TPESampler(seed=seed) if name == "tpe"
+            else optuna.samplers.RandomSampler(seed=seed))
+
+
 def mpc_spec(horizon_s: float, margin: float, steer: float) -> str:
     return f"mpc(horizon_s={horizon_s:.3g},margin={margin:.3g},steer={steer:.3g})"
 
@@ -82,8 +91,7 @@ def search(suite: str = "accident", trials: int = 20, seeds=(0,), quick: bool = 
     """Run (or resume) the study; returns it. ``workers`` is for the driver's baseline
     episodes; the trials run their episodes in turn (pruning needs the order)."""
     import optuna
-    if sampler not in SAMPLERS:
-        raise ValueError(f"sampler = {sampler!r}; allowed: {list(SAMPLERS)}")
+    optuna_sampler(sampler, seed)                # checked before the baseline episodes
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = _driver_times(suite, seeds, quick, workers, progress)
 
@@ -102,11 +110,10 @@ def search(suite: str = "accident", trials: int = 20, seeds=(0,), quick: bool = 
             raise optuna.TrialPruned()
         return value
 
-    chosen = (optuna.samplers.TPESampler(seed=seed) if sampler == "tpe"
-              else optuna.samplers.RandomSampler(seed=seed))
     study = optuna.create_study(
         study_name=study_name, storage=storage, direction="minimize", load_if_exists=True,
-        sampler=chosen, pruner=optuna.pruners.MedianPruner(n_startup_trials=3))
+        sampler=optuna_sampler(sampler, seed),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=3))
     study.optimize(objective, n_trials=trials)
     return study
 
@@ -153,12 +160,8 @@ def search_ray(suite: str = "accident", trials: int = 20, seeds=(0,), quick: boo
         space = {"horizon_s": tune.uniform(*RANGES["horizon_s"]),
                  "margin": tune.uniform(*RANGES["margin"]),
                  "steer": tune.loguniform(*RANGES["steer"])}
-        import optuna
-        if sampler not in SAMPLERS:
-            raise ValueError(f"sampler = {sampler!r}; allowed: {list(SAMPLERS)}")
-        chosen = (optuna.samplers.TPESampler(seed=seed) if sampler == "tpe"
-                  else optuna.samplers.RandomSampler(seed=seed))
-        algo = ConcurrencyLimiter(OptunaSearch(sampler=chosen), max_concurrent=workers)
+        algo = ConcurrencyLimiter(OptunaSearch(sampler=optuna_sampler(sampler, seed)),
+                                  max_concurrent=workers)
         tuner = tune.Tuner(
             tune.with_resources(trainable, {"cpu": 1}), param_space=space,
             tune_config=tune.TuneConfig(metric="score", mode="min", search_alg=algo,

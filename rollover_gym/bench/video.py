@@ -8,7 +8,7 @@ with and without video (tested).
 
 from __future__ import annotations
 
-import os
+import importlib
 import tempfile
 from pathlib import Path
 
@@ -26,8 +26,7 @@ class VideoError(RuntimeError):
 def check_encoder() -> None:
     """Raise :class:`VideoError` (naming the extra to install) without an H.264 encoder."""
     try:
-        import imageio.v2 as imageio
-        del imageio
+        importlib.import_module("imageio.v2")
         import imageio_ffmpeg
         imageio_ffmpeg.get_ffmpeg_exe()
     except (ImportError, RuntimeError) as e:
@@ -61,28 +60,25 @@ class FrameRecorder:
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int = VIDEO_FPS) -> Path:
-    """Encode the frames as an H.264 MP4, atomically (a temp file renamed into place)."""
+    """Encode the frames as an H.264 MP4 (ffmpeg writes a scratch file), then put it in
+    place with the project's atomic writer (the umask's mode, no partial file)."""
     import imageio.v2 as imageio
+
+    from estimator.atomic import atomic_writer
     if not frames:
         raise VideoError(f"no frames to write to {path}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".mp4", dir=path.parent)
-    os.close(fd)
-    try:
+    with tempfile.TemporaryDirectory(prefix="rollover_gym_video_") as scratch:
+        tmp = Path(scratch) / path.name
         # yuv420p: what browsers and the README's players decode; macro_block_size 16 pads
         with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
                                 quality=6, pixelformat="yuv420p", macro_block_size=16,
                                 ffmpeg_log_level="error") as w:
             for f in frames:
                 w.append_data(np.asarray(f, dtype=np.uint8))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        with atomic_writer(path, "wb") as out:
+            out.write(tmp.read_bytes())
     return path
 
 

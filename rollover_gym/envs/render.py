@@ -46,6 +46,7 @@ class Renderer:
         self._fig = None
         self._im = None
         self._world = RenderWorld()
+        self._path_key = self._path_xyz = None
 
     def render(self, sim, mode: str, width: int = 320, height: int = 240, path_xy=None,
                overlay: FrameOverlay | None = None):
@@ -73,10 +74,18 @@ class Renderer:
         rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
         if path_xy is not None and len(path_xy) > 1:
             depth = np.reshape(np.asarray(img[3], dtype=np.float32), (height, width))
-            draw_path(rgb, depth, sim.terrain, np.asarray(path_xy, dtype=float), view, proj)
+            draw_path(rgb, depth, self._path_points(sim, path_xy), view, proj)
         if self.overlay and overlay is not None:
             rgb = draw_overlay(rgb, overlay)
         return np.ascontiguousarray(rgb)
+
+    def _path_points(self, sim, path_xy) -> np.ndarray:
+        # the objects themselves are kept (not their ids, which a new episode may reuse)
+        if self._path_key is None or self._path_key[0] is not path_xy \
+                or self._path_key[1] is not sim.terrain:
+            self._path_key, self._path_xyz = (path_xy, sim.terrain), path_points(sim.terrain,
+                                                                               path_xy)
+        return self._path_xyz
 
     def close(self) -> None:
         self._world.close()
@@ -143,17 +152,19 @@ def eye_distance_m(depth_buffer):
     return FAR_M * NEAR_M / (FAR_M - (FAR_M - NEAR_M) * d)
 
 
-def draw_path(rgb: np.ndarray, depth: np.ndarray, terrain, path_xy: np.ndarray, view,
-              proj) -> None:
-    """Paint the path (a 2-px polyline at 480 px width) where it is not hidden by what the camera sees first."""
-    h, w = depth.shape
-    # resample to ~0.25 m so the line is continuous at every camera distance
-    seg = np.linalg.norm(np.diff(path_xy, axis=0), axis=1)
-    s = np.r_[0.0, np.cumsum(seg)]
-    fine_s = np.arange(0.0, s[-1], 0.25)
-    xy = np.c_[np.interp(fine_s, s, path_xy[:, 0]), np.interp(fine_s, s, path_xy[:, 1])]
+def path_points(terrain, path_xy: np.ndarray) -> np.ndarray:
+    """The path (a route polyline, sampled every 0.25 m) as 3-D points 5 cm above the
+    terrain: computed once per route (the renderer keeps them), not per frame."""
+    xy = np.asarray(path_xy, dtype=float)
     z = np.asarray(terrain.height_fast_m(xy[:, 0], xy[:, 1]), dtype=float) + 0.05
-    u, v, d, front = project(np.c_[xy, z], view, proj, w, h)
+    return np.c_[xy, z]
+
+
+def draw_path(rgb: np.ndarray, depth: np.ndarray, points: np.ndarray, view, proj) -> None:
+    """Paint the path (a 2-px polyline at 480 px width) where it is not hidden by what the
+    camera sees first."""
+    h, w = depth.shape
+    u, v, d, front = project(points, view, proj, w, h)
     inside = front & (u >= -w) & (u < 2 * w) & (v >= -h) & (v < 2 * h)
     ui = np.clip(u, 0, w - 1).astype(int)
     vi = np.clip(v, 0, h - 1).astype(int)
