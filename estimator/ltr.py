@@ -15,13 +15,15 @@ Variants (``variant=``):
     pitch moment arm.
 ``"corrected"`` (default)
     the same roll equation; the lateral force taken from the IMU's lateral specific force
-    (F = m a_y: the yaw rate alone cannot identify C on a machine whose understeer differs
-    from the C_f = C_r model's); bank angles = IMU angles minus the suspension's own roll
-    and pitch from the bellows heights; the pitch moment arm with the physical sign. The
-    evidence is in docs/estimator.md.
+    (F = m a_y, turned into the terrain's frame: the yaw rate alone cannot identify C on a
+    machine whose understeer differs from the C_f = C_r model's); bank angles = the
+    terrain's: IMU angles minus the body's own lean on its bellows and tyres (the tyres'
+    from the calibrated lean per unit LTR_La), since k_r already holds that compliance;
+    the pitch moment arm with the physical sign. The evidence is in docs/estimator.md.
 
 Standstill and reversing: below ``U_MIN`` m/s the dynamic observer is frozen (no division
-by u -> 0) and the sideslip is the kinematic one, beta = atan(L_r tan(delta) / L).
+by u -> 0) and the sideslip is the kinematic one, beta = atan(L_r tan(delta) / L); between
+``U_MIN`` and ``U_BLEND`` the observer's sideslip blends linearly into it (continuous).
 """
 
 from __future__ import annotations
@@ -32,16 +34,23 @@ from dataclasses import dataclass
 
 from . import models as M
 from .params import ParamMaps, VehicleParams
+from .observer import S_MIN, U_BLEND, ObserverMixin  # noqa: F401 (re-exported)
 from .prediction import STEER_LIMIT_RAD, U_MIN, PredictionMixin, clip_ltr  # noqa: F401
 
 DEFAULT_LTR_LIMIT = 0.8      # |LTR| limit of the warning and of the env's safety cost (DESIGN §5)
-S_MIN = 0.004               # [rad] stiffness fit frozen below this axle-slip sum
 VARIANTS = ("seed", "corrected")
 REQUIRED = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
             "pitch_rad", "steer_rad", "cylinder_output_m", "tank_fill")
 LIMITS = {"speed_mps": (-30.0, 30.0), "acc_x_mps2": (-50.0, 50.0), "acc_y_mps2": (-50.0, 50.0),
           "yaw_rate_radps": (-5.0, 5.0), "roll_rad": (-1.4, 1.4), "pitch_rad": (-1.4, 1.4),
           "steer_rad": (-1.0, 1.0), "cylinder_output_m": (-0.5, 3.0), "tank_fill": (0.0, 1.0)}
+
+
+def suspension_angles(bellows, track_m: float, wheelbase_m: float) -> tuple[float, float]:
+    """The body's own roll and pitch on its bellows [rad] from the four heights (fl, fr,
+    rl, rr) [m]: left higher -> roll > 0; front lower -> pitch > 0 (ISO 8855)."""
+    fl, fr, rl, rr = bellows
+    return ((fl + rl) - (fr + rr)) / (2.0 * track_m), ((rl + rr) - (fl + fr)) / (2.0 * wheelbase_m)
 
 
 class MeasurementError(ValueError):
@@ -64,7 +73,7 @@ class Estimate:
     held: bool = False            # the measurement was rejected and this is the last estimate
 
 
-class LTREstimator(PredictionMixin):
+class LTREstimator(ObserverMixin, PredictionMixin):
     """Online LTR estimator. ``update(measurement)`` takes a mapping with the log channels
     (:data:`REQUIRED`, plus optional ``bellows_{fl,fr,rl,rr}_m``) and returns an
     :class:`Estimate`. Default rate 100 Hz (any increasing time stamps are accepted).
@@ -148,8 +157,12 @@ class LTREstimator(PredictionMixin):
         self._ax = 0.0
         self._C0 = 1.0
         self._r_hat = 0.0
-        self._beta = 0.0
-        self._beta_d = 0.0
+        self._beta = 0.0              # observer state: sideslip at the CoG [rad]
+        self._beta_d = 0.0            # its model rate, low-passed [rad/s]
+        self._beta_out = 0.0          # the sideslip the roll model uses (blended, below)
+        self._beta_d_out = 0.0
+        self._beta_kin = None         # kinematic sideslip and its low-passed rate
+        self._beta_kin_d = 0.0
         self._C = None
         self._F = 0.0
         self._phi = None
@@ -213,17 +226,34 @@ class LTREstimator(PredictionMixin):
         return out
 
     def _bank_angles(self, z: dict, p: VehicleParams) -> tuple[float, float]:
-        """Terrain bank angles in the roll and pitch projections (alpha_r, alpha_p)."""
+        """Terrain bank angles in the roll and pitch projections (alpha_r, alpha_p).
+
+        corrected: the IMU angles minus the body's own lean, so that each compliance is
+        counted once (issue 13.1): k_r, calibrated from the tilt table's angle to LTR_La,
+        already holds the roll on the suspension and the tyres. The suspension's roll and
+        pitch come from the bellows; the tyres' roll (not measured) from the calibrated
+        lean per unit LTR_La times the last estimate, and without bellows the whole lean
+        the same way. seed: the IMU angles as printed.
+        """
         roll, pitch = z["roll_rad"], z["pitch_rad"]
-        if self.variant == "corrected" and "bellows" in z:
-            fl, fr, rl, rr = z["bellows"]
+        if self.variant != "corrected":
+            return roll, pitch
+        ltr_prev = self.last.ltr_la if self.last is not None else 0.0
+        if "bellows" in z:
             track = self._track if self._track else p.T_l + p.T_r
-            wheelbase = p.L_f + p.L_r
-            # the body's own roll / pitch on its bellows (left higher -> roll > 0; front
-            # lower -> pitch > 0, ISO 8855), removed to leave the terrain's bank
-            roll -= ((fl + rl) - (fr + rr)) / (2.0 * track)
-            pitch -= ((rl + rr) - (fl + fr)) / (2.0 * wheelbase)
-        return roll, pitch
+            susp_roll, susp_pitch = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
+            return roll - susp_roll + p.lean_tyre * ltr_prev, pitch - susp_pitch
+        return roll + p.lean_body * ltr_prev, pitch
+
+    @staticmethod
+    def _terrain_lateral_force(z: dict, alpha_r: float) -> float:
+        """The IMU's lateral specific force turned from the body into the terrain's frame
+        by the lean lambda = roll - alpha_r: f_y' = f_y cos(lambda) - f_z sin(lambda), with
+        f_z ~ g cos(roll) cos(pitch) (at rest exactly g sin(alpha_r)), so that the roll
+        forcing holds the lean once, through k_r (issue 13.1)."""
+        lean = z["roll_rad"] - alpha_r
+        f_z = M.G * math.cos(z["roll_rad"]) * math.cos(z["pitch_rad"])
+        return z["acc_y_mps2"] * math.cos(lean) - f_z * math.sin(lean)
 
     def update(self, measurement) -> Estimate:
         """Advance the estimator to the measurement's time stamp; returns the estimate
@@ -248,17 +278,19 @@ class LTREstimator(PredictionMixin):
             a = dt / (g["tau_u_s"] + dt)
             self._steer_d += a * ((z["steer_rad"] - self._steer_prev) / dt - self._steer_d)
         self._steer_prev = z["steer_rad"]
-        a = dt / (g["tau_f_s"] + dt)
-        self._ay += a * (z["acc_y_mps2"] - self._ay)
-        self._ax += a * (z["acc_x_mps2"] - self._ax)
         alpha_r, alpha_p = self._bank_angles(z, p)
+        a_y = (self._terrain_lateral_force(z, alpha_r) if self.variant == "corrected"
+               else z["acc_y_mps2"])
+        a = dt / (g["tau_f_s"] + dt)
+        self._ay += a * (a_y - self._ay)
+        self._ax += a * (z["acc_x_mps2"] - self._ax)
         if self._C is None:
             # initial guess: C = c0 * (m g / 2), the mean axle load times a cornering
             # coefficient c0 [1/rad] (4-8 for agricultural tyres)
             self._C0 = self.c0_per_newton * p.m * M.G / 2.0
             self._C = self._C0
             self._r_hat = z["yaw_rate_radps"]
-            self._ax, self._ay = z["acc_x_mps2"], z["acc_y_mps2"]
+            self._ax, self._ay = z["acc_x_mps2"], a_y
         self._observer(z, p, alpha_r, dt)
         la, phi = self._roll(z, p, alpha_r, dt)
         lo = self._pitch(z, p, alpha_p)
@@ -266,7 +298,7 @@ class LTREstimator(PredictionMixin):
         if self._n % self.predict_every == 1 or self.predict_every == 1:
             self._pred = self._predict(z, p, alpha_r, alpha_p, la, lo)
         self._t = t
-        est = Estimate(t, la, lo, phi, self._beta, self._F, self._C, max(self._pred[0], abs(la),
+        est = Estimate(t, la, lo, phi, self._beta_out, self._F, self._C, max(self._pred[0], abs(la),
                                                                          abs(lo)),
                        self._pred[1] if max(abs(la), abs(lo)) < self.ltr_limit else 0.0)
         self.last = est
@@ -279,95 +311,24 @@ class LTREstimator(PredictionMixin):
         last = self.last or Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
         return dataclasses.replace(last, held=True)
 
-    # ---- yaw observer (Richier et al. 2011, Figure 3 of the seed) -----------------------
-    def _split(self, C: float, p: VehicleParams) -> tuple[float, float]:
-        return M.axle_stiffness(C, p.L_f, p.L_r, "equal" if self.variant == "seed" else "load")
-
-    def _observer(self, z, p: VehicleParams, alpha_r: float, dt: float) -> None:
-        """Reconstructed after DESIGN §4 (the seed gives only the signs of the gains):
-
-        eps = psi_d_hat - psi_d                                        output error
-        psi_d_hat' = psi_dd(model, C_hat) + K eps                       K < 0
-        beta_hat'  = beta_d(model, C_hat)              (seed)
-                   = beta_d(model, C_hat) + K_b (beta_hat - beta_ins)   (corrected) K_b < 0
-        F_hat'     = G (d psi_dd / d F) eps / |d psi_dd / d F|^2  (seed)   G < 0
-        F_hat      = m a_y (filtered IMU lateral specific force)   (corrected)
-        C_hat'     = R s (F_hat - C_hat s) / s^2                         R > 0
-        s = beta_f + beta_r (seed: from the model state; corrected: 2 beta_r with the rear
-        slip beta_r = -atan(v_y / u) measured by the INS, Figure 11's lateral velocity);
-        the fit is frozen for |s| < S_MIN and for u < U_MIN.
-        """
-        g = self.gains
-        u = z["speed_mps"]
-        delta = z["steer_rad"]
-        r_meas = z["yaw_rate_radps"]
-        L = p.L_f + p.L_r
-        corrected = self.variant == "corrected" and "vel_lat_mps" in z
-        if abs(u) < U_MIN or u < 0:
-            self._observer_frozen(p, delta, r_meas, L, dt)
-            return
-        if corrected:
-            vy = z["vel_lat_mps"]
-            beta_ins = math.atan2(vy + r_meas * p.L_r, u)     # sideslip at the CoG
-            s_meas = -2.0 * math.atan2(vy, u)                  # 2 beta_r (rear axle)
-            self._F = p.m * self._ay
-        n_sub = max(1, int(math.ceil(dt / 0.005)))
-        h = dt / n_sub
-        C = self._C
-        c_lo, c_hi = 0.2 * self._C0, 5.0 * self._C0
-        for _ in range(n_sub):
-            eps = self._r_hat - r_meas
-            Cf, Cr = self._split(C, p)
-            psi_dd, beta_d = M.yaw_model(math, u, self._r_hat, self._beta, delta, Cf, Cr, p.m,
-                                         p.L_f, p.L_r, p.I_z, alpha_r)
-            if corrected:
-                s = s_meas
-                beta_d_obs = beta_d + g["K_beta"] * (self._beta - beta_ins)
-            else:
-                s = M.slip_sum(u, self._r_hat, self._beta, delta, p.L_f, p.L_r)
-                beta_d_obs = beta_d
-                # d psi_dd / d F at fixed slips: psi_dd is linear in C and F = C s, so
-                # d psi_dd / d F = (psi_dd / C) / s; normalised gradient step (G [1/s^2])
-                if abs(s) >= S_MIN:
-                    b = psi_dd / C / s
-                    self._F += h * g["G"] * b * eps / (b * b + 1e-14)
-                else:
-                    self._F = C * s
-            if abs(s) >= S_MIN:
-                C += h * g["R"] * s * (self._F - C * s) / (s * s)
-                C = min(max(C, c_lo), c_hi)
-            self._r_hat += h * (psi_dd + g["K"] * eps)
-            self._beta += h * beta_d_obs
-            # beta_d feeds the roll forcing (u beta_d): low-passed like the accelerations,
-            # since the model's beta_d amplifies the INS noise by (C_f + C_r)/(m u)
-            self._beta_d += h / (g["tau_f_s"] + h) * (beta_d - self._beta_d)
-        self._C = C
-
-    def _observer_frozen(self, p: VehicleParams, delta: float, r_meas: float, L: float,
-                         dt: float) -> None:
-        """Standstill / reversing: kinematic sideslip at the CoG, observer frozen."""
-        beta = math.atan(p.L_r * math.tan(delta) / L)
-        self._beta_d = (beta - self._beta) / dt
-        self._beta = beta
-        self._r_hat = r_meas
-        self._F = p.m * self._ay
-
     # ---- roll model ---------------------------------------------------------------------
     def _roll(self, z, p: VehicleParams, alpha_r: float, dt: float) -> tuple[float, float]:
         """Roll angle phi_r, then F_Le +- F_Ri and LTR_La = (F_Le - F_Ri) / (F_Le + F_Ri).
 
         seed: integrate the phi_r equation (semi-implicit Euler, <= 5 ms sub-steps).
-        corrected: quasi-static phi_r (phi_dd = phi_d = 0) with the roll forcing
-        u psi_d cos b cos a_r + u_d b + u b_d + g sin a_r taken from the IMU's lateral
-        specific force, which measures exactly that sum. With k_r calibrated on the tilt
+        corrected: quasi-static phi_r (phi_dd = phi_d = 0) with the model's roll forcing
+        u psi_d cos b cos a_r + u_d b + u b_d + g sin a_r on the observer's sideslip (itself
+        pulled towards the INS one) and the terrain bank. With k_r calibrated on the tilt
         table (k_r ~ m g H) the integrated equation is a ~0.37 Hz pendulum that lags the
-        machine by ~0.7 s (docs/estimator.md), whose own roll mode is above 1 Hz.
+        machine by ~0.7 s (docs/estimator.md), whose own roll mode is above 1 Hz. (The
+        IMU's lateral specific force as the forcing was measured too: 2-4x larger steps
+        before tip-up on the accidents, from the bumps and the IMU's lever arm.)
         """
         u = z["speed_mps"]
         r = z["yaw_rate_radps"]
         if self.variant == "seed":
             if self._phi is None:   # start at the quasi-static roll angle
-                f = M.roll_forcing(math, u, 0.0, r, self._beta, 0.0, alpha_r)
+                f = M.roll_forcing(math, u, 0.0, r, self._beta_out, 0.0, alpha_r)
                 self._phi = M.roll_static_phi(math, f, r, alpha_r, p.H, p.m, p.k_r)
                 self._phi_d = 0.0
             n_sub = max(1, int(math.ceil(dt / 0.005)))
@@ -375,12 +336,13 @@ class LTREstimator(PredictionMixin):
             phi, phi_d = self._phi, self._phi_d
             phi_dd = 0.0
             for _ in range(n_sub):
-                phi_dd = M.roll_accel(math, phi, phi_d, u, self._u_d, r, self._beta,
-                                      self._beta_d, alpha_r, p.H, p.m, p.k_r, p.b_r)
+                phi_dd = M.roll_accel(math, phi, phi_d, u, self._u_d, r, self._beta_out,
+                                      self._beta_d_out, alpha_r, p.H, p.m, p.k_r, p.b_r)
                 phi_d += h * phi_dd
                 phi += h * phi_d
         else:
-            f = M.roll_forcing(math, u, self._u_d, r, self._beta, self._beta_d, alpha_r)
+            f = M.roll_forcing(math, u, self._u_d, r, self._beta_out, self._beta_d_out,
+                               alpha_r)
             phi = M.roll_static_phi(math, f, r, alpha_r, p.H, p.m, p.k_r)
             phi_d = phi_dd = 0.0
         self._phi, self._phi_d = phi, phi_d

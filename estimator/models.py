@@ -108,22 +108,41 @@ def roll_normal_forces(bk, phi, phi_d, phi_dd, u, psi_d, alpha_r, H, m, k_r, b_r
     return total, diff
 
 
+PHI_STATIC_MAX = 0.8   # [rad] bound of the quasi-static roll / pitch angle (see below)
+
+
+def clamp(bk, x, lo, hi):
+    """min(max(x, lo), hi) in any backend (CasADi/numpy: fmin/fmax; math: min/max)."""
+    fmin = getattr(bk, "fmin", None)
+    if fmin is None:
+        return min(max(x, lo), hi)
+    return fmin(bk.fmax(x, lo), hi)
+
+
 def roll_static_phi(bk, forcing, psi_d, alpha_r, H, m, k_r, iterations: int = 3):
     """Quasi-static roll angle: the roll equation with phi_dd = phi_d = 0, solved by Newton
     from the small-angle guess (the "corrected" estimator variant, the MPC):
 
     0 = H psi_d^2 sin(phi + a_r) cos a_r + forcing - k_r phi/(m H) cos phi,
     forcing = :func:`roll_forcing` (u psi_d cos b cos a_r + u_d b + u b_d + g sin a_r)
+
+    The restoring term k_r phi cos(phi) peaks at phi = 0.86 rad: a forcing beyond the
+    machine's static roll capacity has no root, and Newton from the small-angle guess
+    then jumped between branches (phi = -7.6, +20.4, +45 rad: LTR_La flipping between
+    +1 and -1 while the wheels lifted, issue 13.2). Every iterate is therefore kept within
+    +-PHI_STATIC_MAX (0.8 rad), where the residual is monotone; any |phi| there beyond
+    asin(T / 2H) (~0.5 rad) already means one side unloaded, |LTR_La| = 1 with the
+    forcing's sign.
     """
     ca = bk.cos(alpha_r)
     rhs0 = forcing
-    phi = rhs0 * m * H / k_r
+    phi = clamp(bk, rhs0 * m * H / k_r, -PHI_STATIC_MAX, PHI_STATIC_MAX)
     for _ in range(iterations):
         f = (H * psi_d * psi_d * bk.sin(phi + alpha_r) * ca + rhs0
              - k_r * phi / (m * H) * bk.cos(phi))
         df = (H * psi_d * psi_d * bk.cos(phi + alpha_r) * ca
               - k_r / (m * H) * (bk.cos(phi) - phi * bk.sin(phi)))
-        phi = phi - f / df
+        phi = clamp(bk, phi - f / df, -PHI_STATIC_MAX, PHI_STATIC_MAX)
     return phi
 
 
@@ -137,12 +156,12 @@ def pitch_static_phi(bk, forcing, psi_d, alpha_p, H, m, k_p, iterations: int = 3
     """
     ca = bk.cos(alpha_p)
     rhs0 = forcing
-    phi = -rhs0 * m * H / k_p
+    phi = clamp(bk, -rhs0 * m * H / k_p, -PHI_STATIC_MAX, PHI_STATIC_MAX)
     for _ in range(iterations):
         f = H * psi_d * psi_d * bk.sin(phi + alpha_p) * ca + rhs0 + k_p * phi / (m * H) * bk.cos(phi)
         df = (H * psi_d * psi_d * bk.cos(phi + alpha_p) * ca
               + k_p / (m * H) * (bk.cos(phi) - phi * bk.sin(phi)))
-        phi = phi - f / df
+        phi = clamp(bk, phi - f / df, -PHI_STATIC_MAX, PHI_STATIC_MAX)   # as the roll's
     return phi
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 DEFAULT_MAPS = Path(__file__).resolve().parent / "data" / "calibration.json"
 TANK_LEVELS = (0.0, 0.5, 1.0)
+MAPS_VERSION = 2            # 2: + the lean maps (issue 13.1); version 1 files are refused
 
 
 class ParameterFileError(ValueError):
@@ -42,18 +43,27 @@ class VehicleParams:
     b_r: float    # roll restoring damping [N m s/rad]
     k_p: float    # pitch restoring stiffness [N m/rad]
     b_p: float    # pitch restoring damping [N m s/rad]
+    # the body's roll on its tyres / on tyres + suspension per unit LTR_La [rad]: removed
+    # from the IMU roll to leave the terrain's bank (k_r already holds this compliance)
+    lean_tyre: float = 0.0
+    lean_body: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if f.name in _MAY_BE_ZERO:
+                if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    raise ValueError(f"VehicleParams.{f.name} = {v!r} must be a finite "
+                                     "number >= 0")
+            elif not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"VehicleParams.{f.name} = {v!r} must be a finite number > 0")
 
     @classmethod
     def _trusted(cls, values: dict[str, float]) -> "VehicleParams":
         """Build without re-validating (values from a validated map, on the hot path);
         still refuses non-finite or non-positive values cheaply."""
-        if not all(v > 0 and v < math.inf for v in values.values()):
+        if not all((v > 0 or (k in _MAY_BE_ZERO and v == 0)) and v < math.inf
+                   for k, v in values.items()):
             return cls(**values)           # let the validating constructor name the field
         obj = cls.__new__(cls)
         for k, v in values.items():
@@ -68,9 +78,10 @@ class VehicleParams:
         return asdict(self)
 
 
+_MAY_BE_ZERO = ("lean_tyre", "lean_body")
 _CONFIG_KEYS = ("tank_fill", "boom_folded", "m", "T_l", "T_r", "wheelbase_m", "x_range",
                 "H_poly", "L_r_poly", "I_x_poly", "I_y_poly", "I_z_poly", "k_r_poly",
-                "k_p_poly", "damping_ratio")
+                "k_p_poly", "lean_tyre_poly", "lean_body_poly", "damping_ratio")
 
 
 class ParamMaps:
@@ -78,6 +89,12 @@ class ParamMaps:
 
     def __init__(self, data: dict, source: str = "<dict>"):
         self.source = source
+        version = data.get("version") if isinstance(data, dict) else None
+        if version != MAPS_VERSION:
+            raise ParameterFileError(
+                f"{source}: field 'version' = {version!r}, this estimator reads version "
+                f"{MAPS_VERSION} (version 2 added the lean maps); re-run `rollover-gym "
+                "calibrate --out FILE`")
         try:
             configs = data["configurations"]
         except (KeyError, TypeError):
@@ -120,6 +137,7 @@ class ParamMaps:
         # damping from a damping ratio of the roll / pitch pendulum: b = 2 zeta H sqrt(k m)
         return dict(m=m, H=H, L_r=L_r, L_f=c["wheelbase_m"] - L_r, T_l=c["T_l"], T_r=c["T_r"],
                     I_x=ev["I_x"], I_y=ev["I_y"], I_z=ev["I_z"], k_r=k_r, k_p=k_p,
+                    lean_tyre=max(0.0, ev["lean_tyre"]), lean_body=max(0.0, ev["lean_body"]),
                     b_r=2 * zeta * H * math.sqrt(k_r * m), b_p=2 * zeta * H * math.sqrt(k_p * m))
 
     def at(self, tank_fill: float, boom_folded: bool, cylinder_x_m: float) -> VehicleParams:

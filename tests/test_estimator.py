@@ -10,7 +10,7 @@ from estimator import models as M
 from estimator.offline import estimate_log
 from rollover_gym import Command, SimConfig, SprayerSim
 from rollover_gym.lab.estimator_eval import manoeuvre, run, scores
-from rollover_gym.sim import SensorConfig
+from rollover_gym.sim import SensorConfig, TerrainConfig
 
 MAPS = ParamMaps.load()
 
@@ -231,12 +231,20 @@ def test_bad_gains_and_variant():
         LTREstimator(MAPS, variant="x")
 
 
+def test_old_map_version_refused(tmp_path):
+    """A version-1 file (no lean maps) would count the lean twice: refused by name."""
+    p = tmp_path / "v1.json"
+    p.write_text('{"version": 1, "configurations": []}')
+    with pytest.raises(ParameterFileError, match=r"'version' = 1.*re-run `rollover-gym calibrate"):
+        ParamMaps.load(p)
+
+
 def test_parameter_file_errors(tmp_path):
     p = tmp_path / "m.json"
     p.write_text("{not json")
     with pytest.raises(ParameterFileError, match="not valid JSON"):
         ParamMaps.load(p)
-    p.write_text('{"configurations": [{"tank_fill": 0.0}]}')
+    p.write_text('{"version": 2, "configurations": [{"tank_fill": 0.0}]}')
     with pytest.raises(ParameterFileError, match=r"configurations\[0\] lacks field"):
         ParamMaps.load(p)
 
@@ -299,3 +307,79 @@ def test_bank_after_yaw_matches_the_simulator():
     a, b = bank_after_yaw(np, np.array([r0]), np.array([p0]), np.array([0.5]))
     c, d = bank_after_yaw(ca, r0, p0, 0.5)
     assert abs(float(a[0]) - float(c)) < 1e-12 and abs(float(b[0]) - float(d)) < 1e-12
+
+
+# --------------------------------------------------------------------------------------
+# issue 13: each compliance counted once, no flips, no spike at the observer switch
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("folded,tol", [(True, 0.03), (False, 0.04)])
+def test_contour_drive_on_25pct_cross_slope_has_no_lean_bias(folded, tol):
+    """Contour drive (8 km/h) on a smooth 25 % cross-slope, full tank. The lean on the
+    tyres and bellows was counted in the bank and again in k_r: +6 % (unfolded) to +9 %
+    (folded) before. Measured now: -0.5 % folded; -3.3 % unfolded (the truth rises by
+    0.017 once rolling, which the tilt-table maps do not hold), hence 3 / 4 %."""
+    cfg = SimConfig(terrain=TerrainConfig(kind="plane", cross_slope_pct=25.0), tank_fill=1.0,
+                    boom_folded=folded, boom_height_m=1.0, ctrl_hz=20)
+    sim = SprayerSim(cfg, seed=1)
+    est = LTREstimator(MAPS, boom_folded=folded)
+    e_la, t_la = [], []
+    for _ in range(20 * 20):
+        tr = sim.step(Command(8 / 3.6, 0.0, 1.0))
+        e = est.update(sim.read_sensors())
+        if tr.t_s > 5.0:                              # after the start transient
+            e_la.append(e.ltr_la)
+            t_la.append(tr.ltr_la)
+    sim.close()
+    ratio = np.mean(np.abs(e_la)) / np.mean(np.abs(t_la))
+    assert abs(ratio - 1.0) < tol, ratio
+    assert np.mean(np.abs(t_la)) > 0.4                 # it is the steep case
+
+
+def test_static_roll_never_leaves_its_branch():
+    """Beyond the static roll capacity the Newton iterates jumped branches (phi = -7.6,
+    +20, +45 rad: LTR_La flipping +-1 while the wheels lifted). Bounded now: the sign
+    follows the forcing and |phi| <= PHI_STATIC_MAX, monotone in the forcing."""
+    from estimator.models import PHI_STATIC_MAX, roll_static_phi
+    p = MAPS.at(1.0, False, 0.3)
+    phis = [roll_static_phi(math, f, 0.8, -0.1, p.H, p.m, p.k_r) for f in np.linspace(-12, 12, 97)]
+    assert all(abs(v) <= PHI_STATIC_MAX for v in phis)
+    assert np.all(np.diff(phis) >= 0)
+    assert phis[0] < 0 < phis[-1]
+
+
+def test_no_sideslip_spike_at_the_observer_switch():
+    """Braking to a stop across a 25 % slope: the observer froze at 1 m/s and beta jumped
+    -3.4 -> 0 deg in one step (estimate -0.62 against -0.52 true). Blended now: the
+    largest 20 Hz step of the estimate is 0.023 (0.21 before)."""
+    cfg = SimConfig(terrain=TerrainConfig(kind="plane", cross_slope_pct=25.0), tank_fill=1.0,
+                    ctrl_hz=20)
+    sim = SprayerSim(cfg, seed=0)
+    est = LTREstimator(MAPS)
+    la, errs = [], []
+    for i in range(20 * 16):
+        tr = sim.step(Command(4.0 if i < 20 * 10 else 0.0, 0.0, 1.0))
+        e = est.update(sim.read_sensors())
+        if tr.t_s > 5.0:
+            la.append(e.ltr_la)
+            errs.append(abs(e.ltr_la - tr.ltr_la))
+    sim.close()
+    assert np.abs(np.diff(la)).max() < 0.06
+    assert max(errs) < 0.12
+
+
+def test_no_flip_before_tip_up_in_the_downhill_braking_accident():
+    """acc_downhill_turn_braking, driver only: the estimate read -1.0 against +0.11..+0.82
+    true at 9.4-9.8 s (steps of 1.93 beyond the truth's). Now the largest step beyond the
+    truth's own before tip-up is 0.07 (issue: <= 0.3)."""
+    from rollover_gym.envs.env import SprayerRolloverEnv
+    env = SprayerRolloverEnv(scenario="acc_downhill_turn_braking")
+    _, info = env.reset(seed=0)
+    est, true = [info["ltr_la"]], [info["ltr_la_true"]]
+    while not info["tip_up"]:
+        _, _, term, trunc, info = env.step(info["driver_action"])
+        est.append(info["ltr_la"])
+        true.append(info["ltr_la_true"])
+        assert not trunc, "the driver no longer tips: the scenario changed"
+    env.close()
+    excess = np.abs(np.diff(est[:-1])) - np.abs(np.diff(true[:-1]))
+    assert excess.max() <= 0.3, excess.max()

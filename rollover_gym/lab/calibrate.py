@@ -11,6 +11,12 @@ weighing scales:
                    k_r phi cos(phi) / (m H) = g sin(a_r), so k_r = m g H sin(a_r)/(phi cos phi)
                    with sin(phi) = -LTR_La T / (2H) (least squares over the angles)
 * pitch stiffness: the same with the (corrected) pitch model.
+* lean per unit LTR_La: the body's roll on its tyres (IMU roll - bellows roll - table
+                   angle) and on tyres + suspension (IMU roll - table angle), per unit of
+                   LTR_La (least squares through the flat point). The estimator removes it
+                   from the IMU roll to leave the terrain's bank: k_r already holds the
+                   compliance (it maps the table angle to LTR_La), so the lean must not be
+                   counted a second time in the bank and the forcing (issue 13.1).
 * inertias:        composite inertia about the CoG from the URDF's links (the "CAD model").
 
 H(x), L_r(x), the inertias and stiffnesses are fitted as quadratics in x per
@@ -28,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from estimator.atomic import save_figure
-from estimator.params import DEFAULT_MAPS, TANK_LEVELS
+from estimator.ltr import suspension_angles
+from estimator.params import DEFAULT_MAPS, MAPS_VERSION, TANK_LEVELS
 
 from ..params import G_MPS2, MachineParams
 from ..sim import Command, SensorConfig, SimConfig, SprayerSim
@@ -53,6 +60,8 @@ class StaticPoint:
     k_r: float
     k_p: float
     I: tuple[float, float, float]
+    lean_tyre: float = 0.0      # [rad per unit LTR_La] body roll on the tyres
+    lean_body: float = 0.0      # [rad per unit LTR_La] on the tyres and the suspension
 
 
 def composite_inertia(sim: SprayerSim) -> tuple[float, float, float]:
@@ -108,6 +117,7 @@ def static_point(args: tuple[float, bool, float]) -> StaticPoint:
         phi = math.asin(max(-1.0, min(1.0, sphi)))
         k_p = -m * G_MPS2 * H * math.sin(ap) / (phi * math.cos(phi))
         num = den = 0.0
+        lean = _LeanFit(flat, _lean_angles(sim, 0.0, L, T))
         for a_deg in ROLL_ANGLES_DEG:
             ar = math.radians(a_deg)
             sim.set_platform_tilt(ar, 0.0)
@@ -116,10 +126,41 @@ def static_point(args: tuple[float, bool, float]) -> StaticPoint:
             y = phi * math.cos(phi)
             num += m * G_MPS2 * H * math.sin(ar) * y
             den += y * y
+            lean.add(rolled, _lean_angles(sim, ar, L, T))
         return StaticPoint(fill, folded, h, mp.cylinder_output_m(h), m, L_r, H, num / den, k_p,
-                           inertia)
+                           inertia, *lean.coefficients())
     finally:
         sim.close()
+
+
+def _lean_angles(sim: SprayerSim, table_rad: float, wheelbase_m: float,
+                 track_m: float) -> tuple[float, float]:
+    """(roll on the tyres, roll on tyres + suspension) [rad] beyond the table's angle, from
+    the exact IMU roll and bellows (the estimator's own definition of the suspension roll)."""
+    meas = sim.exact_measurement()
+    susp_roll, _ = suspension_angles([meas[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")],
+                                     track_m, wheelbase_m)
+    body = meas["roll_rad"] - table_rad
+    return body - susp_roll, body
+
+
+class _LeanFit:
+    """Least squares of -lean = c LTR_La through the flat point (c >= 0: the body rolls
+    towards the loaded side, LTR_La < 0 when the left is higher and the roll > 0)."""
+
+    def __init__(self, flat, flat_angles: tuple[float, float]):
+        self.ltr0, self.angles0 = flat.ltr_la, flat_angles
+        self.sums = [0.0, 0.0]
+        self.den = 0.0
+
+    def add(self, rolled, angles: tuple[float, float]) -> None:
+        d_ltr = rolled.ltr_la - self.ltr0
+        for i in range(2):
+            self.sums[i] -= (angles[i] - self.angles0[i]) * d_ltr
+        self.den += d_ltr * d_ltr
+
+    def coefficients(self) -> tuple[float, float]:
+        return tuple(max(0.0, s / self.den) for s in self.sums)
 
 
 def run_campaign(workers: int = 2, progress: bool = False) -> list[StaticPoint]:
@@ -148,7 +189,8 @@ def fit_maps(points: list[StaticPoint]) -> tuple[dict, list[str]]:
             series = {"H": [q.H for q in pts], "L_r": [q.L_r for q in pts],
                       "I_x": [q.I[0] for q in pts], "I_y": [q.I[1] for q in pts],
                       "I_z": [q.I[2] for q in pts], "k_r": [q.k_r for q in pts],
-                      "k_p": [q.k_p for q in pts]}
+                      "k_p": [q.k_p for q in pts], "lean_tyre": [q.lean_tyre for q in pts],
+                      "lean_body": [q.lean_body for q in pts]}
             for name, ys in series.items():
                 ys = np.array(ys)
                 coef = np.polyfit(x, ys, POLY_DEGREE)
@@ -158,7 +200,7 @@ def fit_maps(points: list[StaticPoint]) -> tuple[dict, list[str]]:
                               f"range {ys.min():12.5g} .. {ys.max():12.5g}  fit residual max "
                               f"{np.abs(res).max():.3g} ({np.abs(res).max() / np.abs(ys).mean():.2%})")
             configs.append(entry)
-    data = {"version": 1,
+    data = {"version": MAPS_VERSION,
             "source": "rollover-gym calibrate: virtual static campaign (seed §2.4.1) on the "
                       "simulator's tilt table",
             "boom_heights_m": list(BOOM_HEIGHTS_M), "roll_angles_deg": list(ROLL_ANGLES_DEG),
