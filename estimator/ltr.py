@@ -5,7 +5,8 @@ parameters (:class:`~estimator.params.ParamMaps`); speed, steering, yaw rate, ba
 -> yaw observer (Richier et al. 2011) -> sideslip beta, lateral force F, cornering
 stiffness C; roll model integrated for phi_r -> F_Le +- F_Ri -> LTR_La; steady-state pitch
 model -> LTR_Lo; every ``predict_every`` updates, the same models run ``horizon_s`` ahead
-with the inputs held -> ``ltr_pred_max`` and ``time_to_limit_s``.
+under an input hypothesis (the route ahead by default) -> ``ltr_pred_max``, its band and
+``time_to_limit_s``.
 
 Variants (``variant=``):
 
@@ -35,7 +36,8 @@ from dataclasses import dataclass
 from . import models as M
 from .params import ParamMaps, VehicleParams
 from .observer import S_MIN, U_BLEND, ObserverMixin  # noqa: F401 (re-exported)
-from .prediction import STEER_LIMIT_RAD, U_MIN, PredictionMixin, clip_ltr  # noqa: F401
+from .prediction import (INPUT_MODES, STEER_LIMIT_RAD, U_MIN, PredictionMixin,  # noqa: F401
+                         clip_ltr)
 
 DEFAULT_LTR_LIMIT = 0.8      # |LTR| limit of the warning and of the env's safety cost (DESIGN §5)
 VARIANTS = ("seed", "corrected")
@@ -51,6 +53,20 @@ def suspension_angles(bellows, track_m: float, wheelbase_m: float) -> tuple[floa
     rl, rr) [m]: left higher -> roll > 0; front lower -> pitch > 0 (ISO 8855)."""
     fl, fr, rl, rr = bellows
     return ((fl + rl) - (fr + rr)) / (2.0 * track_m), ((rl + rr) - (fl + fr)) / (2.0 * wheelbase_m)
+
+
+def _checked_preview(curvature_ahead):
+    """The curvature preview as a tuple of finite floats (None: no route)."""
+    if curvature_ahead is None:
+        return None
+    try:
+        k = tuple(float(v) for v in curvature_ahead)
+    except (TypeError, ValueError):
+        raise ValueError("curvature_ahead must be a sequence of numbers [1/m]") from None
+    if not k or not all(math.isfinite(v) and abs(v) <= 2.0 for v in k):
+        raise ValueError("curvature_ahead: every value must be finite and within [-2, 2] 1/m "
+                         f"(got {len(k)} values)")
+    return k
 
 
 class MeasurementError(ValueError):
@@ -71,6 +87,8 @@ class Estimate:
     ltr_pred_max: float
     time_to_limit_s: float        # inf when the limit is not reached within the horizon
     held: bool = False            # the measurement was rejected and this is the last estimate
+    ltr_pred_low: float = 0.0     # the band of ltr_pred_max over the input hypotheses
+    ltr_pred_high: float = 0.0
 
 
 class LTREstimator(ObserverMixin, PredictionMixin):
@@ -88,9 +106,12 @@ class LTREstimator(ObserverMixin, PredictionMixin):
     horizon_s              prediction horizon (default 2 s, Bouton et al. 2007)
     ltr_limit              limit for ``time_to_limit_s`` (default 0.8)
     predict_every          run the prediction every n updates (default 10: 10 Hz)
-    inputs                 prediction inputs: ``"hold"`` (DESIGN §4) or ``"extrapolate"``
-                           (steering and speed continue at their current rates, the
-                           driver's action extrapolated as in Richier et al. 2012)
+    inputs                 prediction inputs: ``"preview"`` (default: the steering the
+                           route's curvature ahead asks for, given to :meth:`update`,
+                           and the speed trend; without a route as ``"extrapolate"``),
+                           ``"extrapolate"`` (steering and speed continue at their
+                           current rates, Richier et al. 2012) or ``"hold"`` (DESIGN §4);
+                           the band ``ltr_pred_low/high`` spans it and ``"hold"``
     gains                  observer gains (K < 0, G < 0, R > 0), see :meth:`reset`
     on_invalid             a required channel non-finite or out of range: ``"raise"``
                            (:class:`MeasurementError`, the default: a log is checked
@@ -105,7 +126,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
                  ltr_limit: float = DEFAULT_LTR_LIMIT,
                  predict_every: int = 10, track_m: float | None = None,
                  gains: dict | None = None, c0_per_newton: float = 5.0,
-                 inputs: str = "hold", on_invalid: str = "raise"):
+                 inputs: str = "preview", on_invalid: str = "raise"):
         if variant not in VARIANTS:
             raise ValueError(f"variant = {variant!r} is unknown; allowed: {list(VARIANTS)}")
         if not (0.1 <= horizon_s <= 10.0):
@@ -114,8 +135,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
             raise ValueError(f"ltr_limit = {ltr_limit!r} is outside the allowed range [0.05, 1]")
         if not (isinstance(predict_every, int) and predict_every >= 1):
             raise ValueError(f"predict_every = {predict_every!r} must be an integer >= 1")
-        if inputs not in ("hold", "extrapolate"):
-            raise ValueError(f"inputs = {inputs!r} is unknown; allowed: ['hold', 'extrapolate']")
+        if inputs not in INPUT_MODES:
+            raise ValueError(f"inputs = {inputs!r} is unknown; allowed: {list(INPUT_MODES)}")
         if on_invalid not in ("raise", "hold"):
             raise ValueError(f"on_invalid = {on_invalid!r} is unknown; allowed: ['raise', 'hold']")
         self.inputs = inputs
@@ -168,7 +189,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self._phi = None
         self._phi_d = 0.0
         self._n = 0
-        self._pred = (0.0, math.inf)
+        self._pred = (0.0, math.inf, 0.0, 0.0)
+        self._curv_ahead = None      # the route's curvature ahead (preview), per update
         self._steer_prev = None
         self._steer_d = 0.0
         self._vy = None
@@ -255,9 +277,12 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         f_z = M.G * math.cos(z["roll_rad"]) * math.cos(z["pitch_rad"])
         return z["acc_y_mps2"] * math.cos(lean) - f_z * math.sin(lean)
 
-    def update(self, measurement) -> Estimate:
+    def update(self, measurement, curvature_ahead=None) -> Estimate:
         """Advance the estimator to the measurement's time stamp; returns the estimate
-        (a rejected measurement: see ``on_invalid``)."""
+        (a rejected measurement: see ``on_invalid``). ``curvature_ahead``: optional, the
+        route's curvature [1/m, + left] at 0, 1, 2, ... m ahead of the machine
+        (:data:`~estimator.prediction.PREVIEW_STEP_M`), for ``inputs="preview"``."""
+        self._curv_ahead = _checked_preview(curvature_ahead)
         try:
             z = self._validate(measurement)       # raises before any state changes
         except MeasurementError:
@@ -298,9 +323,11 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         if self._n % self.predict_every == 1 or self.predict_every == 1:
             self._pred = self._predict(z, p, alpha_r, alpha_p, la, lo)
         self._t = t
-        est = Estimate(t, la, lo, phi, self._beta_out, self._F, self._C, max(self._pred[0], abs(la),
-                                                                         abs(lo)),
-                       self._pred[1] if max(abs(la), abs(lo)) < self.ltr_limit else 0.0)
+        now = max(abs(la), abs(lo))
+        pred, ttl, low, high = self._pred
+        est = Estimate(t, la, lo, phi, self._beta_out, self._F, self._C, max(pred, now),
+                       ttl if now < self.ltr_limit else 0.0, ltr_pred_low=max(low, now),
+                       ltr_pred_high=max(high, now))
         self.last = est
         return est
 

@@ -17,6 +17,8 @@ physical; the one correction (the pitch moment arm, variant "corrected") is docu
 
 from __future__ import annotations
 
+import math
+
 G_MPS2 = 9.81   # gravitational acceleration [m/s^2]: the project's one value
 G = G_MPS2      # short name inside the seed's equations
 
@@ -113,10 +115,9 @@ PHI_STATIC_MAX = 0.8   # [rad] bound of the quasi-static roll / pitch angle (see
 
 def clamp(bk, x, lo, hi):
     """min(max(x, lo), hi) in any backend (CasADi/numpy: fmin/fmax; math: min/max)."""
-    fmin = getattr(bk, "fmin", None)
-    if fmin is None:
-        return min(max(x, lo), hi)
-    return fmin(bk.fmax(x, lo), hi)
+    if bk is math:                          # the estimator's hot path: plain floats
+        return lo if x < lo else (hi if x > hi else x)
+    return bk.fmin(bk.fmax(x, lo), hi)
 
 
 def roll_static_phi(bk, forcing, psi_d, alpha_r, H, m, k_r, iterations: int = 3):

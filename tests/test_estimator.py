@@ -383,3 +383,56 @@ def test_no_flip_before_tip_up_in_the_downhill_braking_accident():
     env.close()
     excess = np.abs(np.diff(est[:-1])) - np.abs(np.diff(true[:-1]))
     assert excess.max() <= 0.3, excess.max()
+
+
+def _lead_s(scenario: str) -> tuple[float, float]:
+    """(warning lead [s], the true max(|LTR_La|, |LTR_Lo|) over the episode) for the
+    driver on a scenario: the time the true max first reaches 0.8 (after the first
+    second's settling) minus the time the default prediction first does."""
+    from rollover_gym.envs.env import SprayerRolloverEnv
+    env = SprayerRolloverEnv(scenario=scenario)
+    _, info = env.reset(seed=0)
+    t_pred = t_true = None
+    true_max = 0.0
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(info["driver_action"])
+        e, t = env.unwrapped._est, env.unwrapped.sim.t_s
+        truth = max(abs(info["ltr_la_true"]), abs(info["ltr_lo_true"]))
+        true_max = max(true_max, truth if t > 1.0 else 0.0)
+        if t_pred is None and e.ltr_pred_max >= 0.8:
+            t_pred = t
+        if t_true is None and t > 1.0 and truth >= 0.8:
+            t_true = t
+        done = term or trunc or info["tip_up"]
+    env.close()
+    lead = (t_true - t_pred) if (t_true is not None and t_pred is not None) else float("nan")
+    return lead, true_max
+
+
+def test_route_preview_warns_a_second_ahead_on_a_road_accident():
+    """acc_road_90deg_25kmh_full, driver: with inputs held the prediction reached 0.8 only
+    0.1 s before the truth; with the route's curvature ahead 1.6 s (issue: >= 1.0 s)."""
+    lead, true_max = _lead_s("acc_road_90deg_25kmh_full")
+    assert true_max >= 0.8
+    assert lead >= 1.0, lead
+
+
+def test_route_preview_raises_no_false_alarm_on_a_fast_campaign_turn():
+    """road_uturn_25kmh_full (campaign): the truth stays below 0.6, so no prediction of 0.8
+    (0 false alarms on all 48 campaign scenarios, docs/estimator.md)."""
+    lead, true_max = _lead_s("road_uturn_25kmh_full")
+    assert true_max < 0.6
+    assert math.isnan(lead)          # the prediction never reached 0.8
+
+
+def test_prediction_band_spans_the_input_hypotheses():
+    """The band holds the prediction under the configured inputs and under inputs held;
+    a curvature preview must be finite numbers."""
+    est = LTREstimator(MAPS, inputs="preview", predict_every=1)
+    for i in range(100):
+        e = est.update(_meas(0.01 * (i + 1)), curvature_ahead=[0.0] * 5 + [0.12] * 20)
+    assert e.ltr_pred_low <= e.ltr_pred_max <= e.ltr_pred_high
+    assert e.ltr_pred_high > e.ltr_pred_low          # the bend ahead differs from holding
+    with pytest.raises(ValueError, match="curvature_ahead"):
+        est.update(_meas(2.0), curvature_ahead=[0.0, float("nan")])

@@ -40,15 +40,15 @@ class EstimatorConfig:
     variant: str = "corrected"
     horizon_s: float = 2.0
     predict_every: int = 2        # at the 20 Hz control rate: a 10 Hz prediction
-    inputs: str = "hold"
+    inputs: str = "preview"       # the route's curvature ahead (issue 13.4)
 
     def __post_init__(self) -> None:
         if self.variant not in ("corrected", "seed"):
             raise ParameterError(f"estimator.variant = {self.variant!r}; allowed: "
                                  "['corrected', 'seed']")
-        if self.inputs not in ("hold", "extrapolate"):
+        if self.inputs not in ("hold", "extrapolate", "preview"):
             raise ParameterError(f"estimator.inputs = {self.inputs!r}; allowed: "
-                                 "['hold', 'extrapolate']")
+                                 "['hold', 'extrapolate', 'preview']")
         check_range("estimator.horizon_s", self.horizon_s, 0.1, 10.0)
         check_range("estimator.predict_every", self.predict_every, 1, 100)
 

@@ -32,11 +32,15 @@ class PurePursuitDriver:
     def reset(self) -> None:
         self._idx = 0
 
+    def lookahead_m(self, speed_mps: float) -> float:
+        """The look-ahead distance l_d = max(l_min, k |v|) [m]."""
+        return max(self.l_min, self.k * abs(speed_mps))
+
     def steer(self, x: float, y: float, yaw: float, speed_mps: float) -> tuple[float, float]:
         """(steering angle [rad], arc length progress [m]) for the rear-axle pose."""
         self._idx = self.path.nearest(x, y, self._idx, ahead_m=self.window_m)
         s = float(self.path.s[self._idx])
-        ld = max(self.l_min, self.k * abs(speed_mps))
+        ld = self.lookahead_m(speed_mps)
         tx, ty = self.path.point_at(s + ld)
         alpha = math.atan2(ty - y, tx - x) - yaw
         alpha = math.atan2(math.sin(alpha), math.cos(alpha))

@@ -8,12 +8,14 @@ episode end -> info; rendering is in :mod:`.render`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from estimator import LTREstimator, ParamMaps, VehicleParams
+from estimator.prediction import PREVIEW_STEP_M
 from estimator.models import G_MPS2
 
 from ..params import ParameterError
@@ -27,6 +29,13 @@ from .observation import OBS_MODES, ObservationBuilder
 from .overlay import FrameOverlay
 from .render import Renderer
 from .rewards import COST_TERMS, REWARD_TERMS, CostTerms, reward_terms, zero_terms
+
+
+# the route's curvature is handed to the estimator from half the driver's look-ahead
+# distance on: a pure-pursuit driver (and a human one) steers for a bend before reaching it.
+# Measured on the road accidents: warning lead 0.9 s at 0, 1.6 s at 0.5, 2.0 s at 1.0 (but
+# 0.6 s instead of 1.1 s on the cross-slope turn); 0 false alarms on the campaign at 0.5.
+PREVIEW_ANTICIPATION = 0.5
 
 
 class SprayerRolloverEnv(gym.Env):
@@ -196,8 +205,8 @@ class SprayerRolloverEnv(gym.Env):
                                       predict_every=e.predict_every, inputs=e.inputs,
                                       on_invalid="hold")    # a faulty sensor: never raises
         self._meas = self.sim.read_sensors()
-        self._est = self.estimator.update(self._meas)
         self._s = 0.0
+        self._est = self.estimator.update(self._meas, self._curvature_ahead())
         self._prev_action = np.zeros(3)
         self._costs = CostTerms(self.cfg.cost)
         self._driver_action = self._driver_command()
@@ -260,8 +269,8 @@ class SprayerRolloverEnv(gym.Env):
         s_before = self._s
         truth = self.sim.step(self.actions.to_command(applied))               # simulate
         self._meas = self.sim.read_sensors()                                  # observe
-        self._est = self.estimator.update(self._meas)
-        self._driver_action = self._driver_command()
+        self._driver_action = self._driver_command()     # (the progress, for the preview)
+        self._est = self.estimator.update(self._meas, self._curvature_ahead())
         errors = self._path_errors()          # once a step: the reward and the observation
         r = reward_terms(self.cfg.reward, self._s - s_before,                 # reward
                          self.actions.speed_max_mps * (1.0 / self.cfg.sim.ctrl_hz), errors[0],
@@ -355,6 +364,15 @@ class SprayerRolloverEnv(gym.Env):
         kappa = self.route.curvature_at(np.clip(s, 0.0, self.route.length_m))
         speed = self.scenario.speed_at(s)
         return kappa, speed
+
+    def _curvature_ahead(self) -> tuple | None:
+        """The route's curvature at 0, 1, 2, ... m ahead for the estimator's prediction
+        (``estimator.inputs="preview"``): as far as the top speed drives in the horizon."""
+        if self.estimator.inputs != "preview":
+            return None
+        n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2
+        early_m = PREVIEW_ANTICIPATION * self.driver.lookahead_m(self._meas["speed_mps"])
+        return tuple(self.path_preview(early_m + np.arange(n) * PREVIEW_STEP_M)[0])
 
     def boom_preview(self, ahead_s) -> np.ndarray:
         """The driver's boom-height plan [m] at ``ahead_s`` [s] from now."""
