@@ -75,10 +75,11 @@ def run_estimate(log_path, out_path, plot_path=None, params=None, boom_folded=Fa
         maps = ParamMaps.load(args.params)
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
+        faulty: list = []
         with _row_progress(Path(args.log), not args.no_progress) as bar:
             n, dropped, result = estimate_to_csv(
                 args.log, args.out, maps, boom_folded=args.boom_folded, variant=args.variant,
-                keep=bool(args.plot), on_chunk=bar)
+                keep=bool(args.plot), on_chunk=bar, faulty=faulty)
         wall = time.perf_counter() - t0
     except (LogFormatError, ParameterFileError, MeasurementError) as e:
         print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
@@ -89,6 +90,11 @@ def run_estimate(log_path, out_path, plot_path=None, params=None, boom_folded=Fa
         log.warning("optional channels dropped out (samples): " + ", ".join(
             f"{k} {c}" for k, c in dropped.items()) + "; the estimator used its fallback "
             "for those samples")
+    if faulty:         # held over, not hidden: the rows and their channels
+        shown = "; ".join(f"data row {r} ({', '.join(ch) or '?'})" for r, ch in faulty[:10])
+        log.warning(f"{len(faulty)} faulty row(s) (a required channel empty, non-finite, "
+                    f"out of range): the last estimate held there, quality 0; {shown}"
+                    + (" ..." if len(faulty) > 10 else ""))
     if args.plot:
         plot_estimate(result, Path(args.plot))
         log.info(f"wrote {args.plot}")

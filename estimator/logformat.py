@@ -94,10 +94,12 @@ def read_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
 
 
-def iter_log(path: str | os.PathLike, chunk_rows: int = 50_000):
+def iter_log(path: str | os.PathLike, chunk_rows: int = 50_000, faulty_ok: bool = False):
     """The validated log in chunks of at most ``chunk_rows`` rows (dicts of column
     arrays), in constant memory; the same checks and messages as :func:`read_log`, row
-    numbers counted over the whole file, time stamps checked across chunks."""
+    numbers counted over the whole file, time stamps checked across chunks. With
+    ``faulty_ok`` an empty or non-finite cell of a required channel other than ``t_s`` is
+    a sensor fault, stored as NaN (the estimator holds over it, issue 13), not an error."""
     path = Path(path)
     try:
         f = open(path, newline="", encoding="utf-8")
@@ -110,7 +112,8 @@ def iter_log(path: str | os.PathLike, chunk_rows: int = 50_000):
             if not header:
                 raise LogFormatError(f"{path}: empty file (expected a header row)")
             _check_header(path, header)
-            optional = [h not in REQUIRED_COLUMNS for h in header]
+            optional = [h not in REQUIRED_COLUMNS or (faulty_ok and h != "t_s")
+                        for h in header]
             t_prev, line, n_rows = None, 1, 0
             buf: list[list[float]] = []
             for row in reader:

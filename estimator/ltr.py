@@ -35,44 +35,14 @@ from dataclasses import dataclass
 
 from . import models as M
 from .params import ParamMaps, VehicleParams
+from .measurement import (LIMITS, REQUIRED, MeasurementError, StuckDetector,  # noqa: F401
+                          checked_preview, invalid_channels, suspension_angles, validate)
 from .observer import S_MIN, U_BLEND, ObserverMixin  # noqa: F401 (re-exported)
 from .prediction import (INPUT_MODES, STEER_LIMIT_RAD, U_MIN, PredictionMixin,  # noqa: F401
                          clip_ltr)
 
 DEFAULT_LTR_LIMIT = 0.8      # |LTR| limit of the warning and of the env's safety cost (DESIGN §5)
 VARIANTS = ("seed", "corrected")
-REQUIRED = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
-            "pitch_rad", "steer_rad", "cylinder_output_m", "tank_fill")
-LIMITS = {"speed_mps": (-30.0, 30.0), "acc_x_mps2": (-50.0, 50.0), "acc_y_mps2": (-50.0, 50.0),
-          "yaw_rate_radps": (-5.0, 5.0), "roll_rad": (-1.4, 1.4), "pitch_rad": (-1.4, 1.4),
-          "steer_rad": (-1.0, 1.0), "cylinder_output_m": (-0.5, 3.0), "tank_fill": (0.0, 1.0)}
-
-
-def suspension_angles(bellows, track_m: float, wheelbase_m: float) -> tuple[float, float]:
-    """The body's own roll and pitch on its bellows [rad] from the four heights (fl, fr,
-    rl, rr) [m]: left higher -> roll > 0; front lower -> pitch > 0 (ISO 8855)."""
-    fl, fr, rl, rr = bellows
-    return ((fl + rl) - (fr + rr)) / (2.0 * track_m), ((rl + rr) - (fl + fr)) / (2.0 * wheelbase_m)
-
-
-def _checked_preview(curvature_ahead):
-    """The curvature preview as a tuple of finite floats (None: no route)."""
-    if curvature_ahead is None:
-        return None
-    try:
-        k = tuple(float(v) for v in curvature_ahead)
-    except (TypeError, ValueError):
-        raise ValueError("curvature_ahead must be a sequence of numbers [1/m]") from None
-    if not k or not all(math.isfinite(v) and abs(v) <= 2.0 for v in k):
-        raise ValueError("curvature_ahead: every value must be finite and within [-2, 2] 1/m "
-                         f"(got {len(k)} values)")
-    return k
-
-
-class MeasurementError(ValueError):
-    """A rejected measurement (the estimator's state is left untouched)."""
-
-
 @dataclass(frozen=True)
 class Estimate:
     """One estimator output (angles in rad, forces in N, stiffness in N/rad)."""
@@ -89,6 +59,9 @@ class Estimate:
     held: bool = False            # the measurement was rejected and this is the last estimate
     ltr_pred_low: float = 0.0     # the band of ltr_pred_max over the input hypotheses
     ltr_pred_high: float = 0.0
+    quality: float = 1.0          # 1 all channels fine, 0.5 an optional one dropped out
+    #                               (degraded), 0 held (a required channel unusable)
+    faults: tuple = ()            # the channels at fault in this sample (names)
 
 
 class LTREstimator(ObserverMixin, PredictionMixin):
@@ -117,7 +90,10 @@ class LTREstimator(ObserverMixin, PredictionMixin):
                            (:class:`MeasurementError`, the default: a log is checked
                            strictly) or ``"hold"`` (online: the state is kept, the last
                            estimate returned with ``held=True``, counted in
-                           ``held_samples``; never an exception, never NaN)
+                           ``held_samples``; never an exception, never NaN); in
+                           "hold" mode an inertial channel frozen for 1 s while the
+                           others move is held too (``stuck_samples``). Every estimate
+                           carries ``quality`` (1 / 0.5 degraded / 0 held) and ``faults``
     =====================  ========================================================
     """
 
@@ -196,6 +172,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self._vy = None
         self.dropout_samples = 0     # updates with an optional channel dropped out (NaN)
         self.held_samples = 0        # rejected measurements answered by the last estimate
+        self.stuck_samples = 0       # of which a required channel was stuck
+        self._stuck = StuckDetector()
         self.last: Estimate | None = None
 
     def vehicle_params(self, tank_fill: float, cylinder_x_m: float) -> VehicleParams:
@@ -203,49 +181,6 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         if isinstance(src, VehicleParams):
             return src
         return src.at(tank_fill, self.boom_folded, cylinder_x_m)
-
-    # ------------------------------------------------------------------------------------
-    def _validate(self, meas) -> dict[str, float]:
-        out = {}
-        for k in REQUIRED:
-            if k not in meas:
-                raise MeasurementError(f"measurement lacks field {k!r} (required: {list(REQUIRED)})")
-            v = meas[k]
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise MeasurementError(f"measurement field {k!r} = {v!r} is not a number") from None
-            if not math.isfinite(v):
-                raise MeasurementError(f"measurement field {k!r} = {v!r} is not finite")
-            lo_hi = LIMITS.get(k)
-            if lo_hi and not (lo_hi[0] <= v <= lo_hi[1]):
-                raise MeasurementError(f"measurement field {k!r} = {v:g} is outside the allowed "
-                                       f"range [{lo_hi[0]:g}, {lo_hi[1]:g}]")
-            out[k] = v
-        if self._t is not None and out["t_s"] <= self._t:
-            raise MeasurementError(f"measurement field 't_s' = {out['t_s']:g} is not after the "
-                                   f"previous update ({self._t:g})")
-        # optional channels: a non-finite value is a dropout, the channel is not used for
-        # this sample (the estimator falls back as if it were absent; counted)
-        dropped = False
-        if "vel_lat_mps" in meas:
-            v = float(meas["vel_lat_mps"])
-            if not math.isfinite(v):
-                dropped = True
-            elif abs(v) > 30.0:
-                raise MeasurementError(f"measurement field 'vel_lat_mps' = {v!r} is outside "
-                                       "the allowed range [-30, 30]")
-            else:
-                out["vel_lat_mps"] = v
-        bell = [meas.get(f"bellows_{c}_m") for c in ("fl", "fr", "rl", "rr")]
-        if all(b is not None for b in bell):
-            bell = [float(b) for b in bell]
-            if all(math.isfinite(b) for b in bell):
-                out["bellows"] = bell
-            else:
-                dropped = True
-        self.dropout_samples += dropped
-        return out
 
     def _bank_angles(self, z: dict, p: VehicleParams) -> tuple[float, float]:
         """Terrain bank angles in the roll and pitch projections (alpha_r, alpha_p).
@@ -282,13 +217,18 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         (a rejected measurement: see ``on_invalid``). ``curvature_ahead``: optional, the
         route's curvature [1/m, + left] at 0, 1, 2, ... m ahead of the machine
         (:data:`~estimator.prediction.PREVIEW_STEP_M`), for ``inputs="preview"``."""
-        self._curv_ahead = _checked_preview(curvature_ahead)
+        self._curv_ahead = checked_preview(curvature_ahead)
         try:
-            z = self._validate(measurement)       # raises before any state changes
+            z, dropped = validate(measurement, self._t)   # raises before any state changes
         except MeasurementError:
             if self.on_invalid == "raise":
                 raise
-            return self._hold()
+            return self._hold(invalid_channels(measurement))
+        stuck = self._stuck.update(z) if self.on_invalid == "hold" else ()
+        if stuck:                       # online: a frozen sensor is not believed
+            self.stuck_samples += 1
+            return self._hold(stuck)
+        self.dropout_samples += bool(dropped)
         p = self.vehicle_params(z["tank_fill"], z["cylinder_output_m"])
         t = z["t_s"]
         dt = 0.01 if self._t is None else min(t - self._t, 0.2)
@@ -327,16 +267,18 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         pred, ttl, low, high = self._pred
         est = Estimate(t, la, lo, phi, self._beta_out, self._F, self._C, max(pred, now),
                        ttl if now < self.ltr_limit else 0.0, ltr_pred_low=max(low, now),
-                       ltr_pred_high=max(high, now))
+                       ltr_pred_high=max(high, now), quality=0.5 if dropped else 1.0,
+                       faults=dropped)
         self.last = est
         return est
 
-    def _hold(self) -> Estimate:
+    def _hold(self, faults: tuple = ()) -> Estimate:
         """The answer to a rejected measurement in ``on_invalid="hold"`` mode: the last
-        estimate (before any: the at-rest prior, LTR 0), marked ``held``."""
+        estimate (before any: the at-rest prior, LTR 0), marked ``held``, quality 0 and the
+        channels at fault."""
         self.held_samples += 1
         last = self.last or Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
-        return dataclasses.replace(last, held=True)
+        return dataclasses.replace(last, held=True, quality=0.0, faults=tuple(faults))
 
     # ---- roll model ---------------------------------------------------------------------
     def _roll(self, z, p: VehicleParams, alpha_r: float, dt: float) -> tuple[float, float]:

@@ -14,7 +14,7 @@ from .ltr import LTREstimator, MeasurementError
 from .params import ParamMaps
 
 OUTPUT_COLUMNS = ("t_s", "ltr_la", "ltr_lo", "roll_phi", "beta", "lateral_force",
-                  "cornering_stiffness", "ltr_pred_max", "time_to_limit_s")
+                  "cornering_stiffness", "ltr_pred_max", "time_to_limit_s", "quality")
 
 
 def estimate_log(path, maps: ParamMaps | None = None, boom_folded: bool = False,
@@ -27,7 +27,9 @@ def estimate_log(path, maps: ParamMaps | None = None, boom_folded: bool = False,
 def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
                      boom_folded: bool = False, variant: str = "corrected",
                      estimator: LTREstimator | None = None,
-                     row_offset: int = 0) -> dict[str, np.ndarray]:
+                     row_offset: int = 0, faulty: list | None = None) -> dict[str, np.ndarray]:
+    """The estimate of every row; ``faulty`` (a list) collects (data row, channels) of the
+    rows the estimator held over (``on_invalid="hold"``: quality 0)."""
     est = estimator or LTREstimator(maps if maps is not None else ParamMaps.load(),
                                     boom_folded=boom_folded, variant=variant)
     names = list(cols)
@@ -41,6 +43,8 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
             raise MeasurementError(f"data row {k + 1} (line {k + 2}): {err}") from None
         for k in OUTPUT_COLUMNS:
             out[k][i] = getattr(e, k)
+        if e.held and faulty is not None:
+            faulty.append((row_offset + i + 1, e.faults))
     for k in ("ltr_la_true", "ltr_lo_true"):
         if k in cols:
             out[k] = cols[k]
@@ -49,19 +53,22 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
 
 def estimate_to_csv(path, out, maps: ParamMaps | None = None, boom_folded: bool = False,
                     variant: str = "corrected", keep: bool = False, chunk_rows: int = 50_000,
-                    on_chunk=None) -> tuple[int, dict[str, int], dict[str, np.ndarray] | None]:
+                    on_chunk=None, faulty: list | None = None
+                    ) -> tuple[int, dict[str, int], dict[str, np.ndarray] | None]:
     """Stream a log through the estimator into ``out`` (CSV, written atomically), in
     constant memory: chunks of ``chunk_rows`` rows (:func:`~.logformat.iter_log`).
     Returns (rows, dropped samples per optional channel, the whole result if ``keep``
-    (for a plot) else None); ``on_chunk(rows_so_far)`` reports progress."""
+    (for a plot) else None); ``on_chunk(rows_so_far)`` reports progress. A row whose
+    required channel is empty, non-finite or out of range is a sensor fault: the
+    estimator holds its last estimate (quality 0) and ``faulty`` collects (row, channels)."""
     est = LTREstimator(maps if maps is not None else ParamMaps.load(),
-                       boom_folded=boom_folded, variant=variant)
+                       boom_folded=boom_folded, variant=variant, on_invalid="hold")
     n, dropped, kept = 0, {}, []
     with atomic_writer(out, "w", newline="") as f:
         w = csv.writer(f)
         names = None
-        for cols in iter_log(path, chunk_rows):
-            res = estimate_columns(cols, estimator=est, row_offset=n)
+        for cols in iter_log(path, chunk_rows, faulty_ok=True):
+            res = estimate_columns(cols, estimator=est, row_offset=n, faulty=faulty)
             if names is None:
                 names = list(res)
                 w.writerow(names)

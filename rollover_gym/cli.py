@@ -143,6 +143,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             ep_to, step_to = old.get("episode_timeout_s"), old.get("step_timeout_s")
             video = bool(old.get("video", False))
             tramline = float(old.get("tramline_m", 1.0))
+            faults = old.get("sensor_faults", [])
         else:
             suites = [s for s in args.suite.split(",") if s]
             if not suites:
@@ -151,10 +152,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
             seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
             ep_to, step_to, video = args.episode_timeout, args.step_timeout, args.video
             tramline = args.tramline_m
+            faults = _read_faults(args.sensor_faults) if args.sensor_faults else []
         rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
                           quick, estimator, progress=not args.no_progress,
                           resume=bool(args.resume), episode_timeout_s=ep_to,
-                          step_timeout_s=step_to, video=video, tramline_m=tramline)
+                          step_timeout_s=step_to, video=video, tramline_m=tramline,
+                          sensor_faults=faults)
     except (BenchError, ControllerSpecError) as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
@@ -286,6 +289,10 @@ def _add_bench(sub) -> None:
     b.add_argument("--tramline-m", type=float, default=1.0, metavar="M",
                    help="on the path = within M metres of it all the way (safe completion; "
                         "default 1.0, a tramline)")
+    b.add_argument("--sensor-faults", default=None, metavar="YAML",
+                   help="a fault schedule fed to every episode's estimator: a YAML list of "
+                        "{kind: nan|dropout|stuck|bias|outage, channels, start_s, "
+                        "duration_s, value}")
     b.add_argument("--video", action="store_true",
                    help="film each accident scenario x controller (first seed) into "
                         "OUT/videos/*.mp4, linked from summary.md and report.html")
@@ -293,6 +300,21 @@ def _add_bench(sub) -> None:
                    help="complete an interrupted or killed run in DIR (its recorded options; "
                         "only the missing episodes run)")
     b.set_defaults(func=cmd_bench)
+
+
+def _read_faults(path: str) -> list:
+    """The ``--sensor-faults`` file's list (BenchError on an unreadable / malformed one)."""
+    import yaml
+
+    from .bench import BenchError
+    from .params import ParameterError, read_yaml_text
+    try:
+        data = yaml.safe_load(read_yaml_text(Path(path), "--sensor-faults file"))
+    except (ParameterError, yaml.YAMLError) as e:
+        raise BenchError(f"--sensor-faults {path}: {e}") from None
+    if not isinstance(data, list):
+        raise BenchError(f"--sensor-faults {path}: must hold a YAML list of faults")
+    return data
 
 
 def _add_tune_mpc(sub) -> None:

@@ -124,9 +124,15 @@ def test_estimate_reports_bad_files_with_exit_2(tmp_path, capsys):
     c = _cols(5)
     c["roll_rad"] = np.array([0.0, 0.0, 2.0, 0.0, 0.0])      # 2 rad: outside the range
     write_log(p, c)
-    assert main(["estimate", str(p), "--out", str(tmp_path / "o.csv")]) == 2
+    # issue 13: a faulty sensor row is reported by row and channel, held over (quality 0),
+    # and the estimate still written (was exit 2, issue 17.16)
+    assert main(["estimate", str(p), "--out", str(tmp_path / "o.csv")]) == 0
     err = capsys.readouterr().err
-    assert "data row 3" in err and "roll_rad" in err and "Traceback" not in err
+    assert "1 faulty row(s)" in err and "data row 3 (roll_rad)" in err
+    assert "Traceback" not in err
+    res = read_log_columns(tmp_path / "o.csv")
+    assert list(res["quality"]) == [1.0, 1.0, 0.0, 1.0, 1.0]
+    assert res["ltr_la"][2] == res["ltr_la"][1]                  # held
     text = p.read_text().splitlines()
     text[0] = text[0].replace("yaw_rad", "roll_rad")
     p.write_text("\n".join(text) + "\n")
@@ -175,7 +181,17 @@ def test_a_nan_burst_in_an_optional_channel_is_tolerated_and_reported(tmp_path, 
     a, b = {"ltr_la": col(tmp_path / "full.csv")}, {"ltr_la": col(tmp_path / "burst_est.csv")}
     assert np.all(np.isfinite(b["ltr_la"]))
     assert np.max(np.abs(a["ltr_la"] - b["ltr_la"])) < 0.1
-    with pytest.raises(LogFormatError, match="column 'speed_mps'"):   # required: still strict
+    # a burst in a required channel: the estimate command holds over it and says so
+    cells_burst = [ln.split(",") for ln in lines]
+    for i in range(200, 210):
+        cells_burst[i][header.index("speed_mps")] = "nan" if i % 2 else ""
+    req = tmp_path / "req_burst.csv"
+    req.write_text("\n".join(",".join(c) for c in cells_burst) + "\n")
+    assert main(["estimate", str(req), "--out", str(tmp_path / "req_est.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "10 faulty row(s)" in err and "data row 200 (speed_mps)" in err
+    assert np.all(np.isfinite(col(tmp_path / "req_est.csv")))
+    with pytest.raises(LogFormatError, match="column 'speed_mps'"):   # read_log: strict
         cells = lines[1].split(",")
         cells[header.index("speed_mps")] = "nan"
         lines[1] = ",".join(cells)

@@ -39,10 +39,12 @@ __all__ = ["BUILTIN_CONTROLLERS", "accident_table", "BenchError", "BenchInterrup
 def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backend="process",
           out_dir="out/bench", quick=False, estimator=None, progress=True,
           plots=True, resume=False, episode_timeout_s=None,
-          step_timeout_s=None, video=False, tramline_m=TRAMLINE_M) -> tuple[list[dict], Path]:
+          step_timeout_s=None, video=False, tramline_m=TRAMLINE_M,
+          sensor_faults=None) -> tuple[list[dict], Path]:
     """Run the benchmark and write episodes.csv, summary.md, report.html, plots/ and
     manifest.json (and videos/ with ``video``: each accident scenario x controller, the
-    first seed, :mod:`.video`).
+    first seed, :mod:`.video`). ``sensor_faults``: a list of fault mappings
+    (:class:`~rollover_gym.sim.faults.SensorFault`) fed to every episode's estimator.
 
     Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
     stops the workers at once, writes ``episodes.csv``/``summary.md`` of the finished
@@ -61,14 +63,16 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
             check_encoder()
         except VideoError as e:
             raise BenchError(str(e)) from None
+    faults = check_sensor_faults(sensor_faults)
     t0 = time.perf_counter()
     jobs = make_jobs(suites, controllers, seeds, estimator, quick,
+                     config={"sensors": {"faults": faults}} if faults else None,
                      episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
                      video=video, tramline_m=tramline_m)
     args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
                 workers=workers, backend=backend, quick=quick, estimator=estimator,
                 episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
-                video=bool(video), tramline_m=float(tramline_m))
+                video=bool(video), tramline_m=float(tramline_m), sensor_faults=faults)
     if resume:
         finished = {job_key(r): r for r in resume_state(out, args)}
     else:
@@ -85,6 +89,26 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     write_report(out, rows)
     (out / PARTIAL).unlink()
     return rows, out
+
+
+def check_sensor_faults(faults) -> list[dict]:
+    """The fault schedule as plain mappings (JSON for the manifest), each validated."""
+    from ..params import ParameterError
+    from ..sim.faults import SensorFault
+    if not faults:
+        return []
+    if not isinstance(faults, list):
+        raise BenchError(f"sensor faults must be a list of faults, got {faults!r}")
+    out = []
+    for i, f in enumerate(faults):
+        try:
+            fault = SensorFault.from_dict(f, f"sensor_faults[{i}]")
+        except (ParameterError, TypeError) as e:
+            raise BenchError(f"sensor_faults[{i}]: {e}") from None
+        out.append({"kind": fault.kind, "channels": list(fault.channels),
+                    "start_s": fault.start_s, "duration_s": fault.duration_s,
+                    "value": fault.value})
+    return out
 
 
 def _check_request(suites, controllers, estimator, backend, out: Path, episode_timeout_s,

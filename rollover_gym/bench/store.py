@@ -110,14 +110,15 @@ def resume_state(out: Path, args: dict) -> list[dict]:
     except (OSError, json.JSONDecodeError):
         raise BenchError(f"--resume {str(out)!r}: no readable manifest.json of an earlier "
                          "run there") from None
-    keys = ("suites", "controllers", "seeds", "quick", "estimator", "video")
+    keys = ("suites", "controllers", "seeds", "quick", "estimator", "video", "sensor_faults")
     old_args = old.get("arguments", {})
-    defaults = {"video": False}          # a run recorded before the option existed
+    defaults = {"video": False, "sensor_faults": []}   # recorded before the option existed
     diff = [k for k in keys if old_args.get(k, defaults.get(k)) != args.get(k)]
     if diff:
         raise BenchError(f"--resume {str(out)!r}: the run there had other options "
                          f"({', '.join(f'{k}={old_args.get(k)!r}' for k in diff)}); "
-                         "resume with the same suites, controllers, seeds, quick, estimator, video, tramline")
+                         "resume with the same suites, controllers, seeds, quick, estimator, video, "
+                         "tramline, sensor faults")
     return read_partial(out)
 
 

@@ -21,6 +21,7 @@ from estimator.models import G_MPS2
 from ..params import ParameterError
 from ..scenarios import Scenario, load
 from ..sim import SimConfig, SprayerSim
+from ..sim.faults import FaultInjector
 from .actions import ACTION_MODES, ActionMap
 from .config import EnvConfig, load_config
 from .context import ControlContext
@@ -31,10 +32,9 @@ from .render import Renderer
 from .rewards import COST_TERMS, REWARD_TERMS, CostTerms, reward_terms, zero_terms
 
 
-# the route's curvature is handed to the estimator from half the driver's look-ahead
-# distance on: a pure-pursuit driver (and a human one) steers for a bend before reaching it.
-# Measured on the road accidents: warning lead 0.9 s at 0, 1.6 s at 0.5, 2.0 s at 1.0 (but
-# 0.6 s instead of 1.1 s on the cross-slope turn); 0 false alarms on the campaign at 0.5.
+# the route's curvature goes to the estimator from half the driver's look-ahead on (a driver
+# steers for a bend before it). Road accidents' warning lead: 0.9 s at 0, 1.6 s at 0.5,
+# 2.0 s at 1.0 (cross-slope turn 1.1 -> 0.6 s); campaign false alarms at 0.5: none.
 PREVIEW_ANTICIPATION = 0.5
 
 
@@ -206,7 +206,9 @@ class SprayerRolloverEnv(gym.Env):
                                       on_invalid="hold")    # a faulty sensor: never raises
         self._meas = self.sim.read_sensors()
         self._s = 0.0
-        self._est = self.estimator.update(self._meas, self._curvature_ahead())
+        self._faults = FaultInjector(self.cfg.sensors.faults + self.scenario.sensor_faults)
+        self._est = self.estimator.update(self._faults.apply(self._meas),
+                                          self._curvature_ahead())
         self._prev_action = np.zeros(3)
         self._costs = CostTerms(self.cfg.cost)
         self._driver_action = self._driver_command()
@@ -270,7 +272,8 @@ class SprayerRolloverEnv(gym.Env):
         truth = self.sim.step(self.actions.to_command(applied))               # simulate
         self._meas = self.sim.read_sensors()                                  # observe
         self._driver_action = self._driver_command()     # (the progress, for the preview)
-        self._est = self.estimator.update(self._meas, self._curvature_ahead())
+        self._est = self.estimator.update(self._faults.apply(self._meas),
+                                          self._curvature_ahead())
         errors = self._path_errors()          # once a step: the reward and the observation
         r = reward_terms(self.cfg.reward, self._s - s_before,                 # reward
                          self.actions.speed_max_mps * (1.0 / self.cfg.sim.ctrl_hz), errors[0],
@@ -340,7 +343,9 @@ class SprayerRolloverEnv(gym.Env):
                 "yaw_rad": t.yaw_rad, "yaw_rate_radps": t.yaw_rate_radps,
                 "lat_acc_mps2": t.lat_acc_mps2, "roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad,
                 "steer_rad": t.steer_rad, "progress_m": self._s, "scenario": self.scenario.name,
-                "estimate_held": bool(self._est.held)}
+                "estimate_held": bool(self._est.held),
+                "estimate_quality": float(self._est.quality),
+                "estimate_faults": ",".join(self._est.faults)}
         for k in REWARD_TERMS:
             info[f"reward_{k}"] = float(r[k])
         for k in COST_TERMS:
@@ -366,8 +371,7 @@ class SprayerRolloverEnv(gym.Env):
         return kappa, speed
 
     def _curvature_ahead(self) -> tuple | None:
-        """The route's curvature at 0, 1, 2, ... m ahead for the estimator's prediction
-        (``estimator.inputs="preview"``): as far as the top speed drives in the horizon."""
+        """The route's curvature every metre for ``estimator.inputs="preview"`` (horizon)."""
         if self.estimator.inputs != "preview":
             return None
         n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2

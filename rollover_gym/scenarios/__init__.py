@@ -23,6 +23,8 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
     speed_kmh: float | [{s_m: float, speed_kmh: float}, ...]   # by arc length, stepwise
     boom: {schedule: [{t_s, height_m}, ...]} | {cycle: {low_m, high_m, period_s}}   # optional
     noise: bool                  # sensor noise on/off
+    sensor_faults: [{kind, channels, start_s, duration_s, value}]   # optional, what the
+                                 #   estimator is fed (rollover_gym.sim.faults.SensorFault)
     duration_s: float            # time limit (truncation), at least TIME_LIMIT_SLACK x the
                                  #   driver's time to the end of the path (Scenario.time_limit_s)
     seed: int
@@ -77,6 +79,7 @@ class Scenario:
     danger: str = ""
     mechanism: tuple = ()
     source: str = ""
+    sensor_faults: tuple = ()      # SensorFault schedule (issue 13)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def route(self) -> RoutePath:
@@ -125,7 +128,7 @@ class Scenario:
 # --------------------------------------------------------------------------------------
 _TOP_KEYS = {"name", "suite", "description", "seed_design", "danger", "mechanism",
              "configuration", "terrain", "start", "path", "speed_kmh", "boom", "noise",
-             "duration_s", "seed"}
+             "sensor_faults", "duration_s", "seed"}
 _REQUIRED = {"name", "suite", "description", "configuration", "terrain", "path", "speed_kmh",
              "duration_s"}
 
@@ -205,9 +208,23 @@ def parse(data: Any, src: str) -> Scenario:
         raise _err(src, "seed", f"{seed!r} must be an integer >= 0")
     sc = Scenario(name, suite, data["description"], data.get("seed_design", ""), fill,
                   conf["boom_folded"], h0, terrain, x0, y0, hd, segs, speed, sched, cycle,
-                  noise, dur, seed, data.get("danger", ""), tuple(mech), src, data)
+                  noise, dur, seed, data.get("danger", ""), tuple(mech), src,
+                  _faults(src, data.get("sensor_faults", [])), data)
     _check_path_on_terrain(src, sc)
     return sc
+
+
+def _faults(src, faults) -> tuple:
+    from ..sim.faults import SensorFault
+    if not isinstance(faults, list):
+        raise _err(src, "sensor_faults", "must be a list of faults")
+    out = []
+    for i, f in enumerate(faults):
+        try:
+            out.append(SensorFault.from_dict(f, f"sensor_faults[{i}]"))
+        except (ParameterError, TypeError) as e:
+            raise _err(src, f"sensor_faults[{i}]", str(e)) from None
+    return tuple(out)
 
 
 def _segments(src, path) -> tuple:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..params import MachineParams, ParameterError, check_range
+from .faults import SensorFault
 from .terrain import TerrainConfig
 
 SIM_HZ_MIN = 160             # measured: 60-140 Hz blow up within 0.1 s (unfolded boom)
@@ -68,12 +69,20 @@ class SensorConfig:
     # ultrasonic boom-height sensors near the wing tips (commercial boom-height control:
     # ~1 cm noise, a 2 cm reading step, 10 Hz); they also feed the active levelling
     boom_height: SensorChannel = _ch(0.01, 0.0, 10.0, 0.02)  # m
+    # a fault schedule (:class:`~rollover_gym.sim.faults.SensorFault`, or mappings with its
+    # fields): applied to what the env's estimator is fed (issue 13)
+    faults: tuple = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.noise, bool):
             raise ParameterError(f"sensors.noise = {self.noise!r} must be true or false")
+        if isinstance(self.faults, (str, bytes)) or not hasattr(self.faults, "__iter__"):
+            raise ParameterError(f"sensors.faults = {self.faults!r} must be a list of faults")
+        object.__setattr__(self, "faults", tuple(
+            f if isinstance(f, SensorFault) else SensorFault.from_dict(f, "sensors.faults")
+            for f in self.faults))
         for f in fields(self):
-            if f.name != "noise":
+            if f.name not in ("noise", "faults"):
                 ch = getattr(self, f.name)
                 if not isinstance(ch, SensorChannel):
                     raise ParameterError(f"sensors.{f.name} must be a SensorChannel")
