@@ -436,3 +436,32 @@ def test_prediction_band_spans_the_input_hypotheses():
     assert e.ltr_pred_high > e.ltr_pred_low          # the bend ahead differs from holding
     with pytest.raises(ValueError, match="curvature_ahead"):
         est.update(_meas(2.0), curvature_ahead=[0.0, float("nan")])
+
+
+@pytest.mark.parametrize("surface,slides", [("wet_grass", True), ("dry_grass", False)])
+def test_a_sliding_machine_raises_no_rollover_alarm(surface, slides):
+    """Across a 25 % slope with a bend at 8 km/h, full tank: on wet grass (mu 0.3) the
+    machine slides (sideslip 12 deg) and the model's forcing asked for lateral force the
+    tyres did not deliver: RMSE 0.19 (0.26 with the old bank), estimate down to -0.72
+    against -0.47. Detected now (sliding, quality 0.5): RMSE 0.021, no prediction of 0.8.
+    Dry grass is unchanged (RMSE 0.018, never flagged)."""
+    from rollover_gym.lab.drive import drive_route
+    from rollover_gym.scenarios.route import Path, Segment
+    cfg = SimConfig(terrain=TerrainConfig(kind="field", surface=surface, cross_slope_pct=25.0,
+                                          size_m=200.0), tank_fill=1.0, ctrl_hz=20, x_m=-70.0)
+    sim = SprayerSim(cfg, seed=0)
+    est = LTREstimator(MAPS)
+    route = Path([Segment("straight", 20.0), Segment("arc", radius_m=25.0, angle_deg=60.0),
+                  Segment("straight", 30.0)], x0=-70.0, y0=0.0, heading0=0.0)
+    rows = []
+
+    def record(tr):
+        e = est.update(sim.read_sensors())
+        rows.append((tr.t_s, e.ltr_la, tr.ltr_la, e.ltr_pred_max, e.sliding))
+    drive_route(sim, route, 8 / 3.6, lambda t: 1.0, 20 * 25, record)
+    sim.close()
+    a = np.array(rows, dtype=float)
+    k = a[:, 0] > 3.0
+    assert np.sqrt(np.mean((a[k, 1] - a[k, 2]) ** 2)) < 0.05
+    assert a[k, 3].max() < 0.8                                   # no alarm
+    assert bool(a[:, 4].any()) == slides

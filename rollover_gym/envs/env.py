@@ -344,7 +344,7 @@ class SprayerRolloverEnv(gym.Env):
                 "lat_acc_mps2": t.lat_acc_mps2, "roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad,
                 "steer_rad": t.steer_rad, "progress_m": self._s, "scenario": self.scenario.name,
                 "estimate_held": bool(self._est.held),
-                "estimate_quality": float(self._est.quality),
+                "estimate_quality": float(self._est.quality), "estimate_sliding": self._est.sliding,
                 "estimate_faults": ",".join(self._est.faults)}
         for k in REWARD_TERMS:
             info[f"reward_{k}"] = float(r[k])
