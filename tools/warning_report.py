@@ -6,6 +6,7 @@ max(|LTR_La|, |LTR_Lo|) reaches 0.8, after the first second's settling, minus th
 the prediction first does).
 
     python tools/warning_report.py [--inputs preview|extrapolate|hold] [--suite all|campaign|accident]
+    python tools/warning_report.py --mismatch     # H, L_r, k_r, m off by +-10 % (seed §3.3)
 """
 
 from __future__ import annotations
@@ -21,15 +22,24 @@ SETTLE_S = 1.0        # the truth's start transient on steep slopes (0.87 at t =
 SKIP_S = 3.0          # the issue's "after the first 3 s" for RMSE / correlation
 
 
-def episode(args: tuple[str, str]) -> tuple[str, np.ndarray]:
-    """(t, est LTR_La, est LTR_Lo, true LTR_La, true LTR_Lo, ltr_pred_max, tip_up) rows."""
-    name, inputs = args
+MISMATCH = [(k, f) for k in ("H", "L_r", "k_r", "m") for f in (0.9, 1.1)]
+
+
+def episode(args: tuple) -> tuple[str, np.ndarray]:
+    """(t, est LTR_La, est LTR_Lo, true LTR_La, true LTR_Lo, ltr_pred_max, tip_up) rows;
+    ``args`` = (scenario, inputs[, (parameter, factor)]): with a parameter the estimator
+    runs on maps with that parameter off by the factor (a calibration error)."""
+    name, inputs = args[:2]
     from rollover_gym.envs.config import EnvConfig
     from rollover_gym.envs.env import SprayerRolloverEnv
     cfg = EnvConfig()
     cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, inputs=inputs))
     env = SprayerRolloverEnv(scenario=name, config=cfg)
     _, info = env.reset(seed=0)
+    if len(args) > 2 and args[2] is not None:
+        from estimator_report import ScaledMaps
+        est = env.unwrapped.estimator
+        est.params_source = ScaledMaps(est.params_source, *args[2])
     rows, done = [], False
     while not done:
         _, _, term, trunc, info = env.step(info["driver_action"])
@@ -69,7 +79,12 @@ def main() -> None:
     ap.add_argument("--inputs", default="preview", choices=["preview", "extrapolate", "hold"])
     ap.add_argument("--suite", default="all", choices=["all", "campaign", "accident"])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--mismatch", action="store_true",
+                    help="the lead on the accidents and the false alarms on the road "
+                         "campaign with H, L_r, k_r, m off by +-10 %%")
     args = ap.parse_args()
+    if args.mismatch:
+        return mismatch(args.inputs, args.workers)
     camp = list_scenarios("campaign") if args.suite in ("all", "campaign") else []
     acc = list_scenarios("accident") if args.suite in ("all", "accident") else []
     with ProcessPoolExecutor(args.workers) as ex:
@@ -86,6 +101,31 @@ def main() -> None:
         for n in acc:
             excess, lead, tip = accident_row(res[n])
             print(f"| {n} | {tip:.2f} | {excess:.3f} | {lead:+.2f} |")
+
+
+def mismatch(inputs: str, workers: int) -> None:
+    """Seed §3.3's next step in closed loop: how the warning moves with a wrong parameter."""
+    from rollover_gym.scenarios import list_scenarios
+    acc = list_scenarios("accident")
+    road = [n for n in list_scenarios("campaign") if n.startswith("road_")]
+    cases = [None] + MISMATCH
+    jobs = [(n, inputs, c) for c in cases for n in acc + road]
+    with ProcessPoolExecutor(workers) as ex:
+        res = list(ex.map(episode, jobs))
+    by = {(j[0], j[2]): r[1] for j, r in zip(jobs, res)}
+    print("| parameter | factor | lead on the 3 road accidents s | accidents warned >= 1 s "
+          "ahead | false alarms (12 road campaign) | max prediction, road campaign |")
+    print("|---|---|---|---|---|---|")
+    roads = ("acc_road_90deg_25kmh_full", "acc_road_uturn_25kmh_full_high",
+             "acc_swerve_25kmh_half")
+    for c in cases:
+        leads = [accident_row(by[(n, c)])[1] for n in acc]
+        road_leads = [accident_row(by[(n, c)])[1] for n in roads]
+        fa = sum(campaign_row(by[(n, c)])[2] for n in road)
+        pmax = max(float(by[(n, c)][:, 5].max()) for n in road)
+        name, f = c if c else ("nominal", 1.0)
+        print(f"| {name} | ×{f:g} | {' / '.join(f'{v:+.2f}' for v in road_leads)} | "
+              f"{sum(1 for v in leads if v >= 1.0)}/9 | {fa} | {pmax:.2f} |")
 
 
 if __name__ == "__main__":
