@@ -17,6 +17,7 @@ BELLOWS = tuple(f"bellows_{c}_m" for c in ("fl", "fr", "rl", "rr"))
 STUCK_CHANNELS = ("speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
                   "pitch_rad")
 STUCK_S = 1.0               # [s] identical for this long while the others move: stuck
+STUCK_SPEED_MIN_MPS = 0.5   # [m/s] the speed is only "stuck" at a moving reading
 
 
 class MeasurementError(ValueError):
@@ -119,5 +120,7 @@ class StuckDetector:
             if self._last.get(k) != v:
                 self._last[k], self._since[k] = v, t
                 self._moved_at = t
+        # a speed reading of exactly 0 is a standstill (a wheel-speed encoder), not stuck
         return tuple(k for k in STUCK_CHANNELS
-                     if t - self._since[k] >= STUCK_S and self._moved_at > self._since[k])
+                     if t - self._since[k] >= STUCK_S and self._moved_at > self._since[k]
+                     and (k != "speed_mps" or abs(z[k]) >= STUCK_SPEED_MIN_MPS))

@@ -125,3 +125,23 @@ def test_bench_feeds_a_fault_schedule_and_refuses_a_bad_one(tmp_path, capsys):
     faults.write_text("- {kind: nan, channels: [yaw], start_s: 1.0}\n")
     assert main(args + ["--sensor-faults", str(faults)]) == 2
     assert "sensor_faults[0]" in capsys.readouterr().err
+
+
+def test_a_standstill_speed_of_exactly_zero_is_not_stuck():
+    """A wheel-speed encoder reads exactly 0 when parked while the IMU noise moves the
+    other channels: not a stuck sensor; a frozen moving reading is."""
+    from estimator.measurement import StuckDetector
+    det = StuckDetector()
+    rng = np.random.default_rng(0)
+    base = {"acc_x_mps2": 0.0, "acc_y_mps2": 0.0, "yaw_rate_radps": 0.0, "roll_rad": 0.0,
+            "pitch_rad": 0.0}
+    flagged = set()
+    for i in range(40):
+        z = {k: float(rng.normal(0, 0.01)) for k in base} | {"t_s": 0.05 * i, "speed_mps": 0.0}
+        flagged |= set(det.update(z))
+    assert not flagged
+    det = StuckDetector()
+    for i in range(40):
+        z = {k: float(rng.normal(0, 0.01)) for k in base} | {"t_s": 0.05 * i, "speed_mps": 3.0}
+        flagged |= set(det.update(z))
+    assert flagged == {"speed_mps"}
