@@ -32,9 +32,8 @@ from .render import Renderer
 from .rewards import COST_TERMS, REWARD_TERMS, CostTerms, reward_terms, zero_terms
 
 
-# the route's curvature goes to the estimator from half the driver's look-ahead on (a driver
-# steers for a bend before it). Road accidents' warning lead: 0.9 s at 0, 1.6 s at 0.5,
-# 2.0 s at 1.0 (cross-slope turn 1.1 -> 0.6 s); campaign false alarms at 0.5: none.
+# the route's curvature from half the driver's look-ahead on (he steers before a bend); lead
+# on the road accidents 0.9 s at 0, 1.6 at 0.5, 2.0 at 1.0; no campaign false alarm at 0.5
 PREVIEW_ANTICIPATION = 0.5
 
 
@@ -376,7 +375,8 @@ class SprayerRolloverEnv(gym.Env):
             return None
         n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2
         early_m = PREVIEW_ANTICIPATION * self.driver.lookahead_m(self._meas["speed_mps"])
-        return tuple(self.path_preview(early_m + np.arange(n) * PREVIEW_STEP_M)[0])
+        s = np.clip(self._s + early_m + np.arange(n) * PREVIEW_STEP_M, 0.0, self.route.length_m)
+        return tuple(self.route.curvature_at(s))       # (path_preview adds the speed plan)
 
     def boom_preview(self, ahead_s) -> np.ndarray:
         """The driver's boom-height plan [m] at ``ahead_s`` [s] from now."""
