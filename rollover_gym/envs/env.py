@@ -184,7 +184,7 @@ class SprayerRolloverEnv(gym.Env):
                          solver_iterations=c.sim.solver_iterations, tank_fill=sc.tank_fill,
                          boom_levelling=c.sim.boom_levelling, tank_model=c.sim.tank_model,
                          boom_folded=sc.boom_folded, boom_height_m=sc.boom_height_m,
-                         x_m=sc.x_m, y_m=sc.y_m, heading_rad=sc.heading_rad, settle_s=1.0)
+                         x_m=sc.x_m, y_m=sc.y_m, heading_rad=sc.heading_rad)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -102,5 +102,12 @@ class Path:
         return lo + int(np.argmin(d))
 
     def point_at(self, s: float) -> np.ndarray:
-        s = min(max(s, 0.0), self.length_m)
+        """The path point at arc length ``s`` [m]; beyond the end, on the straight line that
+        continues the last sample's direction (a look-ahead point clamped to the end point
+        closes in on the machine, and pure pursuit then steers ever harder at a lateral
+        offset: 0.28 rad over the last 2 m of a 35 % traverse, from 0.3 m off the line)."""
+        if s > self.length_m and len(self.xy) > 1:
+            d = self.xy[-1] - self.xy[-2]
+            return self.xy[-1] + (s - self.length_m) * d / max(float(np.hypot(*d)), 1e-12)
+        s = max(s, 0.0)
         return np.array([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])

@@ -116,7 +116,7 @@ class SimConfig:
     spray_rate_l_per_ha      L/ha   consumption while spraying (0 = off; 0..1000)
     liquid_density_kg_per_l  kg/L   spray liquid density (0.8..1.5)
     x_m, y_m, heading_rad    m,rad  initial pose on the terrain
-    settle_s                 s      physics time to settle at rest before t = 0 (0..10)
+    settle_s                 s      damped physics time to settle at rest before t = 0 (0..10)
     solver_iterations        -      PyBullet constraint-solver iterations (1..200)
     =======================  =====  ===========================================================
     """
@@ -137,7 +137,7 @@ class SimConfig:
     x_m: float = 0.0
     y_m: float = 0.0
     heading_rad: float = 0.0
-    settle_s: float = 1.0
+    settle_s: float = 2.0
     solver_iterations: int = 20
 
     def __post_init__(self) -> None:

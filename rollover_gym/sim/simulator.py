@@ -29,6 +29,13 @@ from .urdf import (CORNERS, boom_height_sensor_points, machine_urdf_path, wheel_
 from .world import WorldMixin
 
 MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)
+# velocity damping of every link while settling [1/s]: the machine is placed with even
+# tyre and bellows deflections and the liquid and boom at their centres, so on a slope it
+# is released out of equilibrium; undamped, the roll/sway mode (~1 Hz, lightly damped at
+# standstill) still swung by +-0.4 in LTR after 1 s on a 35 % slope (wheels off at t = 0,
+# tip-up latched). 5/s is ~critical for that mode (2 zeta omega = 2 x 1 x 2 pi x 0.4 Hz);
+# after 2 s the LTR is within 0.003 of the equilibrium of a 30 s settle (docs/simulator.md)
+SETTLE_DAMPING_PER_S = 5.0
 
 
 class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, TruthMixin):
@@ -131,15 +138,22 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
 
     def _settle(self, cfg: SimConfig) -> None:
-        """``settle_s`` of physics at rest (commands held) before t = 0."""
+        """``settle_s`` of damped physics at rest (commands held) before t = 0: every link's
+        velocity damped at :data:`SETTLE_DAMPING_PER_S` (PyBullet's multibody damping, one
+        setting for all links), then set back to none, so t = 0 starts at rest in the
+        static equilibrium on the slope."""
         if cfg.settle_s <= 0:
             return
+        p = self._client
+        p.changeDynamics(self.robot, -1, linearDamping=SETTLE_DAMPING_PER_S,
+                         angularDamping=SETTLE_DAMPING_PER_S)
         hold = Command(0.0, 0.0, self.boom_height_m)
         for i in range(int(round(cfg.settle_s * cfg.sim_hz))):
             self._sub_i = i % self.n_sub
             self._substep(hold)
             if self._sub_i == self.n_sub - 1:
                 self._update_collision_gating()
+        p.changeDynamics(self.robot, -1, linearDamping=0.0, angularDamping=0.0)
 
     def _init_state(self) -> None:
         cfg, m = self.config, self.mp
