@@ -516,3 +516,23 @@ def test_leaving_the_field_is_its_own_event(tmp_path):
     wheelbase = env.unwrapped.sim.mp.wheelbase_m
     assert 25.0 - 1.5 - 0.6 <= info["x_m"] + wheelbase <= 25.0 - 1.5 + 0.25   # + one step
     env.close()
+
+
+def test_the_driver_does_not_swerve_at_the_end_of_the_path():
+    """Pure pursuit's look-ahead point continues the path's last direction beyond its end;
+    clamped to the end point it closed in on the machine and the steering grew to 0.28 rad
+    over the last 2 m of a straight traverse from 0.3 m off the line. Held 0.3 m off a
+    straight path, the driver's steering over the last 4 m stays what it is mid-path
+    (within 10 %: progress is the nearest 0.25 m path sample, which moves the look-ahead
+    point by up to 0.25 m of its 4 m, +-6 % of the steering)."""
+    from rollover_gym.envs.driver import PurePursuitDriver
+    from rollover_gym.params import MachineParams
+    from rollover_gym.scenarios.route import Path as RoutePath, Segment
+    path = RoutePath([Segment("straight", length_m=20.0)])
+    drv = PurePursuitDriver(MachineParams(), path)
+    xs = np.arange(0.0, 20.01, 0.1)
+    steer = np.array([drv.steer(x, -0.3, 0.0, 2.2)[0] for x in xs])
+    mid = steer[np.argmin(abs(xs - 10.0))]
+    assert mid > 0.05                                  # it steers back towards the line
+    np.testing.assert_allclose(steer[xs >= 16.0], mid, rtol=0.1)
+    assert path.point_at(25.0) == pytest.approx([25.0, 0.0])

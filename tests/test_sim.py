@@ -259,6 +259,26 @@ def test_standstill_on_slope_holds():
     sim.close()
 
 
+@pytest.mark.parametrize("folded", [False, True])
+def test_the_episode_starts_at_rest_in_equilibrium_on_a_steep_slope(folded):
+    """Placed with even deflections, the machine is released out of equilibrium on a
+    slope; the damped settle must bring it to rest before t = 0. 35 % cross-slope, full
+    tank, boom 2.8 m (the hardest start that still stands: LTR ~ -0.67). The old 1 s
+    undamped settle started at LTR -1.0 with a tip-up latched and swung by +-0.4 for 5 s.
+    Tolerance: 0.01 of LTR between t = 0 and 5 s of standstill (the slow creep of the
+    tyres' relaxation states at rest is < 0.003, measured)."""
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(kind="field", surface="natural_soil",
+                                                     cross_slope_pct=35.0),
+                               tank_fill=1.0, boom_folded=folded, boom_height_m=2.8,
+                               sensors=QUIET), seed=0)
+    t0 = sim.truth()
+    assert not t0.tip_up and -0.75 < t0.ltr_la < -0.55
+    ltr = [sim.step(hold(sim)).ltr_la for _ in range(100)]
+    assert max(abs(x - t0.ltr_la) for x in ltr) < 0.01
+    assert not sim.truth().tip_up
+    sim.close()
+
+
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
