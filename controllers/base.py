@@ -74,15 +74,20 @@ def run_episode(env, controller: Controller, seed: int | None = None,
     """Run one episode: the project's one drive loop; returns the ``info`` trace (reset's
     info first). ``observe(env, info)`` is called after the reset and after every step
     (e.g. a user's estimator on ``env.unwrapped.last_measurement``); ``act(controller,
-    obs, info)`` replaces ``controller.act`` (e.g. a timed call)."""
+    obs, info)`` replaces ``controller.act`` (e.g. a timed call). A controller with a
+    ``step_info()`` method (the MPC: ``infeasible``) has its diagnostics of the action
+    that led to a step in that step's ``info["controller"]``."""
     obs, info = env.reset(seed=seed, options=options)
     controller.reset(seed=seed, env_info=info)
     act = act or (lambda c, o, i: c.act(o, i))
+    diagnostics = getattr(controller, "step_info", None)
     trace = [info]
     if observe is not None:
         observe(env, info)
     while True:
         obs, _, terminated, truncated, info = env.step(act(controller, obs, info))
+        if callable(diagnostics):
+            info["controller"] = diagnostics()
         trace.append(info)
         if observe is not None:
             observe(env, info)

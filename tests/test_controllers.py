@@ -64,6 +64,9 @@ def test_mpc_keeps_the_road_uturn_below_the_limit():
     assert max(t["ltr_abs_max"] for t in trace) <= env.unwrapped.cfg.cost.ltr_limit + 0.05
     st = mpc.stats()
     assert st["fallbacks"] == 0 and st["steps"] == len(trace) - 1
+    # a feasible accident: the infeasible recovery never starts (step_info in the trace)
+    assert st["infeasible_steps"] == 0
+    assert not any(t["controller"]["infeasible"] for t in trace[1:])
     env.close()
 
 
@@ -411,3 +414,69 @@ def test_oracle_finds_the_highest_safe_speed_cap():
     env.close()
     with pytest.raises(ValueError, match="min_speed_mps"):
         OracleController(gym.make(ENV_ID, scenario="smoke_uturn"), min_speed_mps=0.0)
+
+
+STEEP_TRAVERSE = {
+    "name": "steep_traverse", "suite": "accident", "seed_design": "issue 16.7",
+    "description": "straight traverse of a 35 % cross-slope at 8 km/h, full tank, boom high",
+    "danger": "the slope alone uses the margin", "mechanism": ["slope"],
+    "configuration": {"tank_fill": 1.0, "boom_folded": False, "boom_height_m": 2.8},
+    "terrain": {"kind": "field", "surface": "natural_soil", "size_m": 200.0, "seed": 3,
+                "cross_slope_pct": 35.0},
+    "start": {"x_m": -30.0, "y_m": 0.0, "heading_deg": 0.0}, "path": [{"straight": 60.0}],
+    "speed_kmh": 8.0, "noise": True, "duration_s": 30.0, "seed": 0}
+
+
+def test_mpc_infeasible_traverse_stops_on_the_path_and_says_so(tmp_path):
+    """issue 16.7: on a 35 % traverse with margin 0.3 (constraint 0.5) even the machine at
+    rest with the boom at 1 m loads the downhill side to LTR ~ 0.6. Before the recovery
+    the MPC turned 51 deg downhill, parked 7.3 m off the path at full lock with the boom
+    still at 2.8 m (constraint active in 1 053 of 1 080 steps). Now it stops on the path
+    (within the 1 m tramline), the boom at the safe height, and flags it."""
+    import yaml
+    from controllers import MPCController
+    path = tmp_path / "steep_traverse.yaml"
+    path.write_text(yaml.safe_dump(STEEP_TRAVERSE))
+    env = gym.make(ID, scenario=str(path))
+    mpc = MPCController(env, margin=0.3)
+    obs, info = env.reset(seed=0)
+    mpc.reset(seed=0, env_info=info)
+    flags = []
+    for _ in range(200):                      # 10 s: stopped after ~2 s
+        obs, _, term, trunc, info = env.step(mpc.act(obs, info))
+        flags.append(mpc.step_info()["infeasible"])
+        assert not (term or trunc)
+    st = mpc.stats()
+    assert st["infeasible_entries"] == 1 and st["infeasible_steps"] == sum(flags)
+    first = flags.index(True)
+    assert 9 <= first < 40 and all(flags[first:])    # after ENTER_S = 0.5 s, and held
+    assert mpc.step_info()["rest_floor_excess"] > 0.0
+    assert abs(info["speed_mps"]) < 0.05 and abs(info["y_m"]) < 1.0
+    assert abs(info["yaw_rad"]) < 0.05
+    assert info["boom_height_m"] <= mpc.safe_boom_height_m + 0.05 and not info["tip_up"]
+    env.close()
+
+
+def test_infeasible_recovery_hysteresis():
+    """Enter after ENTER_S above the limit; a single step below does not end it; EXIT_S
+    at EXIT_MARGIN below does."""
+    from controllers.mpc.recovery import EXIT_MARGIN, InfeasibleRecovery
+    r = InfeasibleRecovery(0.05)                      # 10 steps in, 20 steps out
+    assert not any(r.update(0.01) for _ in range(9)) and r.update(0.01)
+    assert r.update(-1.0) and r.update(0.0)           # one step below resets the count
+    assert all(r.update(-EXIT_MARGIN / 2) for _ in range(50))      # inside the margin
+    states = [r.update(-2 * EXIT_MARGIN) for _ in range(20)]
+    assert all(states[:19]) and not states[19]
+    assert r.entries == 1 and not r.update(-1.0)
+
+
+def test_the_tightening_never_makes_standing_still_infeasible():
+    """The tightening (2 sigma of the moving model's error) is capped to what the rest
+    floor leaves; where the floor itself exceeds a limit there is no room at all."""
+    from controllers.mpc.recovery import cap_tightening, rest_floor_excess
+    assert cap_tightening(0.60, 0.0, (0.2, 0.1), 0.65, 0.85) == pytest.approx((0.05, 0.1))
+    t_la, t_lo = cap_tightening(0.40, 0.30, (0.2, 0.2), 0.65, 0.85)   # diagonal: 0.15 left
+    assert t_la + t_lo == pytest.approx(0.15) and t_la == pytest.approx(t_lo)
+    assert cap_tightening(-0.70, 0.0, (0.2, 0.0), 0.65, 0.85) == (0.0, 0.0)
+    assert rest_floor_excess(-0.70, 0.0, 0.65, 0.85) == pytest.approx(0.05)
+    assert rest_floor_excess(0.40, -0.30, 0.65, 0.85) == pytest.approx(-0.15)

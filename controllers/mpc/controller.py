@@ -21,6 +21,11 @@ to ``safe_boom_height_m`` (never raised by the stop), the steering is the driver
 follows the path). Never an exception out of
 ``act``; counted in ``stats()["fallbacks"]`` and ``stats()["safe_stop_steps"]``.
 
+When even standing still with the boom down cannot satisfy the constraint (the rest floor,
+:mod:`.recovery`), the MPC stops on the path instead of trading path error for slack:
+brake, the driver's steering, boom to ``safe_boom_height_m``; ``stats()["infeasible_steps"]``
+and ``step_info()["infeasible"]`` say so.
+
 Inputs are sanitised before they reach CasADi: a non-finite observation entry or
 ``info`` value (``ltr_la``, ``ltr_lo``, ``driver_action``) is replaced by its last finite
 value (counted in ``stats()["sanitised_steps"]``), so one NaN cannot poison the
@@ -36,6 +41,8 @@ from rollover_gym.params import ParameterError, check_range
 
 from ..base import TimedController
 from .model import MPCModel, MPCWeights
+from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
+                       rest_floor_excess)
 from .solvers import check_linear_solver, make_solvers
 
 SOLVERS = ("ipopt", "sqp")
@@ -109,6 +116,8 @@ class MPCController(TimedController):
         self.last_status = ""
         self._iters: list[int] = []
         self.constraint_active_steps = 0
+        self.recovery = InfeasibleRecovery(ctx.dt_s)
+        self._stop_boom_m: float | None = None    # the boom height a stop holds
 
     def _make_solvers(self, max_iter: int) -> None:
         self._solver, self._solver_cold = make_solvers(
@@ -154,6 +163,8 @@ class MPCController(TimedController):
         self._warm = None
         self.last_status = ""
         self.constraint_active_steps = 0
+        self.recovery = InfeasibleRecovery(self.ctx.dt_s)
+        self._stop_boom_m = None
         self._bias = np.zeros(2)
         self._resid = []
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
@@ -324,21 +335,36 @@ class MPCController(TimedController):
             self.sanitised_steps += 1
         return (self._last_good["obs"].copy() if bad else obs), clean
 
-    def _safe_stop(self, info) -> tuple[float, float, float]:
-        """(speed, steering, boom) commands of the safe stop: brake at the machine's limit
-        from the last command, steer as the reference (the driver's on the path), lower
-        the boom to the safe height (a boom below it stays where it is)."""
+    def _safe_stop(self, info, decel_mps2: float | None = None) -> tuple[float, float, float]:
+        """(speed, steering, boom) commands of a stop on the path: brake from the last
+        command (at the machine's limit unless ``decel_mps2``), steer as the reference (the
+        driver's on the path), lower the boom to the safe height (a boom below it stays
+        where it was when the stop began: held, not chasing the noisy reading). Counted in
+        ``safe_stop_steps`` when braking at the limit."""
         m = self.mp
-        self.safe_stop_steps += 1
-        dt_ctrl = self.ctx.dt_s
-        vc = max(0.0, self._last_v_cmd - m.brake_decel_max_mps2 * dt_ctrl)
+        if decel_mps2 is None:
+            self.safe_stop_steps += 1
+            decel_mps2 = m.brake_decel_max_mps2
+        vc = max(0.0, self._last_v_cmd - decel_mps2 * self.ctx.dt_s)
         ref = np.asarray(info.get("driver_action", np.zeros(3)), dtype=float)
         dc = self.ctx.actions.steer_rad(float(np.clip(ref[1], -1.0, 1.0)))
-        ix = self._idx
-        obs = self._last_good.get("obs")
-        h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
-                 if obs is not None else self.safe_boom_height_m)
-        return vc, dc, min(h_now, self.safe_boom_height_m)
+        if self._stop_boom_m is None:
+            ix, obs = self._idx, self._last_good.get("obs")
+            h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
+                     if obs is not None else self.safe_boom_height_m)
+            self._stop_boom_m = min(h_now, self.safe_boom_height_m)
+        return vc, dc, self._stop_boom_m
+
+    def _rest_floor_excess(self, P) -> float:
+        """The rest floor's excess over the constraint (:mod:`.recovery`); caps the
+        tightening in ``P`` (in place) so that it never makes the rest floor infeasible."""
+        la, lo = (float(v) for v in self._model_ltr_now(0.0, 0.0, self.safe_boom_height_m,
+                                                        0.0, P))
+        sl = self._P.slices
+        la, lo = la + P[sl["bias"]][0], lo + P[sl["bias"]][1]
+        P[sl["tighten"]] = cap_tightening(la, lo, P[sl["tighten"]], self.limit,
+                                          self.diagonal_limit)
+        return rest_floor_excess(la, lo, self.limit, self.diagonal_limit)
 
     def _act(self, obs, info):
         obs, info = self._sanitise(obs, info)
@@ -351,8 +377,14 @@ class MPCController(TimedController):
 
     def _plan_action(self, obs, info):
         P, _ = self._params(obs, info)
+        if self.recovery.update(self._rest_floor_excess(P)):
+            self._warm = None           # a plan made for moving on; solve cold afterwards
+            self.last_plan = (None, P)
+            return self._command(*self._safe_stop(info, RECOVERY_DECEL_MPS2), info)
         z = self._solve(P)
         self.last_plan = (z, P)
+        if z is not None:
+            self._stop_boom_m = None
         X = self._X
         if z is None:
             vc, dc, hc = self._safe_stop(info)
@@ -380,13 +412,17 @@ class MPCController(TimedController):
         out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()),
                    constraint_active_steps=int(self.constraint_active_steps),
                    safe_stop_steps=int(self.safe_stop_steps),
-                   sanitised_steps=int(self.sanitised_steps))
+                   sanitised_steps=int(self.sanitised_steps),
+                   infeasible_steps=int(self.recovery.steps),
+                   infeasible_entries=int(self.recovery.entries))
         return out
 
+    def step_info(self) -> dict:
+        """This step's diagnostics (``run_episode`` puts them in ``info["controller"]``):
+        ``infeasible`` (the recovery stop is on) and the rest floor's excess over the
+        tightened limit."""
+        return {"infeasible": bool(self.recovery.active),
+                "rest_floor_excess": float(self.recovery.last_excess)}
+
     def _shift(self, z: np.ndarray) -> np.ndarray:
-        """The plan moved one step ahead, the last value repeated (warm start)."""
-        out = z.copy()
-        for sl in self._X.slices.values():
-            seg = z[sl]
-            out[sl] = np.r_[seg[1:], seg[-1]]
-        return out
+        return self._X.shifted(z)

@@ -61,6 +61,14 @@ class Layout:
     def split(self, vec) -> dict:
         return {k: vec[s] for k, s in self.slices.items()}
 
+    def shifted(self, z: np.ndarray) -> np.ndarray:
+        """Every slice moved one step ahead, its last value repeated (a warm start)."""
+        out = z.copy()
+        for sl in self.slices.values():
+            seg = z[sl]
+            out[sl] = np.r_[seg[1:], seg[-1]]
+        return out
+
 
 class MPCModel:
     """The NLP of one MPC configuration: decision layout ``X`` (states v, d, h, psi, e_y,

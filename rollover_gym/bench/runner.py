@@ -30,8 +30,8 @@ COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boo
            "max_path_error_m", "on_path", "min_boom_clearance_m", "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
            "user_est_invalid",
-           "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "safe_completion",
-           "oracle_cap_mps", "oracle_feasible", "error")
+           "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "infeasible_steps",
+           "safe_completion", "oracle_cap_mps", "oracle_feasible", "error")
 TRAMLINE_M = 1.0        # "on the path": within this of it all the way (a tramline's tolerance)
 TRACE_KEYS = ("t_s", "x_m", "y_m", "ltr_la_true", "ltr_lo_true", "ltr_la", "ltr_lo",
               "speed_mps", "boom_height_m")
@@ -188,8 +188,8 @@ def _stat_columns(stats: Any) -> dict[str, float]:
     key is a blank (NaN) cell, never a failed episode."""
     stats = stats if isinstance(stats, dict) else {}
     out = {}
-    for key in ("step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "oracle_cap_mps",
-                "oracle_feasible"):
+    for key in ("step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "infeasible_steps",
+                "oracle_cap_mps", "oracle_feasible"):
         try:
             out[key] = float(stats[key])
         except (KeyError, TypeError, ValueError):
