@@ -17,7 +17,9 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
                                  #   slosh | slope | bump | speed
     configuration: {tank_fill: 0..1, boom_folded: bool, boom_height_m: 0.5..3.15}
     terrain: {kind, surface, slope_pct, cross_slope_pct, bump_amplitude_m,
-              bump_wavelength_m, size_m, seed}            # rollover_gym.terrain.TerrainConfig
+              bump_wavelength_m, size_m, seed,            # rollover_gym.terrain.TerrainConfig
+              features: [{kind: bump|ridge|ditch|kerb, x_m, y_m, height_m, width_m,
+                          heading_deg, length_m}]}        # optional (sim.features)
     start: {x_m, y_m, heading_deg}
     path: [{straight: L_m} | {arc: {radius_m, angle_deg}} | {uturn: {radius_m, direction}}]
     speed_kmh: float | [{s_m: float, speed_kmh: float}, ...]   # by arc length, stepwise

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import ParameterError, check_range, surface
+from .features import TerrainFeature, feature_height_and_gradient
 
 TERRAIN_KINDS = ("plane", "field")
 
@@ -38,6 +39,9 @@ class TerrainConfig:
     size_m                  m      field only: side of the square field, centred on origin
     resolution_m            m      field only: grid spacing of the heightfield
     seed                    -      field only: seed of the bump generator
+    features                -      field only: single features at a position, a tuple of
+                                   :class:`~rollover_gym.sim.features.TerrainFeature` or
+                                   of mappings (bump, ridge, ditch, kerb; issue 16.5)
     ======================  =====  ==========================================================
     """
 
@@ -50,6 +54,7 @@ class TerrainConfig:
     size_m: float = 200.0
     resolution_m: float = 0.5
     seed: int = 0
+    features: tuple = ()
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAIN_KINDS:
@@ -73,6 +78,27 @@ class TerrainConfig:
         if self.kind == "plane" and self.bump_amplitude_m > 0:
             raise ParameterError("terrain.bump_amplitude_m must be 0 for kind='plane' "
                                  "(bumps need kind='field')")
+        self._check_features()
+
+    def _check_features(self) -> None:
+        """Features as a tuple of TerrainFeature (mappings converted), each at least two
+        heightfield cells wide, on a field only."""
+        specs = self.features
+        if not isinstance(specs, (list, tuple)):
+            raise ParameterError(f"terrain.features must be a list, got {type(specs).__name__}")
+        try:
+            feats = tuple(TerrainFeature.from_spec(f, i) for i, f in enumerate(specs))
+        except ParameterError as e:
+            raise ParameterError(f"terrain.{e}") from None
+        object.__setattr__(self, "features", feats)
+        if feats and self.kind != "field":
+            raise ParameterError("terrain.features need kind='field' (a heightfield)")
+        for i, f in enumerate(feats):
+            if f.width_m < 2.0 * self.resolution_m:
+                raise ParameterError(
+                    f"terrain.features[{i}].width_m = {f.width_m:g} must be at least two "
+                    f"heightfield cells (2 x terrain.resolution_m = "
+                    f"{2 * self.resolution_m:g} m)")
 
 
 N_BUMP_WAVES = 12
@@ -99,6 +125,7 @@ class Terrain:
         self._amp = cfg.bump_amplitude_m * math.sqrt(2.0 / k) if cfg.kind == "field" else 0.0
         self._k = np.vstack([self._kx, self._ky])         # (2, K) wave vectors
         self._waves = list(zip(self._kx.tolist(), self._ky.tolist(), self._ph.tolist()))
+        self.features = cfg.features
         self.body_id: int | None = None
         self._grid: tuple | None = None   # (origin, spacing, n, heights) once built
 
@@ -110,6 +137,8 @@ class Terrain:
         if self._amp:
             arg = np.multiply.outer(x, self._kx) + np.multiply.outer(y, self._ky) + self._ph
             z = z + self._amp * np.sin(arg).sum(-1)
+        if self.features:
+            z = z + feature_height_and_gradient(self.features, x, y)[0]
         return z
 
     def gradient(self, x, y):
@@ -123,6 +152,9 @@ class Terrain:
             c = np.cos(arg)
             gx = gx + self._amp * (c * self._kx).sum(-1)
             gy = gy + self._amp * (c * self._ky).sum(-1)
+        if self.features:
+            _, fx, fy = feature_height_and_gradient(self.features, x, y)
+            gx, gy = gx + fx, gy + fy
         return gx, gy
 
     def normal(self, x: float, y: float) -> tuple[float, float, float]:
@@ -137,6 +169,9 @@ class Terrain:
                 c = a * math.cos(kx * x + ky * y + ph)
                 gx += c * kx
                 gy += c * ky
+        if self.features:
+            _, fx, fy = feature_height_and_gradient(self.features, x, y)
+            gx, gy = gx + float(fx), gy + float(fy)
         inv = 1.0 / math.sqrt(gx * gx + gy * gy + 1.0)
         return (-gx * inv, -gy * inv, inv)
 
@@ -165,6 +200,9 @@ class Terrain:
             c = self._amp * np.cos(xy @ self._k + self._ph)
             gx = gx + c @ self._kx
             gy = gy + c @ self._ky
+        if self.features:
+            _, fx, fy = feature_height_and_gradient(self.features, xy[:, 0], xy[:, 1])
+            gx, gy = gx + fx, gy + fy
         inv = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
         return list(zip((-gx * inv).tolist(), (-gy * inv).tolist(), inv.tolist()))
 
