@@ -18,7 +18,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-SETTLE_S = 1.0        # the truth's start transient on steep slopes (0.87 at t = 0.05 s)
+SETTLE_S = 1.0        # the truth's start transient on steep slopes (0.87 at t = 0.05 s); the
+#                       simulator starts at rest since the damped settle (2026-12-16), kept so
+#                       the tables stay comparable with docs/estimator.md until regenerated
 SKIP_S = 3.0          # the "after the first 3 s" for RMSE / correlation
 
 

@@ -291,7 +291,7 @@ class MPCController(TimedController):
             z = np.asarray(sol["x"]).ravel()
             if not ok or not np.all(np.isfinite(z)):
                 raise RuntimeError(self.last_status or "solver failed")
-            self._warm = (self._shift(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
+            self._warm = (self._X.shifted(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
             self._failed_in_row = 0
             return z
         except Exception:  # never out of act(): fall back, count it
@@ -299,7 +299,7 @@ class MPCController(TimedController):
             self._failed_in_row += 1
             if self._warm is not None and self._failed_in_row <= self.max_plan_reuse:
                 z = self._warm[0]
-                self._warm = (self._shift(z), {})
+                self._warm = (self._X.shifted(z), {})
                 return z
             self._warm = None          # the next solve starts cold from the measured state
             return None
@@ -420,9 +420,6 @@ class MPCController(TimedController):
     def step_info(self) -> dict:
         """This step's diagnostics (``run_episode`` puts them in ``info["controller"]``):
         ``infeasible`` (the recovery stop is on) and the rest floor's excess over the
-        tightened limit."""
+        (untightened) constraint, > 0 where no plan that keeps the path satisfies it."""
         return {"infeasible": bool(self.recovery.active),
                 "rest_floor_excess": float(self.recovery.last_excess)}
-
-    def _shift(self, z: np.ndarray) -> np.ndarray:
-        return self._X.shifted(z)
