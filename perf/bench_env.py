@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium.utils.performance import benchmark_step
 
 import rollover_gym  # noqa: F401
+from rollover_gym.envs.batched import make_batched_vector_env
 from rollover_gym.envs.vector import make_vector_env
 
 ID, SCENARIO = rollover_gym.ENV_ID, "field_uturn_6kmh_full_boom_high"
@@ -40,6 +41,31 @@ def vector(steps: int, low_latency: bool, n: int = 2) -> float:
         venv.step(a)                         # autoreset handles episode ends
     rate = (steps // n) * n / (time.perf_counter() - t0)
     venv.close()
+    return rate
+
+
+def batched(steps: int, n: int, workers: int = 2, info_keys=None) -> float:
+    """:class:`BatchedVectorEnv`: ``n`` envs on ``workers`` processes, one message each."""
+    venv = make_batched_vector_env(n, ID, num_workers=workers, info_keys=info_keys,
+                                   scenario=SCENARIO, action_mode="residual")
+    venv.reset(seed=list(range(n)))
+    a = np.zeros((n, 3), np.float32)
+    for _ in range(10):
+        venv.step(a)
+    t0 = time.perf_counter()
+    for _ in range(steps // n):
+        venv.step(a)
+    rate = (steps // n) * n / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
+def single_at(steps: int, sim_hz: int) -> float:
+    """One env at physics rate ``sim_hz`` (issue 15.2: 120-160 Hz are stable, not default)."""
+    env = gym.make(ID, scenario=SCENARIO, action_mode="residual")
+    env.reset(seed=0, options={"config": {"sim": {"sim_hz": sim_hz}}})
+    rate = single_env_rate(env, steps)
+    env.close()
     return rate
 
 
@@ -117,6 +143,14 @@ def main() -> None:
     print(f"AsyncVectorEnv x 2, Gymnasium's worker:  {v:7.0f} env steps/s  (x{v / s:.2f} over one env)")
     w = max(vector(args.steps, low_latency=True) for _ in range(3))
     print(f"AsyncVectorEnv x 2, low_latency_worker:  {w:7.0f} env steps/s  (x{w / s:.2f} over one env)")
+    for n, keys in ((2, None), (4, None), (4, ("cost",)), (8, ("cost",))):
+        b = max(batched(args.steps, n, info_keys=keys) for _ in range(3))
+        lean = "all info" if keys is None else "info_keys=('cost',)"
+        print(f"BatchedVectorEnv {n} envs / 2 workers, {lean:20s}: {b:7.0f} env steps/s  "
+              f"(x{b / s:.2f} over one env)")
+    for hz in (160, 120):
+        r = max(single_at(args.steps, hz) for _ in range(3))
+        print(f"one env at {hz} Hz physics: {r:7.0f} env steps/s  (x{r / s:.2f} over 240 Hz)")
     c = max(two_independent(args.steps // 2) for _ in range(3))
     print(f"ceiling: 2 independent processes at once: {c:7.0f} env steps/s  (x{c / s:.2f})")
     work_ms = 1e3 / s

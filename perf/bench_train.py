@@ -1,5 +1,6 @@
 """PPO training throughput (env steps/s, learning included) with the training
-distribution: one process (DummyVecEnv x 2) and two worker processes (SubprocVecEnv x 2).
+distribution: one process (DummyVecEnv), one process per env (SubprocVecEnv) and two
+workers with several envs each (vec_env "batched", issue 15.4), with 2 and 4 envs.
 
     python perf/bench_train.py [--steps 8192]
 """
@@ -20,14 +21,15 @@ def main() -> None:
     a = ap.parse_args()
     print(f"# bench_train  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
           f"{platform.python_version()}  PPO, 2 envs, {a.steps} steps, n_steps 1024")
-    for vec in ("dummy", "subproc"):
+    for vec, n_envs in (("dummy", 2), ("subproc", 2), ("batched", 2), ("dummy", 4),
+                        ("batched", 4)):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             train("ppo", seed=0, n_timesteps=a.steps, vec_env=vec, out_dir=d,
-                  overrides={"eval_freq": 10 ** 9})
+                  overrides={"eval_freq": 10 ** 9, "n_envs": n_envs})
             dt = time.perf_counter() - t0
         workers = 1 if vec == "dummy" else 2
-        print(f"{vec:8s} ({workers} worker process{'es' if workers > 1 else ''}): "
+        print(f"{vec:8s} x {n_envs} envs ({workers} worker process{'es' if workers > 1 else ''}): "
               f"{a.steps / dt:7.0f} env steps/s  ({dt:.1f} s)")
 
 

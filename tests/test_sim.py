@@ -279,6 +279,37 @@ def test_the_episode_starts_at_rest_in_equilibrium_on_a_steep_slope(folded):
     sim.close()
 
 
+def _field_bend_ltr(sim_hz: int, tank_fill: float) -> np.ndarray:
+    """Truth LTR (lateral, longitudinal) of a 10 s bend at 3 m/s on a bumpy 8 % / 5 %
+    field, boom unfolded: the case whose settle diverged at 120-160 Hz."""
+    terr = TerrainConfig(kind="field", surface="natural_soil", slope_pct=8.0,
+                         cross_slope_pct=5.0, bump_amplitude_m=0.03, bump_wavelength_m=8.0,
+                         size_m=120.0, seed=11)
+    sim = SprayerSim(SimConfig(terrain=terr, tank_fill=tank_fill, boom_folded=False,
+                               boom_height_m=1.5, sim_hz=sim_hz, x_m=-20.0,
+                               sensors=QUIET), seed=0)
+    out = []
+    for i in range(200):
+        t = sim.step(Command(3.0, 0.15 * min(1.0, i / 40), 1.5))
+        out.append((t.ltr_la, t.ltr_lo))
+    sim.close()
+    return np.array(out)
+
+
+@pytest.mark.parametrize("tank_fill", [0.0, 1.0])
+def test_low_physics_rates_are_stable_and_close_to_240_hz(tank_fill):
+    """Issue 15.2: 120 and 160 Hz diverged in the settle (the explicit holding PDs of the
+    liquid level and the folds; an empty tank's free 1 g slosh placeholder). With the
+    holding gains scaled below 240 Hz they run. Tolerance 0.05 of LTR against 240 Hz:
+    the largest difference measured against 480 Hz on the 48 campaign drives was 0.039
+    at 120 Hz (5 cm bumps, under-resolved wheel hop) and 0.021 at 160 Hz."""
+    ref = _field_bend_ltr(240, tank_fill)
+    for hz in (120, 160):
+        ltr = _field_bend_ltr(hz, tank_fill)
+        assert np.all(np.isfinite(ltr))
+        assert np.max(np.abs(ltr - ref)) < 0.05, hz
+
+
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
@@ -288,8 +319,8 @@ def test_the_episode_starts_at_rest_in_equilibrium_on_a_steep_slope(folded):
     (dict(boom_height_m=4.0), r"boom_height_m = 4 is outside the allowed range \[0.5, 3.15\]"),
     (dict(sim_hz=240, ctrl_hz=7), "sim_hz = 240 must be a multiple of ctrl_hz = 7"),
     (dict(settle_s=-1.0), "settle_s"),
-    # issue 17.9: 60-140 Hz were in the documented range but blow up (measured)
-    (dict(sim_hz=100, ctrl_hz=20), r"sim_hz = 100 is outside the allowed range \[160, 2000\]"),
+    # issue 17.9: 60-140 Hz were in the documented range but blew up; 15.2 made 120 stable
+    (dict(sim_hz=100, ctrl_hz=20), r"sim_hz = 100 is outside the allowed range \[120, 2000\]"),
 ])
 def test_bad_config_raises_value_error(kwargs, needle):
     with pytest.raises(ValueError, match=needle):

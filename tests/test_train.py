@@ -228,3 +228,46 @@ def test_train_optimize_runs_one_trial(tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     import optuna
     assert len(optuna.load_study(study_name="t", storage=db).trials) == 1
+
+
+def test_batched_subproc_vec_env_matches_dummy_vec_env_across_an_episode_end():
+    """Issue 15.4: SB3's VecEnv on the batched workers (3 envs, 2 workers) gives what
+    DummyVecEnv gives, bit for bit: observations, rewards, dones, the terminal
+    observation and TimeLimit.truncated of the env that ends, Monitor's episode entry."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import rollover_gym
+    from train.batched_vec_env import BatchedSubprocVecEnv
+
+    def make():
+        return Monitor(gym.make(rollover_gym.ENV_ID, scenario="smoke_static",
+                                action_mode="residual"))
+
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-0.3, 0.3, (105, 3, 3)).astype(np.float32)
+    traces = []
+    for venv in (BatchedSubprocVecEnv([make] * 3, num_workers=2, info_keys=("cost",)),
+                 DummyVecEnv([make] * 3)):
+        venv.seed(7)
+        out = [venv.reset()]
+        for a in actions:
+            obs, rew, done, infos = venv.step(a)
+            ends = [(i["terminal_observation"], i["TimeLimit.truncated"], i["episode"]["r"])
+                    for i in infos if "terminal_observation" in i]
+            out.append((obs, rew, done, ends, [i["cost"] for i in infos]))
+        assert venv.env_is_wrapped(Monitor) == [True] * 3
+        assert venv.get_attr("scenario")[2].name == "smoke_static"
+        venv.close()
+        traces.append(out)
+    fast, ref = traces
+    assert any(len(step[3]) for step in ref[1:]), "no episode ended"
+    assert _same(fast, ref)
+
+
+def _same(x, y) -> bool:
+    """Bit-for-bit equality of nested lists/tuples of arrays and scalars."""
+    if isinstance(x, (list, tuple)):
+        return len(x) == len(y) and all(_same(a, b) for a, b in zip(x, y))
+    return np.array_equal(x, y)

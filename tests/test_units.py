@@ -18,7 +18,7 @@ from rollover_gym.envs.actions import ActionMap
 from rollover_gym.params import G_MPS2, MachineParams
 from rollover_gym.sim import Command
 from rollover_gym.sim.boom import BoomMixin
-from rollover_gym.sim.chassis import (DRIVE_KI, DRIVE_KP, FOLD_2ZW, FOLD_W2, HOLD_2ZW, HOLD_W2,
+from rollover_gym.sim.chassis import (DRIVE_KI, DRIVE_KP, FOLD_OMEGA, HOLD_OMEGA, holding_gains,
                                       STEER_2ZW, STEER_W2, ChassisMixin)
 from rollover_gym.sim.tyres import TyreCoefficients, horizontal_forces, radial_force
 
@@ -87,6 +87,7 @@ class _Chassis(ChassisMixin, BoomMixin):
     def __init__(self, q, qd, slant_mode="locked", slosh=True):
         m = self.mp = MachineParams()
         self.config = type("Cfg", (), {"slosh": slosh})()
+        self._slosh_free = slosh
         self.dt = 1 / 240
         self.robot = 0
         self.spring_joints = list(range(14))
@@ -98,6 +99,8 @@ class _Chassis(ChassisMixin, BoomMixin):
         self._liquid_target = 2.0
         self._fold_inertia = [1e4, 2e3, 1e4, 2e3]
         self._fold_targets = [0.0] * 4
+        self._hold_gains = holding_gains(HOLD_OMEGA, 240)
+        self._fold_gains = holding_gains(FOLD_OMEGA, 240)
         self._steer_inertia = 20.0
         self._steer_targets = (0.1, 0.08)
         self._slant_mode = slant_mode
@@ -152,7 +155,7 @@ def test_slosh_is_the_first_mode_spring_mass_and_stops_at_the_roof():
     # past the lateral free travel (0.1 m) the stiff roof stop adds its force
     _, tau2 = _torques([0.0] * 6 + [0.15] + [0.0] * 7, [0.0] * 14)
     free = -ms * 4.0 ** 2 * 0.15
-    assert tau2[6] == pytest.approx(free - ms * HOLD_W2 * 0.05)
+    assert tau2[6] == pytest.approx(free - ms * HOLD_OMEGA ** 2 * 0.05)
 
 
 def test_liquid_level_holds_the_weight_and_folds_and_steering_are_pd():
@@ -160,10 +163,21 @@ def test_liquid_level_holds_the_weight_and_folds_and_steering_are_pd():
     qd = [0.0] * 7 + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]
     c, tau = _torques(q, qd)
     assert tau[7] == pytest.approx(c.m_liquid_links * G_MPS2)     # at the target: its weight
-    assert tau[8] == pytest.approx(-1e4 * FOLD_W2 * 0.01)          # fold PD, position error
+    assert tau[8] == pytest.approx(-1e4 * FOLD_OMEGA ** 2 * 0.01)  # fold PD, position error
     assert tau[12] == pytest.approx(0.0, abs=1e-9)                 # steering on its target
     assert tau[13] == pytest.approx(-20.0 * (STEER_W2 * (0.0 - 0.08) + STEER_2ZW * 0.5))
-    assert FOLD_2ZW > 0 and HOLD_2ZW > 0
+
+
+def test_holding_gains_are_nominal_from_240_hz_and_keep_omega_dt_below():
+    """At and above the rate they were tuned at, the holding PDs use their nominal
+    frequency (the 240 Hz physics is unchanged); below it omega dt stays that of 240 Hz,
+    the explicit PD's stability bound (issue 15.2)."""
+    for hz in (240, 480, 1000):
+        assert holding_gains(HOLD_OMEGA, hz) == pytest.approx((HOLD_OMEGA ** 2, 1.4 * HOLD_OMEGA))
+    for hz in (120, 160, 200):
+        w2, two_zw = holding_gains(FOLD_OMEGA, hz)
+        assert math.sqrt(w2) / hz == pytest.approx(FOLD_OMEGA / 240)
+        assert two_zw == pytest.approx(1.4 * math.sqrt(w2))
 
 
 def test_locked_and_passive_slant_torques():

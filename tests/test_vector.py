@@ -58,3 +58,62 @@ def test_a_script_without_the_main_guard_gets_a_clear_error(tmp_path):
                        timeout=240, cwd=tmp_path)
     assert r.returncode != 0
     assert 'if __name__ == "__main__":' in r.stderr and "RuntimeError" in r.stderr.splitlines()[-1]
+
+
+# --- issue 15.4: several envs per worker, one message per worker and step ---------------
+
+def _trace3(venv, actions, seeds=(3, 4, 5)):
+    obs, info = venv.reset(seed=list(seeds))
+    out = [(obs, info["ltr_la_true"])]
+    for a in actions:
+        obs, r, term, trunc, info = venv.step(a)
+        out.append((obs, r, term, trunc, info["ltr_la_true"], info["cost"], info["_cost"]))
+    venv.close()
+    return out
+
+
+def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset():
+    """3 envs on 2 workers (2 + 1) step bit for bit like SyncVectorEnv, including the
+    autoreset after an episode ends (smoke_static ends after its time limit)."""
+    from rollover_gym.envs.batched import make_batched_vector_env
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.3, (110, 3, 3)).astype(np.float32)
+    kw = dict(scenario="smoke_static", action_mode="residual")
+    fast = _trace3(make_batched_vector_env(3, num_workers=2, **kw), actions)
+    sync = _trace3(gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, **kw)] * 3), actions)
+    assert any(np.any(s[2] | s[3]) for s in sync[1:]), "no episode ended: autoreset untested"
+    for a, b in zip(fast, sync):
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y)
+
+
+def test_batched_vector_env_sends_only_the_requested_info_and_reraises_env_errors():
+    from rollover_gym.envs.batched import make_batched_vector_env
+    venv = make_batched_vector_env(2, num_workers=2, info_keys=("cost",), scenario="smoke_uturn")
+    try:
+        obs, info = venv.reset(seed=0)
+        assert obs.shape == (2,) + venv.single_observation_space.shape
+        _, _, _, _, info = venv.step(np.zeros((2, 3), np.float32))
+        assert set(info) == {"cost", "_cost"} and info["cost"].shape == (2,)
+        with pytest.raises(ValueError, match="finite"):
+            venv.step(np.full((2, 3), np.nan, np.float32))
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("kwargs, match", [({"num_envs": 0}, "num_envs"),
+                                           ({"num_envs": 2, "num_workers": 3}, "num_workers"),
+                                           ({"num_envs": 2, "spin_s": 1.0}, "spin_s")])
+def test_make_batched_vector_env_rejects_bad_arguments(kwargs, match):
+    from rollover_gym.envs.batched import make_batched_vector_env
+    with pytest.raises(ValueError, match=match):
+        make_batched_vector_env(**kwargs)
+
+
+def test_merge_infos_masks_keys_a_worker_lacks():
+    from rollover_gym.envs.batched import merge_infos
+    a = {"x": np.array([1.0, 2.0]), "_x": np.array([True, True])}
+    b = {"y": np.array(["s"], object), "_y": np.array([True])}
+    m = merge_infos([a, b], [2, 1])
+    assert m["x"].tolist() == [1.0, 2.0, 0.0] and m["_x"].tolist() == [True, True, False]
+    assert m["y"].tolist() == [None, None, "s"] and m["_y"].tolist() == [False, False, True]

@@ -1,7 +1,7 @@
 """Train a learned rollover preventer with Stable-Baselines3.
 
     python -m train.train --algo ppo --env SprayerRollover-v0 --seed 0 --n-timesteps 200000 \
-        [--env-kwargs action_mode:residual] [--vec-env subproc] [--progress] [--no-lagrangian]
+        [--env-kwargs action_mode:residual] [--vec-env subproc|batched] [--progress] [--no-lagrangian]
 
 A thin script over :func:`train`. Hyperparameters: ``train/hyperparams/{ppo,sac}.yml`` keyed
 by env id. The run directory (``--out``, default ``runs/<algo>_<env>_s<seed>``) receives
@@ -83,6 +83,13 @@ def from_rl_zoo(hp: dict) -> dict:
     return hp
 
 
+#: vectorisations: one process; one process per env (SB3); one worker per core with several
+#: envs each and one message per step (train/batched_vec_env.py)
+VEC_ENVS = ("dummy", "subproc", "batched")
+#: the info entries SB3 reads during training (Monitor's "episode" is always kept)
+TRAINING_INFO_KEYS = ("is_success",)
+
+
 def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, seed: int,
                       n_envs: int, vec_env: str, normalize: bool, training: bool = True):
     """The vectorised training env: random training scenarios, the Lagrangian wrapper,
@@ -100,8 +107,11 @@ def make_training_env(env_id: str, env_kwargs: dict, lagrangian: dict | None, se
         env = RandomScenarioWrapper(gym.make(gym_id, **env_kwargs))
         return LagrangianCostWrapper(env, multiplier=(lagrangian or {}).get("init", 0.0))
 
-    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    cls = {"subproc": SubprocVecEnv, "dummy": DummyVecEnv}.get(vec_env)
     kw = {"start_method": "spawn"} if vec_env == "subproc" else {}
+    if vec_env == "batched":          # several envs per worker, lean infos (issue 15.4)
+        from .batched_vec_env import BatchedSubprocVecEnv
+        cls, kw = BatchedSubprocVecEnv, {"info_keys": TRAINING_INFO_KEYS}
     venv = make_vec_env(make, n_envs=n_envs, seed=seed, vec_env_cls=cls, vec_env_kwargs=kw)
     if normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=training, training=training)
@@ -117,8 +127,8 @@ def train(algo: str = "ppo", env_id: str = ENV_NAME, seed: int = 0,
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CallbackList
 
-    if vec_env not in ("dummy", "subproc"):
-        raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: ['dummy', 'subproc']")
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env {vec_env!r} is unknown; allowed: {list(VEC_ENVS)}")
     if n_timesteps < 1:
         raise ValueError(f"n_timesteps = {n_timesteps} must be >= 1")
     if init_log_std is not None and init_from is None:
@@ -251,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-timesteps", type=int, default=100_000)
     ap.add_argument("--env-kwargs", nargs="*", default=[], help="key:value pairs")
-    ap.add_argument("--vec-env", choices=["dummy", "subproc"], default="dummy")
+    ap.add_argument("--vec-env", choices=list(VEC_ENVS), default="dummy")
     ap.add_argument("--progress", action="store_true", help="SB3's progress bar")
     ap.add_argument("--no-lagrangian", action="store_true",
                     help="plain reward (no cost penalty)")

@@ -16,15 +16,25 @@ from .massprops import static_axle_loads_n
 from .urdf import DUMMY_MASS_KG, box_inertia, wing_sections
 
 DRIVE_KP, DRIVE_KI = 3.0, 2.0      # hydrostatic speed loop gains [1/s], [1/s^2] (assumption)
-HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, folds): 15 Hz ...
-HOLD_W2 = HOLD_OMEGA ** 2
-HOLD_2ZW = 2 * 0.7 * HOLD_OMEGA    # ... damping ratio 0.7 (explicit: omega dt = 0.39 at 240 Hz)
-FOLD_OMEGA = 2 * math.pi * 3.0     # wing folds: 3 Hz on the wing's own inertia; the coupled
-FOLD_W2 = FOLD_OMEGA ** 2          # two-section chain has faster modes, which went unstable
-FOLD_2ZW = 2 * 0.7 * FOLD_OMEGA    # at 15 Hz (explicit PD); deflection < 1 mrad under braking
+HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, slosh stops): 15 Hz,
+FOLD_OMEGA = 2 * math.pi * 3.0     # wing folds: 3 Hz on the wing's own inertia (the coupled
+HOLD_ZETA = 0.7                    # two-section chain has faster modes: 15 Hz went unstable);
+HOLD_TUNED_HZ = 240                # damping ratio 0.7; explicit PDs, stable as tuned at 240 Hz
 STEER_OMEGA = 2 * math.pi * 8.0    # steering PD: 8 Hz, zeta 0.7 on the wheel's kingpin inertia
 STEER_W2 = STEER_OMEGA ** 2        # (omega dt = 0.21); the tyre forces act below the kingpin,
 STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
+
+
+def holding_gains(omega_radps: float, sim_hz: int) -> tuple[float, float]:
+    """(omega^2, 2 zeta omega) of a holding PD at physics rate ``sim_hz``: the nominal
+    frequency at and above :data:`HOLD_TUNED_HZ`, below it scaled with the rate so that
+    omega dt stays what it is at 240 Hz. The explicit PD is stable only up to an omega dt
+    set by the joint's fastest coupled mode: with the nominal gains the liquid level
+    diverged below ~140 Hz and the folds below ~200 Hz (issue 15.2). A softer hold only
+    lets the liquid and the wings sit a little lower/further back: at 120 Hz 7.5 Hz on the
+    liquid level (2 mm more sag per g), 1.5 Hz on the folds (< 4 mrad under braking)."""
+    omega = omega_radps * min(1.0, sim_hz / HOLD_TUNED_HZ)
+    return omega * omega, 2.0 * HOLD_ZETA * omega
 
 
 class ChassisMixin:
@@ -49,6 +59,10 @@ class ChassisMixin:
             width = m.tank_width_m
         if not cfg.slosh:
             frac = 0.0
+        # an empty tank has no slosh mode: its 1 g placeholder is held at the centre (left
+        # free on the empty tank's 0.1 rad/s "mode" it drifted 55 m during the settle and,
+        # with the settle's velocity damping, diverged at 160 Hz)
+        self._slosh_free = frac * m_liq > DUMMY_MASS_KG
         m_slosh = max(frac * m_liq, DUMMY_MASS_KG)
         m_rigid = max(m_liq - frac * m_liq, DUMMY_MASS_KG)
         h = max(self.tank_fill * m.tank_height_m, 1e-3)
@@ -69,7 +83,7 @@ class ChassisMixin:
         init = {"boom_lift": th, "boom_level": -th, "liquid_level": zl,
                 "wing_inner_l": -fold_i, "wing_outer_l": fold_o,
                 "wing_inner_r": fold_i, "wing_outer_r": -fold_o}
-        if cfg.slosh:
+        if self._slosh_free:
             # start the slosh mass at its static offset on the slope: q = g_axis / omega^2
             _, quat = p.getBasePositionAndOrientation(self.robot)
             g_body = rotmat(quat).T @ np.array([0.0, 0.0, -G_MPS2])
@@ -87,6 +101,8 @@ class ChassisMixin:
         self._fold_targets = [init["wing_inner_l"], init["wing_outer_l"], init["wing_inner_r"],
                               init["wing_outer_r"]]
         self._fold_inertia = [hinge_y, outer_y, hinge_y, outer_y]
+        self._hold_gains = holding_gains(HOLD_OMEGA, cfg.sim_hz)
+        self._fold_gains = holding_gains(FOLD_OMEGA, cfg.sim_hz)
         self._boom_roll_inertia = boom_roll_inertia(m, self.tank_fill, self.boom_height_m,
                                                     cfg.boom_folded)
         # bellows preload = static sprung corner load (air bellows levelled at the start)
@@ -171,7 +187,8 @@ class ChassisMixin:
             tau.append(-f)      # force on the hub along -z: the bellows push hub and body apart
         tau.append(self._slant_torque(q[4], qd[4]))
         ms = self.m_slosh
-        if self.config.slosh:
+        hold_w2, hold_2zw = self._hold_gains
+        if self._slosh_free:
             # equivalent spring-mass of the first sloshing mode: k = m1 w^2, c = 2 zeta m1 w;
             # past its free travel the surface meets the roof of the closed tank and the
             # liquid moves with it (a stiff, well-damped stop: see MachineParams.slosh_modes)
@@ -181,19 +198,20 @@ class ChassisMixin:
                 f = -ms * om * om * q[i] - 2.0 * zeta * ms * om * qd[i]
                 over = abs(q[i]) - travel
                 if over > 0.0:
-                    f -= ms * (HOLD_W2 * math.copysign(over, q[i]) + HOLD_2ZW * qd[i])
+                    f -= ms * (hold_w2 * math.copysign(over, q[i]) + hold_2zw * qd[i])
                 tau.append(f)
-        else:   # slosh off: the (placeholder) slosh mass is held at the centre
+        else:   # slosh off or tank empty: the (placeholder) slosh mass is held at the centre
             for i in (5, 6):
-                tau.append(-ms * HOLD_W2 * q[i] - ms * HOLD_2ZW * qd[i])
+                tau.append(-ms * hold_w2 * q[i] - ms * hold_2zw * qd[i])
         # liquid level: stiff PD on the liquid CoG height plus its weight as feed-forward
         ml = self.m_liquid_links
-        tau.append(ml * (G_MPS2 - HOLD_W2 * (q[7] - self._liquid_target)
-                         - HOLD_2ZW * qd[7]))
+        tau.append(ml * (G_MPS2 - hold_w2 * (q[7] - self._liquid_target)
+                         - hold_2zw * qd[7]))
+        fold_w2, fold_2zw = self._fold_gains
         for j in range(4):
             inertia = self._fold_inertia[j]
-            tau.append(-inertia * (FOLD_W2 * (q[8 + j] - self._fold_targets[j])
-                                   + FOLD_2ZW * qd[8 + j]))
+            tau.append(-inertia * (fold_w2 * (q[8 + j] - self._fold_targets[j])
+                                   + fold_2zw * qd[8 + j]))
         steer_i, (tl, tr) = self._steer_inertia, self._steer_targets
         tau.append(-steer_i * (STEER_W2 * (q[12] - tl) + STEER_2ZW * qd[12]))
         tau.append(-steer_i * (STEER_W2 * (q[13] - tr) + STEER_2ZW * qd[13]))

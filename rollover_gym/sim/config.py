@@ -14,7 +14,7 @@ from ..params import MachineParams, ParameterError, check_range
 from .faults import SensorFault
 from .terrain import TerrainConfig
 
-SIM_HZ_MIN = 160             # measured: 60-140 Hz blow up within 0.1 s (unfolded boom)
+SIM_HZ_MIN = 120             # measured: stable on all 63 shipped scenarios from 120 Hz (issue 15.2)
 BOOM_LEVELLING_MODES = ("active", "passive", "locked")
 TANK_MODELS = ("open", "closed")
 REVERSE_SPEED_MAX_MPS = 2.5  # hydrostatic drive in reverse (command bound)
@@ -96,9 +96,9 @@ class SimConfig:
     =======================  =====  ===========================================================
     field                    unit   meaning (allowed range)
     =======================  =====  ===========================================================
-    sim_hz                   Hz     physics rate (160..2000), a multiple of ``ctrl_hz``:
-                                    below 160 Hz the liquid-level and wing-fold holding
-                                    loops (tuned for 240 Hz) diverge
+    sim_hz                   Hz     physics rate (120..2000), a multiple of ``ctrl_hz``;
+                                    240 is the validated default (below 240 the holding
+                                    PDs soften with the rate, see ``holding_gains``)
     ctrl_hz                  Hz     control rate (1..sim_hz)
     tank_fill                -      liquid fill fraction (0..1)
     boom_folded              -      wings folded for transport (True) or unfolded (36 m)

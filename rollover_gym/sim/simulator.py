@@ -93,6 +93,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self._spring_q = [s_[0] for s_ in self._pb_joint_states(self.robot, self.spring_joints)]
         self._boom_reading = self._sample_boom_heights()
         self._boom_roll_desired = self._boom_roll_ref = self._boom_roll_now()
+        self.t_s = -cfg.settle_s        # the settle runs before t = 0 (errors name its time)
         self._settle(cfg)
         self.t_s = 0.0
         self._read_base(finite_difference=False)
@@ -151,6 +152,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         for i in range(int(round(cfg.settle_s * cfg.sim_hz))):
             self._sub_i = i % self.n_sub
             self._substep(hold)
+            self.t_s += self.dt
             if self._sub_i == self.n_sub - 1:
                 self._update_collision_gating()
         p.changeDynamics(self.robot, -1, linearDamping=0.0, angularDamping=0.0)

@@ -1,0 +1,270 @@
+"""A vector env whose workers each step several envs per message (issue 15.4).
+
+Lock-step vector envs pay one pipe round trip per env step and worker, and on a 2-vCPU
+VM a round trip costs about as much as an env step (``docs/benchmarks.md``: two workers
+that only burn 1.5 ms per message reach x1.59 at best). :class:`BatchedVectorEnv` starts
+``num_workers`` processes (default: one per core), gives each a slice of the envs
+(Gymnasium's ``SyncVectorEnv`` inside the worker) and sends ONE message per worker and
+step for the whole slice; with 4 envs on 2 workers a worker wakes up half as often per
+env step. ``info_keys`` keeps only the named ``info`` entries in the workers (an env's
+info has ~40 entries; training needs few), which shrinks what is pickled.
+
+Same episodes as ``SyncVectorEnv`` with the same seeds, bit for bit (test): the workers
+run Gymnasium's own ``SyncVectorEnv`` and its autoreset (``NEXT_STEP``), and env ``i``
+of the batch is env ``i`` of a ``SyncVectorEnv`` of the same ``env_fns``.
+
+Example (the workers are spawned: guard the script, as for :func:`make_vector_env`)::
+
+    from rollover_gym.envs.batched import make_batched_vector_env
+
+    if __name__ == "__main__":
+        venv = make_batched_vector_env(4, num_workers=2, info_keys=("cost",))
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing as mp
+import os
+import traceback
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import CloudpickleWrapper
+
+from .. import ENV_ID
+from .vector import DEFAULT_SPIN_S, _check_not_bootstrapping, _make_env, _SpinningPipe
+
+
+class WorkerError(RuntimeError):
+    """A :class:`BatchedVectorEnv` worker died, or raised an error that cannot be rebuilt
+    as its own type in the main process."""
+
+
+def _lean(info: dict, keys: frozenset | None) -> dict:
+    """The entries of a vector ``info`` named in ``keys`` (with their ``_`` masks), and
+    the autoreset's ``final_obs`` / ``final_info`` (filtered the same way)."""
+    if keys is None:
+        return info
+    out = {}
+    for k, v in info.items():
+        base = k[1:] if k[:1] == "_" else k
+        if base == "final_info" and isinstance(v, dict):
+            out[k] = _lean(v, keys)
+        elif base in keys or base in ("final_obs", "final_info"):
+            out[k] = v
+    return out
+
+
+def _worker(pipe, parent_pipe, env_fns, info_keys, spin_s, autoreset_mode) -> None:
+    parent_pipe.close()
+    recv_pipe = _SpinningPipe(pipe, spin_s) if spin_s > 0 else pipe
+    envs = None
+    try:
+        envs = gym.vector.SyncVectorEnv(env_fns, autoreset_mode=autoreset_mode)
+        while True:
+            cmd, data = recv_pipe.recv()
+            try:
+                if cmd == "step":
+                    obs, rew, term, trunc, info = envs.step(data)
+                    pipe.send(("ok", (obs, rew, term, trunc, _lean(info, info_keys))))
+                elif cmd == "reset":
+                    obs, info = envs.reset(seed=data[0], options=data[1])
+                    pipe.send(("ok", (obs, _lean(info, info_keys))))
+                elif cmd == "call":
+                    name, args, kwargs = data
+                    pipe.send(("ok", envs.call(name, *args, **kwargs)))
+                elif cmd == "apply":            # fn(env, *args) on each env of the slice
+                    fn, args = data
+                    pipe.send(("ok", [fn(env, *args) for env in envs.envs]))
+                elif cmd == "close":
+                    pipe.send(("ok", None))
+                    break
+                else:
+                    raise ValueError(f"unknown command {cmd!r}")
+            except Exception as e:          # noqa: BLE001 - re-raised in the main process
+                pipe.send(("error", (type(e), str(e), traceback.format_exc())))
+    finally:
+        if envs is not None:
+            envs.close()
+        pipe.close()
+
+
+def merge_infos(parts: Sequence[dict], sizes: Sequence[int]) -> dict:
+    """One vector ``info`` from the workers' vector infos (Gymnasium's layout: an array per
+    key and a ``_key`` mask; a key some worker lacks is masked False there)."""
+    n = sum(sizes)
+    keys = [k for k in dict.fromkeys(k for p in parts for k in p) if k[:1] != "_"]
+    out: dict[str, Any] = {}
+    for key in keys:
+        vals = [p.get(key) for p in parts]
+        if any(isinstance(v, dict) for v in vals):
+            out[key] = merge_infos([v if isinstance(v, dict) else {} for v in vals], sizes)
+            out["_" + key] = np.concatenate([
+                p.get("_" + key, np.zeros(s, bool)) for p, s in zip(parts, sizes)])
+            continue
+        template = next(np.asarray(v) for v in vals if v is not None)
+        filled = [np.asarray(v) if v is not None else
+                  (np.zeros(s, template.dtype) if template.dtype != object
+                   else np.full(s, None, object)) for v, s in zip(vals, sizes)]
+        dtype = object if any(f.dtype == object for f in filled) else None
+        out[key] = np.concatenate(filled).astype(dtype) if dtype else np.concatenate(filled)
+        out["_" + key] = np.concatenate([
+            p.get("_" + key, np.zeros(s, bool)) for p, s in zip(parts, sizes)])
+        assert out[key].shape[0] == n
+    return out
+
+
+class BatchedVectorEnv(gym.vector.VectorEnv):
+    """``len(env_fns)`` envs in ``num_workers`` processes, one message per worker and step.
+
+    ``num_workers``: default ``min(len(env_fns), os.cpu_count())``; the envs are split
+    into contiguous slices as evenly as possible. ``info_keys``: the ``info`` entries the
+    workers send back (``None``: all). ``spin_s``: how long a waiting worker polls its pipe
+    before it blocks (0 = block at once), 0..0.1 s. ``autoreset_mode``: Gymnasium's
+    (``NEXT_STEP`` default, ``SAME_STEP`` for Stable-Baselines3's semantics).
+    """
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], num_workers: int | None = None,
+                 *, info_keys: Sequence[str] | None = None, spin_s: float = DEFAULT_SPIN_S,
+                 context: str = "spawn",
+                 autoreset_mode: gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP
+                 ) -> None:
+        n = len(env_fns)
+        if n < 1:
+            raise ValueError("env_fns must hold at least one env constructor")
+        if num_workers is None:
+            num_workers = min(n, os.cpu_count() or 1)
+        if not isinstance(num_workers, int) or not 1 <= num_workers <= n:
+            raise ValueError(f"num_workers must be an integer within [1, {n}] (the number "
+                             f"of envs), got {num_workers!r}")
+        if not 0.0 <= spin_s <= 0.1:
+            raise ValueError(f"spin_s must be within [0, 0.1] s, got {spin_s!r}")
+        _check_not_bootstrapping()
+        self.num_envs = n
+        base, extra = divmod(n, num_workers)
+        self.sizes = [base + (1 if w < extra else 0) for w in range(num_workers)]
+        probe = env_fns[0]()
+        self.single_observation_space = probe.observation_space
+        self.single_action_space = probe.action_space
+        self.metadata = dict(probe.metadata, autoreset_mode=autoreset_mode)
+        self.render_mode = probe.render_mode
+        self.spec = probe.spec
+        probe.close()
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
+        keys = None if info_keys is None else frozenset(info_keys)
+        ctx = mp.get_context(context)
+        self._pipes, self._procs = [], []
+        start = 0
+        for size in self.sizes:
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, daemon=True, args=(
+                child, parent, [CloudpickleWrapper(f) for f in env_fns[start:start + size]],
+                keys, spin_s,
+                autoreset_mode))
+            proc.start()
+            child.close()
+            self._pipes.append(parent)
+            self._procs.append(proc)
+            start += size
+        self.closed = False
+
+    def _gather(self) -> list:
+        """Every worker's answer; the first error is raised as its own type (as
+        ``AsyncVectorEnv`` does), after all workers have answered."""
+        results, error = [], None
+        for w, pipe in enumerate(self._pipes):
+            try:
+                status, payload = pipe.recv()
+            except (EOFError, ConnectionResetError) as e:
+                status, payload = "error", (WorkerError, f"worker {w} died "
+                                            f"({type(e).__name__})", "")
+            if status == "error" and error is None:
+                error = (w, *payload)
+            results.append(payload)
+        if error is not None:
+            w, etype, msg, tb = error
+            try:
+                exc = etype(msg)
+            except Exception:               # noqa: BLE001 - a type that takes other args
+                exc = WorkerError(f"{etype.__name__}: {msg}")
+            raise exc from WorkerError(f"in worker {w}:\n{tb}")
+        return results
+
+    def _send(self, cmd: str, per_worker: Sequence) -> list:
+        if self.closed:
+            raise RuntimeError("the BatchedVectorEnv is closed")
+        for pipe, data in zip(self._pipes, per_worker):
+            pipe.send((cmd, data))
+        return self._gather()
+
+    def _split(self, values) -> list:
+        out, start = [], 0
+        for size in self.sizes:
+            out.append(values[start:start + size])
+            start += size
+        return out
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict | None = None):
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None] * self.num_envs if seed is None else [int(seed) + i for i in
+                                                                   range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs")
+        parts = self._send("reset", [(s, options) for s in self._split(seeds)])
+        obs = np.concatenate([p[0] for p in parts])
+        return obs, merge_infos([p[1] for p in parts], self.sizes)
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        parts = self._send("step", self._split(actions))
+        obs, rew, term, trunc, infos = zip(*parts)
+        return (np.concatenate(obs), np.concatenate(rew), np.concatenate(term),
+                np.concatenate(trunc), merge_infos(list(infos), self.sizes))
+
+    def call(self, name: str, *args, **kwargs) -> tuple:
+        parts = self._send("call", [(name, args, kwargs)] * len(self._pipes))
+        return tuple(x for p in parts for x in p)
+
+    def get_attr(self, name: str) -> tuple:
+        return self.call(name)
+
+    def apply(self, fn: Callable, *args) -> list:
+        """``[fn(env, *args) for env in envs]`` in the workers (``fn`` picklable)."""
+        parts = self._send("apply", [(fn, args)] * len(self._pipes))
+        return [x for p in parts for x in p]
+
+    def close_extras(self, **kwargs) -> None:
+        if getattr(self, "closed", True):
+            return
+        for pipe, proc in zip(self._pipes, self._procs):
+            try:
+                if proc.is_alive():
+                    pipe.send(("close", None))
+                    pipe.recv()
+            except (EOFError, BrokenPipeError, ConnectionResetError, OSError):
+                pass
+        for pipe, proc in zip(self._pipes, self._procs):
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+            pipe.close()
+        self.closed = True
+
+
+def make_batched_vector_env(num_envs: int, env_id: str = ENV_ID, *,
+                            num_workers: int | None = None,
+                            info_keys: Sequence[str] | None = None,
+                            spin_s: float = DEFAULT_SPIN_S, context: str = "spawn",
+                            **env_kwargs) -> BatchedVectorEnv:
+    """:class:`BatchedVectorEnv` of ``num_envs`` copies of ``gym.make(env_id, **env_kwargs)``."""
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    fns = [functools.partial(_make_env, env_id, dict(env_kwargs)) for _ in range(num_envs)]
+    return BatchedVectorEnv(fns, num_workers, info_keys=info_keys, spin_s=spin_s,
+                            context=context)
