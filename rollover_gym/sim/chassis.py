@@ -16,10 +16,11 @@ from .massprops import static_axle_loads_n
 from .urdf import DUMMY_MASS_KG, box_inertia, wing_sections
 
 DRIVE_KP, DRIVE_KI = 3.0, 2.0      # hydrostatic speed loop gains [1/s], [1/s^2] (assumption)
-HOLD_OMEGA = 2 * math.pi * 15.0    # holding PD joints (liquid level, slosh stops): 15 Hz,
+HOLD_OMEGA = 2 * math.pi * 15.0    # holding PDs (liquid level, slosh stops): 15 Hz
 FOLD_OMEGA = 2 * math.pi * 3.0     # wing folds: 3 Hz on the wing's own inertia (the coupled
-HOLD_ZETA = 0.7                    # two-section chain has faster modes: 15 Hz went unstable);
-HOLD_TUNED_HZ = 240                # damping ratio 0.7; explicit PDs, stable as tuned at 240 Hz
+                                   # two-section chain has faster modes: 15 Hz went unstable)
+HOLD_ZETA = 0.7                    # damping ratio of both
+HOLD_TUNED_HZ = 240                # both explicit, stable as tuned at 240 Hz (holding_gains)
 STEER_OMEGA = 2 * math.pi * 8.0    # steering PD: 8 Hz, zeta 0.7 on the wheel's kingpin inertia
 STEER_W2 = STEER_OMEGA ** 2        # (omega dt = 0.21); the tyre forces act below the kingpin,
 STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
