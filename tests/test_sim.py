@@ -310,6 +310,17 @@ def test_low_physics_rates_are_stable_and_close_to_240_hz(tank_fill):
         assert np.max(np.abs(ltr - ref)) < 0.05, hz
 
 
+def test_a_divergence_during_the_settle_is_a_simulation_diverged_error(monkeypatch):
+    """The settle runs before t = 0; when it diverges (here: the nominal holding gains at
+    120 Hz, which the rate scaling removed) the error names the settle's negative time,
+    not an AttributeError on a missing clock."""
+    from rollover_gym.sim import chassis
+    monkeypatch.setattr(chassis, "holding_gains",
+                        lambda omega, hz: (omega * omega, 2 * chassis.HOLD_ZETA * omega))
+    with pytest.raises(SimulationDivergedError, match=r"diverged at t = -[0-9.]+ s"):
+        SprayerSim(SimConfig(sim_hz=120, tank_fill=1.0, sensors=QUIET), seed=0)
+
+
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
