@@ -29,35 +29,31 @@ def single(steps: int) -> float:
     return rate
 
 
-def vector(steps: int, low_latency: bool, n: int = 2) -> float:
-    venv = make_vector_env(n, ID, low_latency=low_latency, scenario=SCENARIO,
-                           action_mode="residual")
+def vector_env_rate(venv, steps: int) -> float:
+    """Env steps/s of a vector env (10 warm-up steps; autoreset handles episode ends)."""
+    n = venv.num_envs
     venv.reset(seed=list(range(n)))
     a = np.zeros((n, 3), np.float32)
     for _ in range(10):
         venv.step(a)
     t0 = time.perf_counter()
     for _ in range(steps // n):
-        venv.step(a)                         # autoreset handles episode ends
+        venv.step(a)
     rate = (steps // n) * n / (time.perf_counter() - t0)
     venv.close()
     return rate
+
+
+def vector(steps: int, low_latency: bool, n: int = 2) -> float:
+    return vector_env_rate(make_vector_env(n, ID, low_latency=low_latency, scenario=SCENARIO,
+                                           action_mode="residual"), steps)
 
 
 def batched(steps: int, n: int, workers: int = 2, info_keys=None) -> float:
     """:class:`BatchedVectorEnv`: ``n`` envs on ``workers`` processes, one message each."""
-    venv = make_batched_vector_env(n, ID, num_workers=workers, info_keys=info_keys,
-                                   scenario=SCENARIO, action_mode="residual")
-    venv.reset(seed=list(range(n)))
-    a = np.zeros((n, 3), np.float32)
-    for _ in range(10):
-        venv.step(a)
-    t0 = time.perf_counter()
-    for _ in range(steps // n):
-        venv.step(a)
-    rate = (steps // n) * n / (time.perf_counter() - t0)
-    venv.close()
-    return rate
+    return vector_env_rate(make_batched_vector_env(n, ID, num_workers=workers,
+                                                   info_keys=info_keys, scenario=SCENARIO,
+                                                   action_mode="residual"), steps)
 
 
 def single_at(steps: int, sim_hz: int) -> float:
