@@ -63,8 +63,8 @@ def available_controllers() -> list[str]:
 
 
 def parse_mpc_spec(spec: str) -> tuple[str, dict]:
-    """``mpc(horizon_s=3,margin=0.1,steer=500,solver=ipopt)`` -> ("mpc", kwargs); weight
-    names (speed, steer, boom, path, rate, slack) go to ``weights``."""
+    """``mpc(horizon_s=3,margin=0.1,steer=500,solver=fatrop,compiled=true)`` -> ("mpc",
+    kwargs); weight names (speed, steer, boom, path, rate, slack) go to ``weights``."""
     from .mpc import MPCWeights
     name, _, rest = spec.partition("(")
     if not rest.endswith(")"):
@@ -76,7 +76,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         if not eq:
             raise ControllerSpecError(f"controller {spec!r}: {item!r} is not key=value")
         k = k.strip()
-        flags = ("terrain_preview", "path_preview", "disturbance_feedback")
+        flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled")
         try:
             if k in ("solver", "qpsol"):
                 val = v.strip()

@@ -1,6 +1,14 @@
 """MPC time per step (solve included) over the accident suite at the default horizon
-(3 s, N = 20 x 0.15 s): p50 / p95 / max, ipopt iterations, fallbacks; also the steps over
-the 20 Hz budget of 50 ms. Run: python perf/bench_mpc.py [--solver ipopt|sqp]"""
+(3 s, N = 20 x 0.15 s): p50 / p95 / max, solver iterations, fallbacks, the steps over the
+20 Hz budget of 50 ms, and the closed loop's safety (tip-ups, true max |LTR|). Several
+solver variants run side by side, scenario by scenario in turn, so that their ratios come
+from the same minutes of this machine's clock.
+
+Run: python perf/bench_mpc.py [--variants ipopt,fatrop,fatrop+compiled] [--scenarios a,b]
+
+A variant is a solver name (``ipopt``, ``fatrop``, ``sqp``: one real-time iteration) with
+``+compiled`` for the NLP's functions compiled to C (built once per machine into the cache
+before any episode is timed; the build time is printed)."""
 
 from __future__ import annotations
 
@@ -15,33 +23,75 @@ from controllers import MPCController, run_episode
 from rollover_gym.scenarios import list_scenarios
 
 
+def variant_options(variant: str) -> dict:
+    solver, _, flag = variant.partition("+")
+    kw = {"solver": solver, "compiled": flag == "compiled"}
+    if flag not in ("", "compiled"):
+        raise SystemExit(f"unknown variant flag {flag!r} in {variant!r}; allowed: +compiled")
+    if solver == "sqp":
+        kw["max_iter"] = 1
+    return kw
+
+
+def run_variant(name: str, kw: dict, rows: dict) -> None:
+    env = gym.make(rollover_gym.ENV_ID, scenario=name)
+    mpc = MPCController(env, **kw)
+    trace = run_episode(env, mpc, seed=0)
+    env.close()
+    st = mpc.stats()
+    ltr = max(max(abs(t["ltr_la_true"]), abs(t["ltr_lo_true"])) for t in trace)
+    rows.setdefault("ms", []).extend(mpc.step_times_ms)
+    rows.setdefault("iters", []).extend(mpc.solver_iterations)
+    rows["fallbacks"] = rows.get("fallbacks", 0) + st["fallbacks"]
+    rows["tip_ups"] = rows.get("tip_ups", 0) + int(bool(trace[-1]["tip_up"]))
+    rows.setdefault("max_ltr", {})[name] = ltr
+    rows.setdefault("per_scenario", {})[name] = (st["step_ms_p50"], st["step_ms_p95"],
+                                                st["step_ms_max"], st["iter_p50"],
+                                                st["fallbacks"], ltr)
+
+
 def main() -> None:
     import argparse
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--solver", default="ipopt", choices=["ipopt", "sqp"])
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--variants", default="ipopt,fatrop,fatrop+compiled")
+    ap.add_argument("--scenarios", default="", help="comma-separated (default: accident suite)")
     a = ap.parse_args()
-    kw = {"solver": a.solver} if a.solver == "ipopt" else {"solver": "sqp", "max_iter": 1}
-    probe = MPCController(gym.make(rollover_gym.ENV_ID, scenario="smoke_uturn"), **kw)
-    print(f"# bench_mpc  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
-          f"{platform.python_version()}  {a.solver}, N = {probe.N} x {probe.dt} s, warm start")
-    all_ms, fallbacks, iters = [], 0, []
-    print(f"{'scenario':36s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'iter p50':>8s} "
-          f"{'fallbacks':>9s}")
-    for name in list_scenarios("accident"):
-        env = gym.make(rollover_gym.ENV_ID, scenario=name)
-        mpc = MPCController(env, **kw)
-        run_episode(env, mpc, seed=0)
-        st = mpc.stats()
-        all_ms += mpc.step_times_ms
-        iters += mpc.solver_iterations
-        fallbacks += st["fallbacks"]
-        print(f"{name:36s} {st['step_ms_p50']:7.2f} {st['step_ms_p95']:7.2f} "
-              f"{st['step_ms_max']:7.1f} {st['iter_p50']:8.0f} {st['fallbacks']:9d}")
-        env.close()
-    t = np.asarray(all_ms)
-    print(f"{'all':36s} {np.percentile(t, 50):7.2f} {np.percentile(t, 95):7.2f} {t.max():7.1f} "
-          f"{np.median(iters):8.0f} {fallbacks:9d}   ({len(t)} steps; "
-          f"{(t > 50).sum()} over 50 ms)")
+    variants = [v for v in a.variants.split(",") if v]
+    options = {v: variant_options(v) for v in variants}
+    names = [s for s in a.scenarios.split(",") if s] or list_scenarios("accident")
+    probe_env = gym.make(rollover_gym.ENV_ID, scenario="smoke_uturn")
+    for v, kw in options.items():         # build (and compile into the cache) untimed
+        t0 = time.perf_counter()
+        probe = MPCController(probe_env, **kw)
+        print(f"# {v}: constructed in {time.perf_counter() - t0:.1f} s")
+    print(f"# bench_mpc  {time.strftime('%Y-%m-%d %H:%M')}  {platform.machine()}  python "
+          f"{platform.python_version()}  N = {probe.N} x {probe.dt} s, warm start, seed 0")
+    rows: dict[str, dict] = {v: {} for v in variants}
+    for name in names:
+        for v in variants:
+            run_variant(name, options[v], rows[v])
+    print(f"{'scenario':36s} {'variant':18s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} "
+          f"{'iter':>5s} {'fallb':>5s} {'max|LTR|':>8s}")
+    for name in names:
+        for v in variants:
+            p50, p95, mx, it, fb, ltr = rows[v]["per_scenario"][name]
+            print(f"{name:36s} {v:18s} {p50:7.2f} {p95:7.2f} {mx:7.1f} {it:5.0f} {fb:5d} "
+                  f"{ltr:8.3f}")
+    base = np.asarray(rows[variants[0]]["ms"])
+    print(f"\n{'all':18s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'>50ms':>5s} "
+          f"{'iter':>5s} {'fallb':>5s} {'tip-ups':>7s} {'p50 x':>6s} {'p95 x':>6s}")
+    for v in variants:
+        t = np.asarray(rows[v]["ms"])
+        print(f"{v:18s} {np.percentile(t, 50):7.2f} {np.percentile(t, 95):7.2f} "
+              f"{t.max():7.1f} {(t > 50).sum():5d} {np.median(rows[v]['iters']):5.0f} "
+              f"{rows[v]['fallbacks']:5d} {rows[v]['tip_ups']:7d} "
+              f"{np.percentile(base, 50) / np.percentile(t, 50):6.2f} "
+              f"{np.percentile(base, 95) / np.percentile(t, 95):6.2f}")
+    first = rows[variants[0]]["max_ltr"]
+    for v in variants[1:]:
+        d = max(abs(rows[v]["max_ltr"][n] - first[n]) for n in names)
+        print(f"# {v}: max |change of the true max |LTR|| against {variants[0]}: {d:.3f}")
 
 
 if __name__ == "__main__":

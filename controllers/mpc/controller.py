@@ -13,8 +13,11 @@ Safety-filter mode (``wrap=controller``): the reference at the first step is the
 controller's action, so the filter changes it only as much as the constraint requires.
 
 Solver: ipopt (exact Hessian, warm-started from the shifted primal and dual solution;
-the default, see docs/controllers.md for the comparison) or ``solver="sqp"`` (CasADi
-``sqpmethod`` with ``qrqp``; ``max_iter=1`` is a real-time iteration). On failure: the
+the default, see docs/controllers.md for the comparison), ``solver="fatrop"`` (the same
+problem stage-wise, :mod:`.stagewise`, solved by a Riccati recursion; faster, see
+docs/benchmarks.md) or ``solver="sqp"`` (CasADi ``sqpmethod``; ``max_iter=1`` is a
+real-time iteration). ``compiled=True`` evaluates the NLP's functions from C compiled
+once per machine and problem (:mod:`.compiled`). On failure: the
 shifted previous plan (at most ``max_plan_reuse`` steps in a row), then a **safe stop**:
 the speed command ramps down at the machine's braking limit (3 m/s^2), the boom goes
 to ``safe_boom_height_m`` (never raised by the stop), the steering is the driver's (who
@@ -43,10 +46,8 @@ from ..base import TimedController
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
-from .solvers import check_linear_solver, make_solvers
-
-SOLVERS = ("ipopt", "sqp")
-QPSOLS = ("osqp", "qpoases", "qrqp")      # the QP solver of the SQP variant
+from .solvers import check_linear_solver, check_solver_choice, make_solvers
+from .stagewise import StagewiseMPCModel
 
 
 class MPCController(TimedController):
@@ -59,7 +60,8 @@ class MPCController(TimedController):
     dt_s                s      prediction step (0.05..0.5); N = horizon / dt
     margin              -      the constraint is |LTR| <= cost.ltr_limit - margin (>= 0)
     weights             -      ``MPCWeights`` or a dict of its fields
-    solver              -      ``"ipopt"`` or ``"sqp"``
+    solver              -      ``"ipopt"``, ``"fatrop"`` or ``"sqp"``
+    compiled            -      the NLP's functions compiled to C, cached (needs ``cc``)
     max_iter            -      solver iteration cap (1..1000)
     terrain_preview     -      rotate the bank with the predicted yaw (else held)
     path_preview        -      previewed curvature/speed plan (else held at the driver's)
@@ -78,7 +80,7 @@ class MPCController(TimedController):
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
                  tighten_max: float = 0.25, qpsol: str = "osqp",
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
-                 max_plan_reuse: int = 5, wrap=None):
+                 max_plan_reuse: int = 5, wrap=None, compiled: bool = False):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -86,7 +88,7 @@ class MPCController(TimedController):
             ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
-            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options)
+            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = ctx.ltr_limit - margin
@@ -95,7 +97,7 @@ class MPCController(TimedController):
         self.dt = dt_s
         self.solver_name = solver
         self.qpsol = qpsol
-        self.ipopt_options = dict(ipopt_options or {})
+        self.ipopt_options, self.compiled = dict(ipopt_options or {}), bool(compiled)
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
         self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
         self._bias = np.zeros(2)
@@ -105,8 +107,9 @@ class MPCController(TimedController):
         self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
         self._last_good: dict = {}
         self._idx = ctx.obs_index
-        self.model = MPCModel(self.mp, self.N, self.dt, self.weights, self.limit,
-                              self.diagonal_limit, terrain_preview)
+        model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
+        self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
+                               self.diagonal_limit, terrain_preview)
         mdl = self.model
         self._X, self._P, self._lbz, self._ubz = mdl.X, mdl.P, mdl.lbz, mdl.ubz
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
@@ -121,24 +124,23 @@ class MPCController(TimedController):
 
     def _make_solvers(self, max_iter: int) -> None:
         self._solver, self._solver_cold = make_solvers(
-            self.model.nlp, self.solver_name, self.qpsol, max_iter, self.ipopt_options)
+            self.model, self.solver_name, self.qpsol, max_iter, self.ipopt_options,
+            self.compiled)
 
     @staticmethod
     def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
                       weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
                       tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
-                      max_plan_reuse=5, ipopt_options=None, **_flags) -> MPCWeights:
+                      max_plan_reuse=5, ipopt_options=None, compiled=False,
+                      **_flags) -> MPCWeights:
         """Every option's range (the table above), without building the solver: the
         bench checks a spec with it before any episode runs. Returns the weights."""
         check_linear_solver(ipopt_options)
+        check_solver_choice(solver, qpsol, ipopt_options, compiled)
         check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
         check_range("mpc.dt_s", dt_s, 0.05, 0.5)
         check_range("mpc.margin", margin, 0.0, ltr_limit, hi_open=True)
         check_range("mpc.max_iter", max_iter, 1, 1000)
-        if solver not in SOLVERS:
-            raise ParameterError(f"mpc.solver = {solver!r} is unknown; allowed: {list(SOLVERS)}")
-        if qpsol not in QPSOLS:
-            raise ParameterError(f"mpc.qpsol = {qpsol!r} is unknown; allowed: {list(QPSOLS)}")
         if isinstance(weights, dict):
             unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
             if unknown:

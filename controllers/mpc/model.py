@@ -57,17 +57,18 @@ class Layout:
             self.slices[name] = slice(i, i + n)
             i += n
         self.size = i
+        # the warm start's shift as one gather: each entry takes its next step's value
+        self._shift = np.arange(i)
+        for sl in self.slices.values():
+            idx = np.arange(sl.start, sl.stop)
+            self._shift[idx] = np.r_[idx[1:], idx[-1]]
 
     def split(self, vec) -> dict:
         return {k: vec[s] for k, s in self.slices.items()}
 
     def shifted(self, z: np.ndarray) -> np.ndarray:
         """Every slice moved one step ahead, its last value repeated (a warm start)."""
-        out = z.copy()
-        for sl in self.slices.values():
-            seg = z[sl]
-            out[sl] = np.r_[seg[1:], seg[-1]]
-        return out
+        return np.asarray(z)[self._shift]
 
 
 class MPCModel:
@@ -90,8 +91,7 @@ class MPCModel:
         m, N, dt = self.mp, self.N, self.dt
         X = Layout(v=N + 1, d=N + 1, h=N + 1, psi=N + 1, ey=N + 1, epsi=N + 1,
                     vc=N, dc=N, hc=N, s=N)
-        P = Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                    bias=2, tighten=2)
+        P = self._parameter_layout()
         self.X, self.P = X, P
         z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
         x, q = X.split(z), P.split(p)
@@ -157,12 +157,25 @@ class MPCModel:
         # the predicted load transfer of a plan (diagnostics, tests)
         self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
                                          [ca.vertcat(*las), ca.vertcat(*los)])
-        # the model's LTR at the current state (no bias): the disturbance estimate
-        v_, d_, h_, a_ = (ca.SX.sym(n) for n in ("v", "d", "h", "a"))
-        la0, lo0 = self.ltr(v_, d_, h_, 0.0, a_, q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
-        self.model_ltr_now = ca.Function("model_ltr_now", [v_, d_, h_, a_, p], [la0, lo0])
+        self.model_ltr_now = self._model_ltr_now_function(
+            q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T), p)
         self.lbg, self.ubg = np.array(lbg, float), np.array(ubg, float)
         self.nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
+
+    def _parameter_layout(self) -> Layout:
+        N = self.N
+        return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
+                      bias=2, tighten=2)
+
+    @staticmethod
+    def _yaw_rate(v, d, L):
+        return M.kinematic_yaw_rate(ca, v, d, L)
+
+    def _model_ltr_now_function(self, q, veh, p) -> ca.Function:
+        """The model's LTR at the current state (no bias): the disturbance estimate."""
+        v_, d_, h_, a_ = (ca.SX.sym(n) for n in ("v", "d", "h", "a"))
+        la0, lo0 = self.ltr(v_, d_, h_, 0.0, a_, q, veh)
+        return ca.Function("model_ltr_now", [v_, d_, h_, a_, p], [la0, lo0])
 
     def ltr(self, v, d, h, psi, vdot, q, veh):
         """(LTR_La, LTR_Lo) predicted by the estimator's quasi-static equations."""

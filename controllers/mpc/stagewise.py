@@ -1,0 +1,166 @@
+"""The MPC's NLP written stage by stage, for a structure-exploiting solver (fatrop).
+
+The same optimal-control problem as :class:`controllers.mpc.model.MPCModel` (same
+prediction model, constraints, objective and optimum), laid out as a multiple-shooting OCP
+``[x_0, u_0, x_1, u_1, ..., x_N]`` whose constraints are, stage by stage, the gap-closing
+dynamics and then the stage's path constraints: ``x_{k+1} = F(x_k, u_k)``. fatrop solves it
+with a Riccati recursion over the stages instead of a sparse factorisation of the whole KKT
+matrix (ipopt + MUMPS redoes its symbolic analysis on every call).
+
+Everything the flat NLP couples across stages becomes a state:
+
+==========  ====================================================================
+state       meaning
+==========  ====================================================================
+v d h       speed (m/s), steering (rad), boom height (m): first-order actuators
+psi ey epsi yaw since now (rad), lateral (m) and heading (rad) error to the path
+a           the acceleration of the step that ended here (m/s^2): LTR_Lo's forcing
+s           the LTR slack of the constraint at this point (>= 0), set by ``sc``
+pv pd ph    the previous step's commands: their rates are penalised
+==========  ====================================================================
+
+controls ``vc dc hc`` (speed, steering, boom commands) and ``sc`` (the next point's slack).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .model import BOOM_LAG_S, STEER_LAG_S, MPCModel
+
+STATES = ("v", "d", "h", "psi", "ey", "epsi", "a", "s", "pv", "pd", "ph")
+CONTROLS = ("vc", "dc", "hc", "sc")
+
+
+class StageLayout:
+    """Named index sets of the interleaved vector ``[x_0, u_0, ..., x_N]``: ``slices[name]``
+    holds the indices of one variable over its stages (states N + 1, controls N; the
+    slack ``s`` over the constrained points 1..N), used like :class:`.model.Layout`."""
+
+    def __init__(self, N: int):
+        nx, nu = len(STATES), len(CONTROLS)
+        self.N, self.nx, self.nu = N, nx, nu
+        self.size = (N + 1) * nx + N * nu
+        start = np.arange(N + 1) * (nx + nu)
+        self.state_index = {n: start + i for i, n in enumerate(STATES)}
+        self.control_index = {n: start[:N] + nx + i for i, n in enumerate(CONTROLS)}
+        self.slices = {**{n: self.state_index[n] for n in STATES[:6]},
+                       "vc": self.control_index["vc"], "dc": self.control_index["dc"],
+                       "hc": self.control_index["hc"], "s": self.state_index["s"][1:]}
+        # the warm start's shift as one gather: each entry takes its next stage's value
+        self._shift = np.arange(self.size)
+        for idx in list(self.state_index.values()) + list(self.control_index.values()):
+            self._shift[idx] = np.r_[idx[1:], idx[-1]]
+
+    def stage(self, z, k: int):
+        """(x_k, u_k) of the vector z as dicts of names (u_N is empty)."""
+        x = {n: z[int(self.state_index[n][k])] for n in STATES}
+        u = {n: z[int(self.control_index[n][k])] for n in CONTROLS} if k < self.N else {}
+        return x, u
+
+    def split(self, vec) -> dict:
+        return {k: vec[idx] for k, idx in self.slices.items()}
+
+    def shifted(self, z: np.ndarray) -> np.ndarray:
+        """Every variable moved one stage ahead, its last value repeated (a warm start)."""
+        return np.asarray(z)[self._shift]
+
+
+class StagewiseMPCModel(MPCModel):
+    """:class:`.model.MPCModel`'s problem, stage-wise (module docstring). Same attributes
+    (``X``, ``P``, ``nlp``, bounds, ``predicted_ltr``, ``model_ltr_now``), plus
+    ``structure``: the per-stage sizes fatrop's manual structure detection takes."""
+
+    def _build(self) -> None:  # noqa: C901 - the OCP in one place, stage by stage
+        N, w = self.N, self.weights
+        X = StageLayout(N)
+        P = self._parameter_layout()
+        self.X, self.P = X, P
+        z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
+        q = P.split(p)
+        veh = tuple(q["veh"][i] for i in range(9))
+        L = veh[5] + veh[6]
+        g, lbg, ubg, equality, ng = [], [], [], [], []
+        J, las, los = 0, [], []
+
+        def add(e, lo, hi):
+            g.append(e)
+            lbg.append(lo)
+            ubg.append(hi)
+            equality.append(lo == hi)
+
+        for k in range(N + 1):
+            x, u = X.stage(z, k)
+            if k < N:       # gap closing first (fatrop's order): x_{k+1} - F(x_k, u_k) = 0
+                nxt, _ = X.stage(z, k + 1)
+                for n, f in zip(STATES, self._dynamics(x, u, q["kappa"][k], L)):
+                    add(nxt[n] - f, 0.0, 0.0)
+            n_before = len(g)
+            if k == 0:      # the measured state; the auxiliary states start at zero
+                x0 = dict(zip(("v", "d", "h", "ey", "epsi"), (q["x0"][i] for i in range(5))))
+                for n in STATES:
+                    add(x[n] - x0.get(n, 0.0), 0.0, 0.0)
+            else:           # load transfer at this point, soft-constrained (as MPCModel)
+                la, lo = self.ltr(x["v"], x["d"], x["h"], x["psi"], x["a"], q, veh)
+                la, lo = la + q["bias"][0], lo + q["bias"][1]
+                las.append(la)
+                los.append(lo)
+                t_la, t_lo = q["tighten"][0], q["tighten"][1]
+                for e in (la + t_la, -la + t_la, lo + t_lo, -lo + t_lo):
+                    add(e - x["s"], -ca.inf, self.limit)
+                for e in (la + lo, la - lo, -la + lo, -la - lo):
+                    add(e + t_la + t_lo - x["s"], -ca.inf, self.diagonal_limit)
+                J += (q["w_path"][0] * (x["ey"] ** 2 + 10.0 * x["epsi"] ** 2)
+                      + w.slack * (x["s"] ** 2 + x["s"]))
+            if k < N:
+                J += self._input_constraints_and_cost(k, x, u, q, add)
+            ng.append(len(g) - n_before)
+        self._bounds(X)
+        self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
+                                         [ca.vertcat(*las), ca.vertcat(*los)])
+        self.model_ltr_now = self._model_ltr_now_function(q, veh, p)
+        self.lbg, self.ubg = np.array(lbg, float), np.array(ubg, float)
+        self.nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
+        self.equality = equality
+        self.structure = {"nx": [X.nx] * (N + 1), "nu": [X.nu] * N + [0], "ng": ng, "N": N}
+
+    def _input_constraints_and_cost(self, k, x, u, q, add):
+        """Stage k's actuator rate limits (MPCModel's (x_{k+1} - x_k) / dt: the same
+        numbers) and its input cost, the rates against the previous commands' states."""
+        m, w = self.mp, self.weights
+        vdot = (u["vc"] - x["v"]) / m.drive_time_constant_s
+        add((u["dc"] - x["d"]) / STEER_LAG_S, -m.steer_rate_radps, m.steer_rate_radps)
+        add((u["hc"] - x["h"]) / BOOM_LAG_S, -m.boom_lift_rate_mps, m.boom_lift_rate_mps)
+        add(vdot, -m.brake_decel_max_mps2, m.drive_accel_max_mps2)
+        J = (w.speed * (u["vc"] - q["v_ref"][k]) ** 2
+             + w.steer * (u["dc"] - q["d_ref"][k]) ** 2
+             + w.boom * (u["hc"] - q["h_ref"][k]) ** 2)
+        if k > 0:
+            J += w.rate * ((u["vc"] - x["pv"]) ** 2 + 10.0 * (u["dc"] - x["pd"]) ** 2
+                           + (u["hc"] - x["ph"]) ** 2)
+        return J
+
+    def _dynamics(self, x, u, kappa, L):
+        """F(x_k, u_k) in the order of ``STATES`` (explicit Euler, as MPCModel)."""
+        dt, tau_v = self.dt, self.mp.drive_time_constant_s
+        vdot = (u["vc"] - x["v"]) / tau_v
+        yaw_rate = self._yaw_rate(x["v"], x["d"], L)
+        return (x["v"] + dt * vdot,
+                x["d"] + dt * (u["dc"] - x["d"]) / STEER_LAG_S,
+                x["h"] + dt * (u["hc"] - x["h"]) / BOOM_LAG_S,
+                x["psi"] + dt * yaw_rate,
+                x["ey"] + dt * x["v"] * ca.sin(x["epsi"]),
+                x["epsi"] + dt * (yaw_rate - x["v"] * kappa),
+                vdot, u["sc"], u["vc"], u["dc"], u["hc"])
+
+    def _bounds(self, X: StageLayout) -> None:
+        m = self.mp
+        lb, ub = np.full(X.size, -np.inf), np.full(X.size, np.inf)
+        box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
+               "h": (m.boom_height_min_m, m.boom_height_max_m), "s": (0.0, np.inf)}
+        box.update(vc=box["v"], dc=box["d"], hc=box["h"], sc=box["s"])
+        for name, (lo, hi) in box.items():
+            idx = X.state_index.get(name, X.control_index.get(name))
+            lb[idx], ub[idx] = lo, hi
+        self.lbz, self.ubz = lb, ub
