@@ -325,7 +325,7 @@ def _add_tune_mpc(sub) -> None:
                    help="LTR limit = cost limit - margin, e.g. 0.1,0.15")
     t.add_argument("--steer-weights", type=_floats, default=[20.0, 500.0],
                    help="weight on the steering change, e.g. 20,500")
-    t.add_argument("--solvers", default="ipopt", help="ipopt,sqp")
+    t.add_argument("--solvers", default="ipopt", help="ipopt,fatrop,sqp")
     t.add_argument("--seeds", type=_seeds, default=[0])
     t.add_argument("--workers", type=int, default=2)
     t.add_argument("--quick", action="store_true", help="two scenarios of the suite")

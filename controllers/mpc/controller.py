@@ -35,18 +35,16 @@ value (counted in ``stats()["sanitised_steps"]``), so one NaN cannot poison the
 offset-free estimate or the warm start.
 """
 
-from dataclasses import asdict
-
 import numpy as np
 
 from rollover_gym.envs.actions import ActionMap
-from rollover_gym.params import ParameterError, check_range
 
 from ..base import TimedController
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
-from .solvers import check_linear_solver, check_solver_choice, make_solvers
+from .options import check_options
+from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
 
@@ -105,6 +103,7 @@ class MPCController(TimedController):
         self.tighten_max = tighten_max
         self._last_v_cmd = 0.0
         self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
+        self.cold_retries = 0
         self._last_good: dict = {}
         self._idx = ctx.obs_index
         model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
@@ -127,35 +126,9 @@ class MPCController(TimedController):
             self.model, self.solver_name, self.qpsol, max_iter, self.ipopt_options,
             self.compiled)
 
-    @staticmethod
-    def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
-                      weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
-                      tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
-                      max_plan_reuse=5, ipopt_options=None, compiled=False,
-                      **_flags) -> MPCWeights:
-        """Every option's range (the table above), without building the solver: the
-        bench checks a spec with it before any episode runs. Returns the weights."""
-        check_linear_solver(ipopt_options)
-        check_solver_choice(solver, qpsol, ipopt_options, compiled)
-        check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
-        check_range("mpc.dt_s", dt_s, 0.05, 0.5)
-        check_range("mpc.margin", margin, 0.0, ltr_limit, hi_open=True)
-        check_range("mpc.max_iter", max_iter, 1, 1000)
-        if isinstance(weights, dict):
-            unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
-            if unknown:
-                raise ParameterError(f"mpc.weights: unknown key(s) {sorted(unknown)}; allowed: "
-                                     f"{sorted(MPCWeights.__dataclass_fields__)}")
-            weights = MPCWeights(**weights)
-        weights = weights or MPCWeights()
-        for k, v in asdict(weights).items():
-            check_range(f"mpc.weights.{k}", v, 0.0, 1e8)
-        check_range("mpc.bias_max", bias_max, 0.0, 1.0)
-        check_range("mpc.tighten_max", tighten_max, 0.0, 1.0)
-        check_range("mpc.safe_boom_height_m", safe_boom_height_m, machine.boom_height_min_m,
-                    machine.boom_height_max_m)
-        check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
-        return weights
+    # every option's range (the table above), without building the solver: the bench
+    # checks a spec with it before any episode runs; returns the weights
+    check_options = staticmethod(check_options)
 
     def reset(self, *, seed=None, env_info=None) -> None:
         super().reset(seed=seed, env_info=env_info)
@@ -171,7 +144,7 @@ class MPCController(TimedController):
         self._resid = []
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
         self._failed_in_row = 0
-        self.safe_stop_steps = self.sanitised_steps = 0
+        self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
         self._last_good = {}
         # warm the solver on the initial state (not timed, not counted): the first timed
         # step then starts from a converged plan instead of a cold guess
@@ -180,7 +153,7 @@ class MPCController(TimedController):
             obs = env.current_observation()
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
-            self._iters, self.fallbacks = [], 0
+            self._iters, self.fallbacks, self.cold_retries = [], 0, 0
             self._bias, self._resid = np.zeros(2), []
             self._failed_in_row = 0
             self._remember(obs, env_info)
@@ -274,7 +247,10 @@ class MPCController(TimedController):
         return z
 
     def _solve(self, P):
-        """Solve from the warm start; returns the plan z or None (and counts a fallback)."""
+        """Solve from the warm start; returns the plan z or None (and counts a fallback).
+        fatrop retries a failed warm solve once, cold from the same guess (its warm
+        instance fails more often than ipopt's: 9 against 1 fallbacks on the accident
+        suite without the retry), counted in ``stats()["cold_retries"]``."""
         if self._warm is None or not self._warm[1]:
             z0 = self._initial_guess(P) if self._warm is None else self._warm[0]
             lam, solver = {}, self._solver_cold
@@ -282,18 +258,13 @@ class MPCController(TimedController):
             (z0, lam), solver = self._warm, self._solver
         z0 = np.clip(z0, self._lbz, self._ubz)
         try:
-            sol = solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
-                         ubg=self._ubg, **lam)
-            st = solver.stats()
-            self.last_status = str(st.get("return_status", ""))
-            self._iters.append(int(st.get("iter_count", 0)))
-            ok = st.get("success", False) or self.last_status in (
-                "Solve_Succeeded", "Solved_To_Acceptable_Level") or (
-                self.solver_name == "sqp" and self.last_status == "Maximum_Iterations_Exceeded")
-            z = np.asarray(sol["x"]).ravel()
-            if not ok or not np.all(np.isfinite(z)):
-                raise RuntimeError(self.last_status or "solver failed")
-            self._warm = (self._X.shifted(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
+            try:
+                z = self._attempt(solver, z0, P, lam)
+            except RuntimeError:
+                if self.solver_name != "fatrop" or solver is self._solver_cold:
+                    raise
+                self.cold_retries += 1
+                z = self._attempt(self._solver_cold, z0, P, {})
             self._failed_in_row = 0
             return z
         except Exception:  # never out of act(): fall back, count it
@@ -305,6 +276,22 @@ class MPCController(TimedController):
                 return z
             self._warm = None          # the next solve starts cold from the measured state
             return None
+
+    def _attempt(self, solver, z0, P, lam) -> np.ndarray:
+        """One solve; the plan, or RuntimeError naming the status (the warm start kept)."""
+        sol = solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
+                     ubg=self._ubg, **lam)
+        st = solver.stats()
+        self.last_status = str(st.get("return_status", ""))
+        self._iters.append(int(st.get("iter_count", 0)))
+        ok = st.get("success", False) or self.last_status in (
+            "Solve_Succeeded", "Solved_To_Acceptable_Level") or (
+            self.solver_name == "sqp" and self.last_status == "Maximum_Iterations_Exceeded")
+        z = np.asarray(sol["x"]).ravel()
+        if not ok or not np.all(np.isfinite(z)):
+            raise RuntimeError(self.last_status or "solver failed")
+        self._warm = (self._X.shifted(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
+        return z
 
     _INFO_KEYS = ("ltr_la", "ltr_lo", "driver_action")
 
@@ -415,6 +402,7 @@ class MPCController(TimedController):
                    constraint_active_steps=int(self.constraint_active_steps),
                    safe_stop_steps=int(self.safe_stop_steps),
                    sanitised_steps=int(self.sanitised_steps),
+                   cold_retries=int(self.cold_retries),
                    infeasible_steps=int(self.recovery.steps),
                    infeasible_entries=int(self.recovery.entries))
         return out

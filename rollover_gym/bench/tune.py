@@ -85,10 +85,11 @@ def tune_command(args: argparse.Namespace) -> int:
               f"{list(SUITES)} or generated:accident:N:S", file=sys.stderr)
         return 2
     solvers = [s for s in args.solvers.split(",") if s]
-    bad = [s for s in solvers if s not in ("ipopt", "sqp")]
+    from controllers.mpc import SOLVERS
+    bad = [s for s in solvers if s not in SOLVERS]
     if bad:
-        print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: ['ipopt', "
-              "'sqp']", file=sys.stderr)
+        print(f"rollover-gym tune-mpc: error: solver(s) {bad} unknown; allowed: "
+              f"{list(SOLVERS)}", file=sys.stderr)
         return 2
     sampler = "grid" if args.grid else args.sampler or ("optuna" if args.trials else "grid")
     if sampler != "grid":

@@ -1,0 +1,40 @@
+"""The MPC's options checked by name and range (``MPCController``'s table), without
+building anything: the bench checks a controller spec before any episode runs."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from rollover_gym.params import ParameterError, check_range
+
+from .model import MPCWeights
+from .solvers import check_linear_solver, check_solver_choice
+
+
+def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
+                  weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
+                  tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
+                  max_plan_reuse=5, ipopt_options=None, compiled=False,
+                  **_flags) -> MPCWeights:
+    """Every option's range (``MPCController``'s table); returns the weights."""
+    check_linear_solver(ipopt_options)
+    check_solver_choice(solver, qpsol, ipopt_options, compiled)
+    check_range("mpc.horizon_s", horizon_s, 0.5, 10.0)
+    check_range("mpc.dt_s", dt_s, 0.05, 0.5)
+    check_range("mpc.margin", margin, 0.0, ltr_limit, hi_open=True)
+    check_range("mpc.max_iter", max_iter, 1, 1000)
+    if isinstance(weights, dict):
+        unknown = set(weights) - set(MPCWeights.__dataclass_fields__)
+        if unknown:
+            raise ParameterError(f"mpc.weights: unknown key(s) {sorted(unknown)}; allowed: "
+                                 f"{sorted(MPCWeights.__dataclass_fields__)}")
+        weights = MPCWeights(**weights)
+    weights = weights or MPCWeights()
+    for k, v in asdict(weights).items():
+        check_range(f"mpc.weights.{k}", v, 0.0, 1e8)
+    check_range("mpc.bias_max", bias_max, 0.0, 1.0)
+    check_range("mpc.tighten_max", tighten_max, 0.0, 1.0)
+    check_range("mpc.safe_boom_height_m", safe_boom_height_m, machine.boom_height_min_m,
+                machine.boom_height_max_m)
+    check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
+    return weights
