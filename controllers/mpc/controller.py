@@ -188,7 +188,7 @@ class MPCController(TimedController):
             v_ref[0] = v_cmd
             if self.wrap is not None:     # the wrapped controller's speed over the horizon
                 v_ref[:] = v_cmd
-            h_ref = np.clip(env.boom_preview(t_k), h_lo, h_hi)
+            h_ref = np.clip(env.boom_preview(t_k, ahead), h_lo, h_hi)
             h_ref[0] = h_cmd
         else:
             kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))

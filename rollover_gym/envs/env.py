@@ -260,7 +260,7 @@ class SprayerRolloverEnv(gym.Env):
                                      meas["speed_mps"])
         self._s = max(self._s, s)
         return self.actions.from_units(self.scenario.speed_at(self._s), steer,
-                                       self.scenario.boom_at(self.sim.t_s))
+                                       self.scenario.boom_at(self.sim.t_s, self._s))
 
     # ---- step ---------------------------------------------------------------------------
     def step(self, action):
@@ -378,9 +378,15 @@ class SprayerRolloverEnv(gym.Env):
         s = np.clip(self._s + early_m + np.arange(n) * PREVIEW_STEP_M, 0.0, self.route.length_m)
         return tuple(self.route.curvature_at(s))       # (path_preview adds the speed plan)
 
-    def boom_preview(self, ahead_s) -> np.ndarray:
-        """The driver's boom-height plan [m] at ``ahead_s`` [s] from now."""
-        return np.array([self.scenario.boom_at(self.sim.t_s + float(t)) for t in ahead_s])
+    def boom_preview(self, ahead_s, ahead_m=None) -> np.ndarray:
+        """The driver's boom-height plan [m] at ``ahead_s`` [s] from now; a schedule by
+        path position reads it ``ahead_m`` [m] along the path (default: at the measured
+        speed, at least 0.5 m/s, as the MPC previews the path)."""
+        if ahead_m is None:
+            ahead_m = max(float(self._meas["speed_mps"]), 0.5) * np.asarray(ahead_s, float)
+        sc, t0, s0 = self.scenario, self.sim.t_s, self._s
+        return np.array([sc.boom_at(t0 + float(t), s0 + float(d))
+                         for t, d in zip(ahead_s, ahead_m)])
 
     def vehicle_params(self, tank_fill: float, cylinder_output_m: float) -> VehicleParams:
         """The estimator's calibrated vehicle parameters (seed §2.2 maps) of this episode's

@@ -23,7 +23,10 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
     start: {x_m, y_m, heading_deg}
     path: [{straight: L_m} | {arc: {radius_m, angle_deg}} | {uturn: {radius_m, direction}}]
     speed_kmh: float | [{s_m: float, speed_kmh: float}, ...]   # by arc length, stepwise
-    boom: {schedule: [{t_s, height_m}, ...]} | {cycle: {low_m, high_m, period_s}}   # optional
+    boom: {schedule: [{t_s | s_m, height_m}, ...]} | {cycle: {low_m, high_m, period_s}}
+                                 # optional; a schedule by time (t_s) or by path position
+                                 #   (s_m, arc length: a slower machine raises it where a
+                                 #   faster one did), the same key in every point
     noise: bool                  # sensor noise on/off
     sensor_faults: [{kind, channels, start_s, duration_s, value}]   # optional, what the
                                  #   estimator is fed (rollover_gym.sim.faults.SensorFault)
@@ -73,7 +76,7 @@ class Scenario:
     heading_rad: float
     segments: tuple
     speed_points: tuple            # ((s_m, speed_mps), ...) stepwise by arc length
-    boom_schedule: tuple           # ((t_s, height_m), ...) piecewise linear, or ()
+    boom_schedule: tuple           # ((t_s or s_m, height_m), ...) piecewise linear, or ()
     boom_cycle: tuple              # (low, high, period) or ()
     noise: bool
     duration_s: float
@@ -82,6 +85,7 @@ class Scenario:
     mechanism: tuple = ()
     source: str = ""
     sensor_faults: tuple = ()      # SensorFault schedule (issue 13)
+    boom_by: str = "time"          # the schedule's abscissa: "time" (t_s) or "position" (s_m)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def route(self) -> RoutePath:
@@ -114,8 +118,9 @@ class Scenario:
         i = np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, len(values) - 1)
         return float(values[i]) if np.ndim(s_m) == 0 else values[i]
 
-    def boom_at(self, t_s: float) -> float:
-        """Driver's boom height command [m] at time t."""
+    def boom_at(self, t_s: float, s_m: float = 0.0) -> float:
+        """Driver's boom height command [m] at time t [s] and path position s [m] (arc
+        length; what a schedule by position reads)."""
         if self.boom_cycle:
             lo, hi, period = self.boom_cycle
             ph = (t_s % period) / period
@@ -123,7 +128,7 @@ class Scenario:
         if self.boom_schedule:
             ts = [p[0] for p in self.boom_schedule]
             hs = [p[1] for p in self.boom_schedule]
-            return float(np.interp(t_s, ts, hs))
+            return float(np.interp(s_m if self.boom_by == "position" else t_s, ts, hs))
         return self.boom_height_m
 
 
@@ -200,7 +205,7 @@ def parse(data: Any, src: str) -> Scenario:
     hd = math.radians(_num(src, "start.heading_deg", start.get("heading_deg", 0.0), -360, 360))
     segs = _segments(src, data["path"])
     speed = _speed(src, data["speed_kmh"], mp)
-    sched, cycle = _boom(src, data.get("boom"), mp)
+    sched, cycle, boom_by = _boom(src, data.get("boom"), mp)
     noise = data.get("noise", True)
     if not isinstance(noise, bool):
         raise _err(src, "noise", "must be true or false")
@@ -211,7 +216,7 @@ def parse(data: Any, src: str) -> Scenario:
     sc = Scenario(name, suite, data["description"], data.get("seed_design", ""), fill,
                   conf["boom_folded"], h0, terrain, x0, y0, hd, segs, speed, sched, cycle,
                   noise, dur, seed, data.get("danger", ""), tuple(mech), src,
-                  _faults(src, data.get("sensor_faults", [])), data)
+                  _faults(src, data.get("sensor_faults", [])), boom_by, data)
     _check_path_on_terrain(src, sc)
     return sc
 
@@ -289,9 +294,9 @@ def _speed(src, sp, mp: MachineParams) -> tuple:
     return tuple(pts)
 
 
-def _boom(src, b, mp: MachineParams) -> tuple[tuple, tuple]:
+def _boom(src, b, mp: MachineParams) -> tuple[tuple, tuple, str]:
     if b is None:
-        return (), ()
+        return (), (), "time"
     _keys(src, "boom", b, {"schedule", "cycle"})
     if len(b) != 1:
         raise _err(src, "boom", "give either schedule or cycle")
@@ -301,18 +306,24 @@ def _boom(src, b, mp: MachineParams) -> tuple[tuple, tuple]:
         _keys(src, "boom.cycle", c, {"low_m", "high_m", "period_s"}, {"low_m", "high_m", "period_s"})
         return (), (_num(src, "boom.cycle.low_m", c["low_m"], lo_h, hi_h),
                     _num(src, "boom.cycle.high_m", c["high_m"], lo_h, hi_h),
-                    _num(src, "boom.cycle.period_s", c["period_s"], 1.0, 600.0))
+                    _num(src, "boom.cycle.period_s", c["period_s"], 1.0, 600.0)), "time"
     pts = []
     if not isinstance(b["schedule"], list) or not b["schedule"]:
-        raise _err(src, "boom.schedule", f"must be a non-empty list of {{t_s, height_m}} "
-                                         f"points, got {b['schedule']!r}")
+        raise _err(src, "boom.schedule", f"must be a non-empty list of {{t_s, height_m}} or "
+                                         f"{{s_m, height_m}} points, got {b['schedule']!r}")
+    first = b["schedule"][0]
+    key = "s_m" if isinstance(first, dict) and "s_m" in first else "t_s"
     for i, p in enumerate(b["schedule"]):
-        _keys(src, f"boom.schedule[{i}]", p, {"t_s", "height_m"}, {"t_s", "height_m"})
-        pts.append((_num(src, f"boom.schedule[{i}].t_s", p["t_s"], 0.0),
+        if isinstance(p, dict) and ({"t_s", "s_m"} & set(p)) - {key}:
+            raise _err(src, f"boom.schedule[{i}]", "mixes t_s and s_m: a schedule is by "
+                                                   "time (t_s) or by path position (s_m), "
+                                                   "the same in every point")
+        _keys(src, f"boom.schedule[{i}]", p, {key, "height_m"}, {key, "height_m"})
+        pts.append((_num(src, f"boom.schedule[{i}].{key}", p[key], 0.0),
                     _num(src, f"boom.schedule[{i}].height_m", p["height_m"], lo_h, hi_h)))
     if any(b2[0] <= a[0] for a, b2 in zip(pts, pts[1:])):
-        raise _err(src, "boom.schedule", "t_s must increase")
-    return tuple(pts), ()
+        raise _err(src, "boom.schedule", f"{key} must increase")
+    return tuple(pts), (), ("position" if key == "s_m" else "time")
 
 
 def _check_path_on_terrain(src, sc: Scenario) -> None:

@@ -177,11 +177,11 @@ def scenario_dict(seed: int, index: int) -> dict:
          "terrain": f["terrain"], "start": {"x_m": -40.0, "y_m": 0.0, "heading_deg": 0.0},
          "path": f["path"], "speed_kmh": f["speed"], "noise": True, "duration_s": 30.0,
          "seed": int(index)}
-    if f.get("boom_raise"):
-        t_turn = 25.0 / (f["speed"] / 3.6)                 # the lead-in's end
-        d["boom"] = {"schedule": [{"t_s": 0.0, "height_m": h0},
-                                  {"t_s": t_turn + 1.0, "height_m": h0},
-                                  {"t_s": t_turn + 3.0,
+    if f.get("boom_raise"):     # by path position: raised in the turn however slow
+        v = f["speed"] / 3.6
+        d["boom"] = {"schedule": [{"s_m": 0.0, "height_m": h0},
+                                  {"s_m": 25.0 + 1.0 * v, "height_m": h0},  # the lead-in's end
+                                  {"s_m": 25.0 + 3.0 * v,
                                    "height_m": float(rng.uniform(2.6, 3.15))}]}
     return d
 
