@@ -20,6 +20,7 @@ from estimator.models import G_MPS2
 from ..params import ParameterError
 from ..scenarios import Scenario, load
 from ..sim import SimConfig, SprayerSim
+from ..sim.disturbances import disturbance_inputs
 from ..sim.faults import FaultInjector
 from .actions import ACTION_MODES, ActionMap
 from .config import EnvConfig, load_config
@@ -263,7 +264,7 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
         driver = self._driver_action
         applied = ActionMap.to_absolute(a, driver, self.action_mode)           # act
         s_before = self._s
-        truth = self.sim.step(self.actions.to_command(applied))               # simulate
+        truth = self.sim.step(self._disturbed(self.actions.to_command(applied)))  # simulate
         self._meas = self.sim.read_sensors()                                  # observe
         self._driver_action = self._driver_command()     # (the progress, for the preview)
         self._est = self.estimator.update(self._faults.apply(self._meas),
@@ -283,6 +284,16 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(errors), reward, terminated, truncated, info
+
+    def _disturbed(self, cmd):
+        """The command with the scenario's active disturbances (:mod:`..sim.disturbances`):
+        a steering offset (the wheels still stop at the lock) and the chassis push."""
+        if not self.scenario.disturbances:
+            return cmd
+        steer, force = disturbance_inputs(self.scenario.disturbances, self.sim.t_s, self._s)
+        self.sim.lateral_force_n = force
+        lock = self.sim.mp.steer_max_rad
+        return dataclasses.replace(cmd, steer_rad=min(max(cmd.steer_rad + steer, -lock), lock))
 
     def _checked_action(self, action) -> np.ndarray:
         """The action as float64 (3,), clipped to the box; NaN, a wrong shape or a step

@@ -30,6 +30,9 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
     noise: bool                  # sensor noise on/off
     sensor_faults: [{kind, channels, start_s, duration_s, value}]   # optional, what the
                                  #   estimator is fed (rollover_gym.sim.faults.SensorFault)
+    disturbances: [{kind: steer_offset | lateral_force, value, start_s, duration_s}
+                   | {kind, value, s_m, length_m}]   # optional, by time or path position
+                                 #   (rollover_gym.sim.disturbances.Disturbance)
     duration_s: float            # time limit (truncation), at least TIME_LIMIT_SLACK x the
                                  #   driver's time to the end of the path (Scenario.time_limit_s)
     seed: int
@@ -86,6 +89,7 @@ class Scenario:
     source: str = ""
     sensor_faults: tuple = ()      # SensorFault schedule (issue 13)
     boom_by: str = "time"          # the schedule's abscissa: "time" (t_s) or "position" (s_m)
+    disturbances: tuple = ()       # Disturbance schedule (issue 16.5, sim.disturbances)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def route(self) -> RoutePath:
@@ -135,7 +139,7 @@ class Scenario:
 # --------------------------------------------------------------------------------------
 _TOP_KEYS = {"name", "suite", "description", "seed_design", "danger", "mechanism",
              "configuration", "terrain", "start", "path", "speed_kmh", "boom", "noise",
-             "sensor_faults", "duration_s", "seed"}
+             "sensor_faults", "disturbances", "duration_s", "seed"}
 _REQUIRED = {"name", "suite", "description", "configuration", "terrain", "path", "speed_kmh",
              "duration_s"}
 
@@ -216,21 +220,32 @@ def parse(data: Any, src: str) -> Scenario:
     sc = Scenario(name, suite, data["description"], data.get("seed_design", ""), fill,
                   conf["boom_folded"], h0, terrain, x0, y0, hd, segs, speed, sched, cycle,
                   noise, dur, seed, data.get("danger", ""), tuple(mech), src,
-                  _faults(src, data.get("sensor_faults", [])), boom_by, data)
+                  _faults(src, data.get("sensor_faults", [])), boom_by,
+                  _disturbances(src, data.get("disturbances", [])), data)
     _check_path_on_terrain(src, sc)
     return sc
 
 
 def _faults(src, faults) -> tuple:
     from ..sim.faults import SensorFault
-    if not isinstance(faults, list):
-        raise _err(src, "sensor_faults", "must be a list of faults")
+    return _schedule(src, "sensor_faults", faults, SensorFault.from_dict)
+
+
+def _disturbances(src, items) -> tuple:
+    from ..sim.disturbances import Disturbance
+    return _schedule(src, "disturbances", items, Disturbance.from_dict)
+
+
+def _schedule(src, key: str, items, from_dict) -> tuple:
+    """A list of mappings -> a tuple of ``from_dict`` objects, errors naming key[i]."""
+    if not isinstance(items, list):
+        raise _err(src, key, f"must be a list of {key.replace('_', ' ')}")
     out = []
-    for i, f in enumerate(faults):
+    for i, f in enumerate(items):
         try:
-            out.append(SensorFault.from_dict(f, f"sensor_faults[{i}]"))
+            out.append(from_dict(f, f"{key}[{i}]"))
         except (ParameterError, TypeError) as e:
-            raise _err(src, f"sensor_faults[{i}]", str(e)) from None
+            raise _err(src, f"{key}[{i}]", str(e)) from None
     return tuple(out)
 
 

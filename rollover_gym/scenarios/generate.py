@@ -20,7 +20,9 @@ acceleration v^2 / R, a slope), so that the driver alone tips up in a good share
 | low_friction_slope | wet-grass field (μ 0.3), cross 20-30 % | a U-turn | 12-16 km/h, a_lat 2-3.5 m/s² |
 | boom_moves_mid_turn | dry-grass field, cross 18-28 % | a U-turn, boom raised to 2.6-3.15 m in it | 12-18 km/h, a_lat 3.5-5.5 m/s² |
 
-R is kept within 6-40 m (the machine turns at 5.14 m). Tank 70-100 %; boom folded at 2.2-3.15 m on the road families, unfolded at 1.5-3 m on the
+R is kept within 6-40 m (the machine turns at 5.14 m). 30 % of them (every family alike, on
+their own random stream) add a disturbance where the danger begins: a steering pull of
+0.04-0.10 rad or a lateral gust of 3-8 kN, by path position (``sim.disturbances``). Tank 70-100 %; boom folded at 2.2-3.15 m on the road families, unfolded at 1.5-3 m on the
 field ones.
 
 Disjointness: the training distribution (``train/distribution.py``) draws its field
@@ -183,7 +185,32 @@ def scenario_dict(seed: int, index: int) -> dict:
                                   {"s_m": 25.0 + 1.0 * v, "height_m": h0},  # the lead-in's end
                                   {"s_m": 25.0 + 3.0 * v,
                                    "height_m": float(rng.uniform(2.6, 3.15))}]}
+    disturbance = _disturbance(seed, index, f["path"])
+    if disturbance:
+        d["disturbances"] = [disturbance]
+        d["danger"] += f"; {disturbance['kind'].replace('_', ' ')} where the danger begins"
     return d
+
+
+DISTURBANCE_SHARE = 0.3
+
+
+def _disturbance(seed: int, index: int, path: list) -> dict | None:
+    """With probability DISTURBANCE_SHARE, a steering pull (0.04-0.10 rad over 2-6 m of
+    path) or a lateral gust (3-8 kN over 4-12 m), either side, from 5 m before to 10 m
+    after the lead-in's end: by path position, drawn on its own stream ([..., 1]) so that
+    the rest of the scenario is what it was without it."""
+    rng = np.random.default_rng([GENERATOR_TAG, int(seed), int(index), 1])
+    if rng.uniform() >= DISTURBANCE_SHARE:
+        return None
+    lead_m = float(path[0].get("straight", 10.0))
+    s_m = max(0.0, lead_m + float(rng.uniform(-5.0, 10.0)))
+    side = float(rng.choice([-1.0, 1.0]))
+    if rng.uniform() < 0.5:
+        return {"kind": "steer_offset", "value": side * float(rng.uniform(0.04, 0.10)),
+                "s_m": s_m, "length_m": float(rng.uniform(2.0, 6.0))}
+    return {"kind": "lateral_force", "value": side * float(rng.uniform(3e3, 8e3)),
+            "s_m": s_m, "length_m": float(rng.uniform(4.0, 12.0))}
 
 
 def family_of(d: dict) -> str:

@@ -83,6 +83,9 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self._build_world(cfg)
         self._index_model()
         self._init_state()
+        # a disturbance's horizontal force on the chassis, square to the heading [N, + left]
+        # (rollover_gym.sim.disturbances), held until changed
+        self.lateral_force_n = 0.0
         self._place_on_terrain()
         self._configure_masses()
         self._configure_joints()
@@ -240,9 +243,20 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self._actuators(cmd)
         self._apply_tyre_forces()
         self._spring_forces()
+        if self.lateral_force_n:
+            self._push_chassis(self.lateral_force_n)
         self._pb_step()
         self._after_substep()
         self._level_boom()
+
+    def _push_chassis(self, force_n: float) -> None:
+        """A horizontal force at the chassis' centre of mass, square to its heading."""
+        p = self._client
+        pos, (qx, qy, qz, qw) = p.getBasePositionAndOrientation(self.robot)
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        p.applyExternalForce(self.robot, -1, (-force_n * math.sin(yaw),
+                                              force_n * math.cos(yaw), 0.0),
+                             pos, pb.WORLD_FRAME)
 
     def _after_substep(self) -> None:
         """Per physics step: the 240 Hz LTR trace; rear-axle kinematics (IMU) at the end
