@@ -273,8 +273,11 @@ def test_links_inside_out_are_replaced_not_followed(tmp_path):
 # ---- interrupts, kills and resume (issue 17.4-5) -----------------------------------------
 BENCH_CMD = [sys.executable, "-c", "import sys; from rollover_gym.cli import main; "
              "sys.exit(main(sys.argv[1:]))", "bench", "--suite", "smoke", "--controllers",
-             "driver,speed_limiter", "--seeds", "0-1", "--workers", "2", "--no-progress"]
-N_JOBS = 3 * 2 * 2                    # smoke scenarios x controllers x seeds
+             "driver,speed_limiter", "--seeds", "0-3", "--workers", "2", "--no-progress"]
+# smoke scenarios x controllers x seeds: 4 seeds, so that on a loaded machine the bench is
+# still running when the first row shows (with 2 seeds, 12 short episodes, the bench's main
+# process sometimes took every row in one burst and finished before the SIGINT: exit 0)
+N_JOBS = 3 * 2 * 4
 
 
 def _children(pid: int) -> list[int]:
