@@ -118,3 +118,30 @@ def test_the_bench_spec_takes_the_solver_and_the_compile_flag():
     from controllers.registry import parse_mpc_spec
     name, kw = parse_mpc_spec("mpc(solver=fatrop,compiled=true,margin=0.1)")
     assert name == "mpc" and kw == {"solver": "fatrop", "compiled": True, "margin": 0.1}
+
+
+def test_a_failed_warm_fatrop_solve_is_retried_cold_in_the_same_step():
+    from helpers import controller_actions
+    env = gym.make(ID, scenario="smoke_uturn")
+    mpc = MPCController(env, solver="fatrop")
+
+    class FailingWarm:
+        """The warm solver's result, reported as failed (fatrop's status 1)."""
+        calls = 0
+
+        def __init__(self, real):
+            self.real = real
+
+        def __call__(self, **kw):
+            FailingWarm.calls += 1
+            return self.real(**kw)
+
+        def stats(self):
+            return {"success": False, "return_status": 1, "iter_count": 100}
+
+    mpc._solver = FailingWarm(mpc._solver)
+    acts = controller_actions(env, mpc, 0, 10)
+    st = mpc.stats()
+    assert len(acts) == 10 and FailingWarm.calls >= 9
+    assert st["cold_retries"] == FailingWarm.calls and st["fallbacks"] == 0
+    env.close()
