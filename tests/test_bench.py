@@ -309,10 +309,31 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
+def _default_sigint() -> None:
+    """In the bench's process before exec: SIGINT handled and unblocked, as from a shell.
+    A child inherits an ignored or blocked SIGINT from the pytest worker, and Python then
+    never raises KeyboardInterrupt. Both Ctrl-C tests failed so in full runs (exit 0, the
+    bench ran to its end) although they pass alone."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _signal_state(pid: int) -> str:
+    """The process's ignored / blocked / caught signal masks (for a failure message)."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return "?"
+    return " ".join(line.replace("\t", "") for line in lines
+                    if line.startswith(("SigIgn", "SigBlk", "SigCgt")))
+
+
 def _start_and_wait_for_a_row(out: Path, extra=()):
     import subprocess
     proc = subprocess.Popen(BENCH_CMD + ["--out", str(out), *extra], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent)
+                            stderr=subprocess.PIPE, text=True, cwd=Path(__file__).parent,
+                            preexec_fn=_default_sigint)
     partial = out / "episodes.partial.jsonl"
     t0 = time.monotonic()
     while time.monotonic() - t0 < 300:
@@ -334,10 +355,11 @@ def test_ctrl_c_stops_within_seconds_and_resume_completes(tmp_path):
     import signal
     out = tmp_path / "b"
     proc, workers = _start_and_wait_for_a_row(out)
+    state = _signal_state(proc.pid)
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and time.monotonic() - t0 < 20, err
+    assert proc.returncode == 130 and time.monotonic() - t0 < 20, (state, err)
     assert "--resume" in err and "Traceback" not in err
     time.sleep(1.0)
     assert not [w for w in workers if _alive(w)]              # no orphan keeps running
@@ -362,10 +384,11 @@ def test_ctrl_c_on_the_ray_backend_stops_and_keeps_the_finished_episodes(tmp_pat
     import signal
     out = tmp_path / "b"
     proc, workers = _start_and_wait_for_a_row(out, ["--backend", "ray"])
+    state = _signal_state(proc.pid)
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=90)
-    assert proc.returncode == 130 and time.monotonic() - t0 < 60, err[-2000:]
+    assert proc.returncode == 130 and time.monotonic() - t0 < 60, (state, err[-2000:])
     assert "--resume" in err and "Traceback" not in err
     deadline = time.monotonic() + 20
     while [w for w in workers if _alive(w)] and time.monotonic() < deadline:
