@@ -43,6 +43,7 @@ from ..base import TimedController
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
+from .roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .options import check_options
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
@@ -66,6 +67,7 @@ class MPCController(TimedController):
     disturbance_feedback -     add the estimator-minus-model LTR offset (offset-free MPC)
     bias_max            -      bound of that offset (0..1)
     tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
+    roughness_scale     -      x the calibrated roughness tightening (0: off; .roughness)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -78,7 +80,8 @@ class MPCController(TimedController):
                  disturbance_feedback: bool = True, bias_max: float = 0.3,
                  tighten_max: float = 0.25, qpsol: str = "osqp",
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
-                 max_plan_reuse: int = 5, wrap=None, compiled: bool = False):
+                 max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
+                 roughness_scale: float = 1.0):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -86,7 +89,8 @@ class MPCController(TimedController):
             ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
-            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled)
+            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
+            roughness_scale=roughness_scale)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = ctx.ltr_limit - margin
@@ -101,6 +105,8 @@ class MPCController(TimedController):
         self._bias = np.zeros(2)
         self._resid: list[np.ndarray] = []
         self.tighten_max = tighten_max
+        self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
+                                          angle_noise_std(env))
         self._last_v_cmd = 0.0
         self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
         self.cold_retries = 0
@@ -155,6 +161,7 @@ class MPCController(TimedController):
             self._solve(P)
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
             self._bias, self._resid = np.zeros(2), []
+            self.roughness.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)
 
@@ -205,7 +212,8 @@ class MPCController(TimedController):
         d0 = min(max(float(obs[ix["steer_rad"]]), -m.steer_max_rad), m.steer_max_rad)
         h_now = min(max(h_now, h_lo), h_hi)
         P = np.empty(self._P.size)
-        vals = dict(bias=[0.0, 0.0], tighten=[0.0, 0.0], x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
+        rough = self.roughness.update(obs[ix["roll_rad"]], obs[ix["pitch_rad"]], v0)
+        vals = dict(bias=[0.0, 0.0], tighten=[0.0, 0.0], rough=rough, x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
                         float(obs[ix["heading_error_rad"]])],
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],

@@ -28,6 +28,8 @@ import numpy as np
 
 from estimator import models as M
 
+from .roughness import SPEED_SOFTENING_MPS
+
 # First-order lags of the actuators in the prediction (assumptions, fitted by eye to the
 # simulator's step responses: the steering is rate limited at steer_rate_radps and held by
 # an 8 Hz PD, ~0.15 s to 63 %; the boom lift servo reaches 63 % of a small step in ~0.3 s).
@@ -74,7 +76,8 @@ class Layout:
 class MPCModel:
     """The NLP of one MPC configuration: decision layout ``X`` (states v, d, h, psi, e_y,
     e_psi over N + 1 points; commands vc, dc, hc and LTR slack s over N), parameter layout
-    ``P`` (x0, references, curvature, bank, vehicle, weights, bias, tightening), the
+    ``P`` (x0, references, curvature, bank, vehicle, weights, bias, tightening,
+    roughness), the
     constraint bounds ``lbg``/``ubg``, the box ``lbz``/``ubz``, ``nlp`` for ``nlpsol`` and
     the functions ``predicted_ltr(z, p)`` and ``model_ltr_now(v, d, h, vdot, p)``."""
 
@@ -134,7 +137,8 @@ class MPCModel:
             los.append(lo)
             s = x["s"][k]
             # constraint tightening by the observed spread of the model error (tube-style)
-            t_la, t_lo = q["tighten"][0], q["tighten"][1]
+            # plus the ground's roughness times the predicted speed (.roughness)
+            t_la, t_lo = self.tightening(q, x["v"][k + 1])
             g += [la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
             lbg += [-ca.inf] * 4
             ubg += [self.limit] * 4
@@ -165,7 +169,16 @@ class MPCModel:
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                      bias=2, tighten=2)
+                      bias=2, tighten=2, rough=2)
+
+    @staticmethod
+    def tightening(q, v):
+        """(t_la, t_lo) at a predicted point of speed v: the offset's spread plus the
+        roughness term, ``q["rough"]`` (GAIN x R, :mod:`.roughness`) times v sqrt(v +
+        0.05): 0 at rest, with a finite curvature there."""
+        speed_term = v * ca.sqrt(v + SPEED_SOFTENING_MPS)
+        return (q["tighten"][0] + q["rough"][0] * speed_term,
+                q["tighten"][1] + q["rough"][1] * speed_term)
 
     @staticmethod
     def _yaw_rate(v, d, L):

@@ -14,7 +14,7 @@ from .solvers import check_linear_solver, check_solver_choice
 def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
                   weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
                   tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
-                  max_plan_reuse=5, ipopt_options=None, compiled=False,
+                  max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -37,4 +37,5 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.safe_boom_height_m", safe_boom_height_m, machine.boom_height_min_m,
                 machine.boom_height_max_m)
     check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
+    check_range("mpc.roughness_scale", roughness_scale, 0.0, 10.0)
     return weights

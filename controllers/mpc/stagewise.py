@@ -106,7 +106,7 @@ class StagewiseMPCModel(MPCModel):
                 la, lo = la + q["bias"][0], lo + q["bias"][1]
                 las.append(la)
                 los.append(lo)
-                t_la, t_lo = q["tighten"][0], q["tighten"][1]
+                t_la, t_lo = self.tightening(q, x["v"])
                 for e in (la + t_la, -la + t_la, lo + t_lo, -lo + t_lo):
                     add(e - x["s"], -ca.inf, self.limit)
                 for e in (la + lo, la - lo, -la + lo, -la - lo):

@@ -1,0 +1,124 @@
+"""Ground roughness as a speed-dependent tightening of the MPC's |LTR| constraint.
+
+Why: the estimator and the MPC's prediction are quasi-static (seed §2.1 with phi_d =
+phi_dd = 0). On smooth ground that is the load transfer; on bumps the truth swings far
+around it and the quasi-static estimate does not see it. On ``acc_cross_slope_bumps_20pct``
+(15 cm bumps, 20 % cross-slope) at 3.3 m/s the estimate stayed at -0.45 ... -0.6 while the
+truth reached -1.00 and the machine tipped up; a capped driver is safe there only at
+<= 1.0 m/s (boom high) or 1.5 m/s (boom low). The offset tightening (2 sigma of the
+estimator-minus-model error, ``MPCController._update_bias``) cannot see it either: both are
+quasi-static and agree.
+
+What the sensors do see is the body's roll and pitch *rate* (the INS angles differenced at
+the control rate). Divided by the speed it is a property of the ground, the unevenness per
+metre of travel: R = std(d angle / dt / v) [rad/m] over the last ``WINDOW_M`` of travel. The
+dynamic part the quasi-static model misses grows faster than the speed over that ground
+(the bumps excite the roll and heave modes nearer their resonance), measured as
+
+    t_rough(k) = GAIN * R * v_k * sqrt(v_k + 0.05)     (0 at rest: standing is never tightened)
+
+at each predicted point k of the MPC's constraint, so the optimiser picks the speed at which
+the quasi-static LTR plus that term stays within the limit (do-mpc's soft constraints; a
+tube whose width follows the speed). (0.05 m/s keeps the term's curvature finite at rest.)
+
+Calibration (2026-12-17, ``python tools/roughness_calibration.py``: this simulator, seed 0,
+a speed-capped driver, the monitor on the noisy INS angles as the MPC reads them): the 95th
+percentile of |true| - |estimate| while moving (> 0.5 m/s) against the median R and speed;
+c95 = p95 / (R v sqrt(v + 0.05)):
+
+| scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | R pitch | p95 miss LTR_Lo | c95 |
+|---|---|---|---|---|---|---|
+| acc_cross_slope_bumps_20pct @ 1.0 m/s | 0.0399 | 0.126 | 3.09 | 0.0330 | 0.052 | 1.53 |
+| acc_cross_slope_bumps_20pct @ 2.0 m/s | 0.0543 | 0.502 | 3.31 | 0.0549 | 0.229 | 1.50 |
+| acc_cross_slope_bumps_20pct @ 3.3 m/s | 0.0392 | 0.633 | 2.82 | 0.0587 | 0.415 | 1.24 |
+| acc_boom_raised_turn_cross25 (3 cm bumps, 16 km/h) | 0.0053 | 0.173 | 3.66 | 0.0081 | 0.128 | 1.76 |
+| field_sbend_12kmh_full_boom_high (3 cm bumps) | 0.0024 | 0.038 | 2.61 | 0.0137 | 0.070 | 0.84 |
+| field_sbend_6kmh_full_boom_high | 0.0000 | 0.024 | — (below the noise) | 0.0074 | 0.008 | 0.50 |
+
+hence GAIN = (3.0, 1.5) for (LTR_La, LTR_Lo): one constant across 1-4.3 m/s and 3-15 cm
+bumps, where a term linear in v needed 3.2 at 1 m/s and 4.9 at 3.3 m/s. On the campaign's
+3 cm bumps at 12 km/h the term is ~0.06 on LTR_La, far from binding there; on the 15 cm
+bumps it is ~0.15 at 1 m/s, so the MPC (limit 0.65, the slope alone 0.5) drives at ~1 m/s,
+where the capped driver stays at 0.74.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+GAIN = (3.0, 1.5)          # LTR_La, LTR_Lo per (rad/m x (m/s)^1.5), the table above
+SPEED_SOFTENING_MPS = 0.05
+WINDOW_M = 12.0            # the rate spread's window: the last 12 m of travel (2 bumps of 6 m)
+WINDOW_S = 2.0             # ... and at least the last 2 s
+LAG_STEPS = 4              # the rates' difference span [control steps]
+MIN_SPEED_MPS = 0.5        # rates at a lower speed are left out: the noise / v blows up
+MIN_SAMPLES = 10           # fewer rates in the window than this: R is held
+PRIOR_RADPM = 0.03         # R before any is measured (the 15 cm bumps read 0.04-0.05)
+MAX_GAIN_R = 1.0           # bound of GAIN x R (a spike of the rates is not a wall)
+
+
+class RoughnessMonitor:
+    """``update(roll_rad, pitch_rad, speed_mps)`` once per control step returns the MPC's
+    parameter ``rough`` = GAIN x R for (LTR_La, LTR_Lo), bounded by MAX_GAIN_R.
+
+    The rates are differences over ``LAG_STEPS`` control steps (0.2 s at 20 Hz: the bumps'
+    0.5-1 Hz pass with < 10 % loss, the angle sensor's white noise is divided by 4), and
+    the variance that noise alone gives, 2 angle_noise_std^2 / (LAG_STEPS dt)^2, is
+    subtracted (the INS angles' 0.002 rad alone would read as 0.014 rad/s of roll rate,
+    more than the campaign's 3 cm bumps give at 12 km/h)."""
+
+    def __init__(self, ctrl_dt_s: float, gain=GAIN, angle_noise_std: float = 0.0):
+        self.dt = float(ctrl_dt_s)
+        self.gain = np.asarray(gain, dtype=float)
+        self.min_len = LAG_STEPS + max(MIN_SAMPLES, int(round(WINDOW_S / self.dt)))
+        self.noise_var = 2.0 * float(angle_noise_std) ** 2 / (LAG_STEPS * self.dt) ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        self._angles: deque[tuple[float, float]] = deque()
+        self._speeds: deque[float] = deque()
+        self._window_m = 0.0          # the distance the kept samples span
+        self._travel_m = 0.0
+        # ground not yet measured is taken as rough: PRIOR_RADPM, fading out over the first
+        # WINDOW_M of travel as the window fills (the first metres are driven with care)
+        self.roughness_radpm = np.full(2, PRIOR_RADPM)
+        self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
+
+    def _push(self, roll_rad: float, pitch_rad: float, speed_mps: float) -> None:
+        """Keep the samples of the last WINDOW_M of travel (at least WINDOW_S)."""
+        self._angles.append((float(roll_rad), float(pitch_rad)))
+        self._speeds.append(abs(float(speed_mps)))
+        self._window_m += self._speeds[-1] * self.dt
+        self._travel_m += self._speeds[-1] * self.dt
+        while (len(self._speeds) > self.min_len
+               and self._window_m - self._speeds[0] * self.dt >= WINDOW_M):
+            self._window_m -= self._speeds.popleft() * self.dt
+            self._angles.popleft()
+
+    def update(self, roll_rad: float, pitch_rad: float, speed_mps: float) -> np.ndarray:
+        self._push(roll_rad, pitch_rad, speed_mps)
+        if len(self._angles) > LAG_STEPS + MIN_SAMPLES:
+            a, v = np.asarray(self._angles), np.asarray(self._speeds)
+            rates = (a[LAG_STEPS:] - a[:-LAG_STEPS]) / (LAG_STEPS * self.dt)
+            # each rate over the mean speed of its own span: a window that brakes from
+            # 2 m/s to a crawl does not divide the fast part's rates by the slow speed
+            v_span = 0.5 * (v[LAG_STEPS:] + v[:-LAG_STEPS])
+            ok = v_span >= MIN_SPEED_MPS
+            if ok.sum() >= MIN_SAMPLES:
+                per_m = rates[ok] / v_span[ok, None]
+                centred = per_m - per_m.mean(axis=0)
+                noise = self.noise_var * np.mean(1.0 / v_span[ok] ** 2)
+                var = np.maximum(np.mean(centred ** 2, axis=0) - noise, 0.0)
+                prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / WINDOW_M)
+                self.roughness_radpm = np.maximum(np.sqrt(var), prior)
+        self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
+        return self.gain_r
+
+
+def angle_noise_std(env) -> float:
+    """The env's INS angle noise [rad] (0 with ``sensors.noise`` off): the MPC knows its
+    sensors' data sheet, as it knows the machine's."""
+    sensors = env.unwrapped.cfg.sensors
+    return float(sensors.imu_angle.noise_std) if sensors.noise else 0.0
