@@ -74,3 +74,36 @@ def test_the_bench_runs_a_generated_suite(tmp_path):
     row = run_job(jobs[0])
     assert row["error"] == "" and row["suite"] == "generated:accident:2:1000"
     assert np.isfinite(row["max_abs_ltr_la_true"]) and row["episode_time_s"] > 5
+
+
+def test_a_third_of_the_field_accidents_get_a_terrain_feature_on_their_own_stream(
+        monkeypatch):
+    """Wet strips, inclines and single bumps (issue 16.5) on ~30 % of the field families
+    (binomial: 10-50 % of ~70 field draws), none on the road; every kind drawn, every draw
+    loads, no wet strip on a wet field; the rest of each scenario is what it is with the
+    share at 0 (their own random stream)."""
+    from rollover_gym.scenarios import generate as G
+    with_extra, kinds, n_field = {}, set(), 0
+    for i in range(100):
+        d = scenario_dict(1000, i)
+        t = d["terrain"]
+        n_field += t["kind"] == "field"
+        extra = [("patch", p["surface"]) for p in t.get("patches", [])] + \
+            [(f["kind"], None) for f in t.get("features", [])]
+        if extra:
+            assert t["kind"] == "field" and len(extra) == 1
+            assert not (extra[0][0] == "patch" and t["surface"] == "wet_grass")
+            kinds.add(extra[0][0])
+            with_extra[i] = d
+            load(d["name"])
+    assert kinds == {"patch", "incline", "bump"}
+    assert 0.1 * n_field <= len(with_extra) <= 0.5 * n_field
+    monkeypatch.setattr(G, "TERRAIN_EXTRA_SHARE", 0.0)
+    for i, d in with_extra.items():
+        plain = scenario_dict(1000, i)
+        assert "patches" not in plain["terrain"] and "features" not in plain["terrain"]
+        d = dict(d, terrain={k: v for k, v in d["terrain"].items()
+                             if k not in ("patches", "features")},
+                 danger=d["danger"].split("; ")[0])
+        plain["danger"] = plain["danger"].split("; ")[0]
+        assert d == plain

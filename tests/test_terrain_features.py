@@ -1,4 +1,5 @@
-"""Single terrain features at a position (issue 16.5): bump, ridge, ditch, kerb.
+"""Single terrain features at a position (issue 16.5): bump, ridge, ditch, kerb, incline;
+and surface patches (a wet strip).
 
 The analytic surface (heights and the gradient the tyres' normals use) and the physics
 of driving over each feature."""
@@ -18,7 +19,9 @@ FEATURES = [dict(kind="bump", x_m=5.0, y_m=1.0, height_m=0.2, width_m=3.0),
                  heading_deg=90.0, length_m=6.0),
             dict(kind="ditch", x_m=20.0, y_m=0.0, height_m=0.3, width_m=3.0,
                  heading_deg=30.0),
-            dict(kind="kerb", x_m=0.0, y_m=-5.0, height_m=0.15, width_m=1.0, length_m=20.0)]
+            dict(kind="kerb", x_m=0.0, y_m=-5.0, height_m=0.15, width_m=1.0, length_m=20.0),
+            dict(kind="incline", x_m=25.0, y_m=0.0, grade_pct=10.0, width_m=4.0,
+                 heading_deg=-90.0)]
 
 
 def test_feature_gradients_match_finite_differences():
@@ -56,11 +59,17 @@ def test_feature_shapes():
     assert k.height_m(0.0, -4.0) == pytest.approx(0.15)     # left of the heading: raised
     assert k.height_m(0.0, -6.0) == pytest.approx(0.0)
     assert k.height_m(0.0, -5.0) == pytest.approx(0.075)    # half way up the ramp
+    inc = one["incline"]                 # heading -90 deg: the ground left of it is x > 25
+    assert inc.height_m(20.0, 3.0) == 0.0 and inc.height_m(23.0, 0.0) == 0.0   # d <= -w/2
+    assert inc.height_m(25.0, 0.0) == pytest.approx(0.1 * 4.0 / 8.0)   # (w/2)^2 / (2 w)
+    assert inc.height_m(37.0, -2.0) - inc.height_m(30.0, 5.0) == pytest.approx(0.7)
 
 
-def _drive_over(feature, steps=160):
-    sim = SprayerSim(SimConfig(terrain=TerrainConfig(kind="field", surface="natural_soil",
-                                                     size_m=60.0, features=[feature]),
+def _drive_over(feature, steps=160, **terrain):
+    terrain = dict(dict(kind="field", surface="natural_soil", size_m=60.0), **terrain)
+    if feature is not None:
+        terrain["features"] = [feature]
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(**terrain),
                                sensors=SensorConfig(noise=False), tank_fill=0.5,
                                boom_folded=True), seed=0)
     z0 = sim.truth().position_m[2]
@@ -94,6 +103,20 @@ def test_driving_over_each_feature():
     assert np.abs(la).max() > 0.2 and not t.tip_up
 
 
+def test_an_incline_is_the_slope_it_adds():
+    """From flat ground up an incline of +12 % at x = 4 m (blend 2 m): 8 s later the
+    machine stands on the added grade, and its pitch and longitudinal load transfer are
+    those of a field tilted by 12 % everywhere (the same grade, the same stance: within
+    0.005 rad and 0.01 of LTR_Lo, what the drive's speed loop leaves)."""
+    inc = dict(kind="incline", x_m=4.0, y_m=0.0, grade_pct=12.0, width_m=2.0,
+               heading_deg=-90.0)
+    _, _, on_incline = _drive_over(inc, steps=240)
+    _, _, on_slope = _drive_over(None, steps=240, slope_pct=12.0)
+    assert abs(on_slope.pitch_rad) == pytest.approx(np.arctan(0.12), abs=0.02)
+    assert on_incline.pitch_rad == pytest.approx(on_slope.pitch_rad, abs=0.005)
+    assert on_incline.ltr_lo == pytest.approx(on_slope.ltr_lo, abs=0.01)
+
+
 @pytest.mark.parametrize("features,needle", [
     ([dict(kind="crater", x_m=0, y_m=0, height_m=0.1, width_m=2)],
      r"terrain.features\[0\].kind = 'crater' is unknown; allowed: \['bump'"),
@@ -124,4 +147,75 @@ def test_features_need_a_field_and_load_from_a_scenario(tmp_path):
     data["terrain"]["features"] = [dict(FEATURES[0], kind="crater")]
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ScenarioError, match=r"terrain.*features\[0\].kind"):
+        load(str(path))
+
+
+def _traverse_strip(patch_surface, steps=200):
+    """Straight at 2 m/s along x across a 35 % cross-slope (asphalt, 10 s); a
+    6 m strip of ``patch_surface`` across the path at x = 8 m (None: no strip). Returns the
+    lateral drift [m] of the rear axle over the run and the last truth."""
+    patches = [] if patch_surface is None else [
+        dict(surface=patch_surface, x_m=8.0, y_m=0.0, length_m=6.0, width_m=20.0)]
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(kind="plane", cross_slope_pct=35.0,
+                                                     patches=patches),
+                               sensors=SensorConfig(noise=False), tank_fill=0.5,
+                               boom_folded=True), seed=0)
+    y0 = sim.truth().position_m[1]
+    trace = [sim.step(Command(2.0, 0.0, sim.boom_height_m)) for _ in range(steps)]
+    sim.close()
+    return trace[-1].position_m[1] - y0, trace
+
+
+def test_a_wet_strip_lets_the_machine_slide_down_a_slope():
+    """mu 0.3 (wet grass) is below the 35 % slope's tan 0.35: on the strip the tyres cannot
+    hold the machine; it slews round (|yaw| > 0.3 rad; 0.66 measured, the front wheels
+    reach the strip first) and slides further downhill (> 0.3 m more; 0.49 measured).
+    On dry asphalt (mu 0.8) it keeps its heading (|yaw| < 0.05 rad) and crabs at the
+    tyres' slip angle (1.07 m over 18 m, no steering correction). A strip of the
+    terrain's own surface changes nothing, bit for bit: the per-wheel lookup is the only
+    difference of the code path."""
+    dry, dry_trace = _traverse_strip(None)
+    same, same_trace = _traverse_strip("asphalt")
+    wet, wet_trace = _traverse_strip("wet_grass")
+    assert abs(dry_trace[-1].yaw_rad) < 0.05
+    assert abs(wet_trace[-1].yaw_rad) > 0.3
+    assert wet < dry - 0.3                     # downhill: the ground falls towards -y
+    assert [t.position_m.tolist() for t in same_trace] == \
+        [t.position_m.tolist() for t in dry_trace]
+
+
+def test_surface_at_and_bad_patches():
+    t = Terrain(TerrainConfig(surface="dry_grass", patches=[
+        dict(surface="wet_grass", x_m=10.0, y_m=0.0, length_m=4.0, width_m=2.0,
+             heading_deg=90.0),
+        dict(surface="asphalt", x_m=10.0, y_m=1.5, length_m=1.0, width_m=1.0)]))
+    assert t.surface_at(0.0, 0.0).name == "dry_grass"
+    assert t.surface_at(10.9, 1.9).name == "wet_grass"       # heading 90: 2 m across x
+    assert t.surface_at(11.1, 0.0).name == "dry_grass"
+    assert t.surface_at(10.2, 1.6).name == "asphalt"         # the last patch wins
+    for patches, needle in [
+            ([dict(surface="ice", x_m=0, y_m=0, length_m=2, width_m=2)],
+             r"terrain.patches\[0\].surface = 'ice' is unknown"),
+            ([dict(surface="wet_grass", x_m=0, y_m=0, length_m=2)],
+             r"terrain.patches\[0\]: missing key\(s\) \['width_m'\]"),
+            ([dict(surface="wet_grass", x_m=0, y_m=0, length_m=0.1, width_m=2)],
+             r"terrain.patches\[0\].length_m = 0.1 is outside the allowed range"),
+            ("wet", "terrain.patches must be a list")]:
+        with pytest.raises(ParameterError, match=needle):
+            TerrainConfig(patches=patches)
+
+
+def test_patches_and_inclines_load_from_a_scenario(tmp_path):
+    data = dict(load("smoke_field").raw)
+    data["terrain"] = dict(data["terrain"], features=[FEATURES[-1]], patches=[
+        dict(surface="wet_grass", x_m=5.0, y_m=0.0, length_m=3.0, width_m=10.0)])
+    data["name"] = "with_strip"
+    path = tmp_path / "with_strip.yaml"
+    path.write_text(yaml.safe_dump(data))
+    sc = load(str(path))
+    assert sc.terrain.patches[0].surface == "wet_grass"
+    assert sc.terrain.features[0].grade_pct == 10.0
+    data["terrain"]["features"] = [dict(FEATURES[-1], grade_pct=0.0)]
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError, match=r"features\[0\].*needs a grade_pct"):
         load(str(path))

@@ -19,7 +19,10 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
     terrain: {kind, surface, slope_pct, cross_slope_pct, bump_amplitude_m,
               bump_wavelength_m, size_m, seed,            # rollover_gym.terrain.TerrainConfig
               features: [{kind: bump|ridge|ditch|kerb, x_m, y_m, height_m, width_m,
-                          heading_deg, length_m}]}        # optional (sim.features)
+                          heading_deg, length_m}       # optional (sim.features)
+                         | {kind: incline, x_m, y_m, grade_pct, width_m, heading_deg}],
+              patches: [{surface, x_m, y_m, length_m, width_m, heading_deg}]}
+                                 # optional: strips of another surface (sim.patches)
     start: {x_m, y_m, heading_deg}
     path: [{straight: L_m} | {arc: {radius_m, angle_deg}} | {uturn: {radius_m, direction}}]
     speed_kmh: float | [{s_m: float, speed_kmh: float}, ...]   # by arc length, stepwise

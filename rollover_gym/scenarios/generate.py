@@ -22,8 +22,11 @@ acceleration v^2 / R, a slope), so that the driver alone tips up in a good share
 
 R is kept within 6-40 m (the machine turns at 5.14 m). 30 % of them (every family alike, on
 their own random stream) add a disturbance where the danger begins: a steering pull of
-0.04-0.10 rad or a lateral gust of 3-8 kN, by path position (``sim.disturbances``). Tank 70-100 %; boom folded at 2.2-3.15 m on the road families, unfolded at 1.5-3 m on the
-field ones.
+0.04-0.10 rad or a lateral gust of 3-8 kN, by path position (``sim.disturbances``); 30 %
+of the field ones, on another stream, a terrain feature where the lead-in ends: a wet strip
+across the path (``sim.patches``), a change of slope (an incline of ±5-15 %) or a single
+bump under one side (``sim.features``). Tank 70-100 %; boom folded at 2.2-3.15 m on the
+road families, unfolded at 1.5-3 m on the field ones.
 
 Disjointness: the training distribution (``train/distribution.py``) draws its field
 terrains from seeds 1000-1003 and names ``train_<draw>``; the shipped suites use terrain
@@ -185,6 +188,11 @@ def scenario_dict(seed: int, index: int) -> dict:
                                   {"s_m": 25.0 + 1.0 * v, "height_m": h0},  # the lead-in's end
                                   {"s_m": 25.0 + 3.0 * v,
                                    "height_m": float(rng.uniform(2.6, 3.15))}]}
+    extra = _terrain_extra(seed, index, f["terrain"], f["path"], sign)
+    if extra:
+        key, item, what = extra
+        d["terrain"] = dict(d["terrain"], **{key: [item]})
+        d["danger"] += f"; {what}"
     disturbance = _disturbance(seed, index, f["path"])
     if disturbance:
         d["disturbances"] = [disturbance]
@@ -211,6 +219,37 @@ def _disturbance(seed: int, index: int, path: list) -> dict | None:
                 "s_m": s_m, "length_m": float(rng.uniform(2.0, 6.0))}
     return {"kind": "lateral_force", "value": side * float(rng.uniform(3e3, 8e3)),
             "s_m": s_m, "length_m": float(rng.uniform(4.0, 12.0))}
+
+
+TERRAIN_EXTRA_SHARE = 0.3
+
+
+def _terrain_extra(seed: int, index: int, terrain: dict, path: list, sign: float):
+    """On field families, with probability TERRAIN_EXTRA_SHARE, one of (equally likely):
+    a wet strip (not on a wet-grass field) (wet grass, 4-10 m long) across the path, a change of slope (an incline
+    of +-5-15 % beginning on a line across the path) or a single bump (10-20 cm, 1.5-3 m
+    wide) under one side's wheels; placed where the lead-in ends (the machine starts at
+    x = -40 m heading +x), drawn on its own stream ([..., 2]). Returns (terrain key, item,
+    what it adds to the danger) or None."""
+    rng = np.random.default_rng([GENERATOR_TAG, int(seed), int(index), 2])
+    if terrain["kind"] != "field" or rng.uniform() >= TERRAIN_EXTRA_SHARE:
+        return None
+    x_m = -40.0 + float(path[0].get("straight", 10.0)) + float(rng.uniform(-8.0, 4.0))
+    kinds = ("incline", "bump") if terrain["surface"] == "wet_grass" else (
+        "wet_strip", "incline", "bump")               # a wet field has no wetter strip
+    kind = kinds[int(rng.integers(len(kinds)))]
+    if kind == "wet_strip":
+        return "patches", {"surface": "wet_grass", "x_m": x_m, "y_m": 0.0,
+                           "length_m": float(rng.uniform(4.0, 10.0)), "width_m": 80.0,
+                           "heading_deg": 0.0}, "a wet strip across the path"
+    if kind == "incline":
+        grade = float(rng.choice([-1.0, 1.0]) * rng.uniform(5.0, 15.0))
+        return "features", {"kind": "incline", "x_m": x_m, "y_m": 0.0, "grade_pct": grade,
+                            "width_m": float(rng.uniform(2.0, 6.0)), "heading_deg": -90.0,
+                            "length_m": 1000.0}, "the slope changes along the path"
+    return "features", {"kind": "bump", "x_m": x_m + 8.0, "y_m": sign * 1.0,
+                        "height_m": float(rng.uniform(0.10, 0.20)),
+                        "width_m": float(rng.uniform(1.5, 3.0))}, "a bump under one side"
 
 
 def family_of(d: dict) -> str:

@@ -1,4 +1,5 @@
-"""Single terrain features at a position (issue 16.5): a bump, a ridge, a ditch, a kerb.
+"""Single terrain features at a position (issue 16.5): a bump, a ridge, a ditch, a kerb,
+an incline (the slope changes along the field).
 
 Each feature adds a C¹ height z_f(x, y) to the terrain (the tyres use the analytic
 normal, so the height must have a continuous gradient); heights and gradients are
@@ -13,9 +14,12 @@ ridge          a long bump: h (1 + cos(2 pi d / w)) / 2 for |d| < w / 2
 ditch          the ridge upside down (h is its depth)
 kerb           a raised side: h (1 - cos(pi (d / w + 1/2))) / 2 across |d| < w / 2, h for
                d >= w / 2 (left of the heading), 0 right of it
+incline        a change of slope: left of the line the ground rises by ``grade_pct`` more,
+               g ramp(d) with ramp = 0 for d <= -w/2, (d + w/2)^2 / (2 w) across the
+               line, d beyond (C¹: the grade blends in over w); ``height_m`` unused
 =============  ==========================================================================
 
-Ridge, ditch and kerb run ``length_m`` along their heading, centred on (x_m, y_m), and
+Ridge, ditch, kerb and incline run ``length_m`` along their heading, centred on (x_m, y_m), and
 taper to 0 over w / 2 beyond each end (cosine, C¹). The heightfield samples the sum every
 ``resolution_m``: a feature must be at least two cells wide (``width_m >= 2 resolution_m``,
 checked by :class:`~rollover_gym.sim.terrain.TerrainConfig`).
@@ -30,14 +34,15 @@ import numpy as np
 
 from ..params import ParameterError, check_range
 
-FEATURE_KINDS = ("bump", "ridge", "ditch", "kerb")
+FEATURE_KINDS = ("bump", "ridge", "ditch", "kerb", "incline")
 
 
 @dataclass(frozen=True)
 class TerrainFeature:
     """One feature: ``kind``, position (m), ``heading_deg`` of its line (ridge, ditch,
-    kerb), ``height_m`` (ditch: depth, 0..1), ``width_m`` (bump diameter / cross-section,
-    0.2..50), ``length_m`` along the line (1..1000; bump: unused)."""
+    kerb, incline), ``height_m`` (ditch: depth, 0..1; incline: unused), ``width_m`` (bump
+    diameter / cross-section / the incline's blend, 0.2..50), ``length_m`` along the line
+    (1..1000; bump: unused), ``grade_pct`` (incline only: the added grade, -100..100)."""
 
     kind: str
     x_m: float
@@ -46,6 +51,7 @@ class TerrainFeature:
     width_m: float
     heading_deg: float = 0.0
     length_m: float = 1000.0
+    grade_pct: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in FEATURE_KINDS:
@@ -57,6 +63,11 @@ class TerrainFeature:
         check_range("width_m", self.width_m, 0.2, 50.0)
         check_range("heading_deg", self.heading_deg, -360.0, 360.0)
         check_range("length_m", self.length_m, 1.0, 1000.0)
+        check_range("grade_pct", self.grade_pct, -100.0, 100.0)
+        if (self.kind == "incline") != (self.grade_pct != 0.0):
+            raise ParameterError(
+                f"grade_pct = {self.grade_pct:g}: an incline needs a grade_pct != 0, and "
+                f"only an incline takes one (kind = {self.kind!r})")
 
     @classmethod
     def from_spec(cls, spec, index: int) -> "TerrainFeature":
@@ -70,11 +81,13 @@ class TerrainFeature:
         if unknown:
             raise ParameterError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: "
                                  f"{sorted(cls.__dataclass_fields__)}")
-        missing = {"kind", "x_m", "y_m", "height_m", "width_m"} - set(spec)
+        needed = {"kind", "x_m", "y_m", "width_m"}
+        needed.add("grade_pct" if spec.get("kind") == "incline" else "height_m")
+        missing = needed - set(spec)
         if missing:
             raise ParameterError(f"{where}: missing key(s) {sorted(missing)}")
         try:
-            return cls(**spec)
+            return cls(**{"height_m": 0.0, **spec})
         except ParameterError as e:
             raise ParameterError(f"{where}.{e}") from None
         except TypeError as e:
@@ -95,6 +108,13 @@ def _kerb_step(u: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
     inside = (t > 0.0) & (t < 1.0)
     return (0.5 * (1.0 - np.cos(np.pi * t)),
             np.where(inside, 0.5 * np.pi / (2.0 * half) * np.sin(np.pi * t), 0.0))
+
+
+def _ramp(u: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
+    """0 for u <= -half, u for u >= half, (u + half)^2 / (4 half) between (C¹); and d/du."""
+    t = np.clip(u + half, 0.0, 2.0 * half)
+    quad = t * t / (4.0 * half)
+    return (np.where(u >= half, u, quad), np.where(u >= half, 1.0, t / (2.0 * half)))
 
 
 def _along_window(s: np.ndarray, length: float, taper: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,9 +146,10 @@ def feature_height_and_gradient(features, x, y):
         th = math.radians(f.heading_deg)
         ct, st = math.cos(th), math.sin(th)
         s, d = ct * dx + st * dy, -st * dx + ct * dy        # along, left of the line
-        prof, dprof = (_kerb_step if f.kind == "kerb" else _cosine_bump)(d, half)
+        profile = {"kerb": _kerb_step, "incline": _ramp}.get(f.kind, _cosine_bump)
+        prof, dprof = profile(d, half)
         win, dwin = _along_window(s, f.length_m, half)
-        h = -f.height_m if f.kind == "ditch" else f.height_m
+        h = {"ditch": -f.height_m, "incline": f.grade_pct / 100.0}.get(f.kind, f.height_m)
         z = z + h * prof * win
         dz_dd, dz_ds = h * dprof * win, h * prof * dwin
         gx = gx + dz_ds * ct - dz_dd * st

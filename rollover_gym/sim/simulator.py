@@ -192,12 +192,8 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
                               np.array((0.0, -lo, -m.boom_nozzle_drop_m))]
         self._sensor_span_m = 2.0 * (0.5 * m.boom_width_m - m.boom_height_sensor_inset_m)
         self._normal_cache = [(math.inf, math.inf, (0.0, 0.0, 1.0))] * 4
-        sf = self.terrain.surface
-        self._tyre_coeffs = TyreCoefficients(
-            long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
-            mu=sf.mu_peak, sigma_x_m=m.longitudinal_relaxation_m,
-            sigma_y_m=m.lateral_relaxation_m, low_damping_s_per_m=m.low_speed_damping_s_per_m,
-            low_speed_mps=LOW_SPEED_MPS)
+        # the tyre coefficients of the terrain's surface, then of each surface patch's
+        self._tyre_coeffs = tuple(self._tyre_coefficients(sf) for sf in self.terrain.surfaces)
         self._prev_axle_vel = None
         self.axle_acc_world = np.zeros(3)
         self._chassis_com_local = np.array([m.chassis_cog_x_m, 0.0, m.chassis_cog_z_m])
@@ -207,6 +203,14 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         sgn_y = np.array([1.0 if c[1] == "l" else -1.0 for c in CORNERS])
         self._corner_xy = np.array([[m.wheelbase_m if c[0] == "f" else 0.0, 0.5 * m.track_m * s]
                                     for c, s in zip(CORNERS, sgn_y)])
+
+    def _tyre_coefficients(self, sf) -> TyreCoefficients:
+        m = self.mp
+        return TyreCoefficients(
+            long_coeff=sf.longitudinal_coeff, corner_coeff=sf.cornering_coeff_per_rad,
+            mu=sf.mu_peak, sigma_x_m=m.longitudinal_relaxation_m,
+            sigma_y_m=m.lateral_relaxation_m, low_damping_s_per_m=m.low_speed_damping_s_per_m,
+            low_speed_mps=LOW_SPEED_MPS)
 
     @property
     def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

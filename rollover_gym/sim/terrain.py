@@ -19,6 +19,7 @@ import numpy as np
 
 from ..params import ParameterError, check_range, surface
 from .features import TerrainFeature, feature_height_and_gradient
+from .patches import check_patches, surface_index_at
 
 TERRAIN_KINDS = ("plane", "field")
 
@@ -41,7 +42,12 @@ class TerrainConfig:
     seed                    -      field only: seed of the bump generator
     features                -      field only: single features at a position, a tuple of
                                    :class:`~rollover_gym.sim.features.TerrainFeature` or
-                                   of mappings (bump, ridge, ditch, kerb; issue 16.5)
+                                   of mappings (bump, ridge, ditch, kerb, incline;
+                                   issue 16.5)
+    patches                 -      strips of another surface under the tyres, a tuple of
+                                   :class:`~rollover_gym.sim.patches.SurfacePatch` or of
+                                   mappings (surface, x_m, y_m, length_m, width_m,
+                                   heading_deg); any kind
     ======================  =====  ==========================================================
     """
 
@@ -55,6 +61,7 @@ class TerrainConfig:
     resolution_m: float = 0.5
     seed: int = 0
     features: tuple = ()
+    patches: tuple = ()
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAIN_KINDS:
@@ -79,6 +86,7 @@ class TerrainConfig:
             raise ParameterError("terrain.bump_amplitude_m must be 0 for kind='plane' "
                                  "(bumps need kind='field')")
         self._check_features()
+        object.__setattr__(self, "patches", check_patches(self.patches))
 
     def _check_features(self) -> None:
         """Features as a tuple of TerrainFeature (mappings converted), each at least two
@@ -126,8 +134,15 @@ class Terrain:
         self._k = np.vstack([self._kx, self._ky])         # (2, K) wave vectors
         self._waves = list(zip(self._kx.tolist(), self._ky.tolist(), self._ph.tolist()))
         self.features = cfg.features
+        self.patches = cfg.patches
+        # the terrain's surface, then each patch's (the tyres index this tuple)
+        self.surfaces = (self.surface, *(surface(p.surface) for p in cfg.patches))
         self.body_id: int | None = None
         self._grid: tuple | None = None   # (origin, spacing, n, heights) once built
+
+    def surface_at(self, x: float, y: float):
+        """The surface (tyre coefficients) at (x, y): a patch's, or the terrain's own."""
+        return self.surfaces[surface_index_at(self.patches, x, y)]
 
     # ---- analytic surface -------------------------------------------------------------
     def height_m(self, x, y):

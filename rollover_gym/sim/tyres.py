@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import pybullet as pb
 
+from .patches import surface_index_at
 from .truth import SimulationDivergedError
 from .world import GROUND_GROUP
 
@@ -130,7 +131,9 @@ class TyreMixin:
         st, axes, hits = self._cast_wheel_rays()
         r_wheel = m.wheel_radius_m
         ray_len = RAY_ABOVE_M + r_wheel + RAY_BELOW_M
-        tc = self._tyre_coeffs
+        tcs = self._tyre_coeffs
+        patches = self.terrain.patches
+        tc = tcs[0]
         fx_demand = self._drive_force_per_wheel()
         v_sum = 0.0
         n_contact = 0
@@ -143,6 +146,8 @@ class TyreMixin:
                 loads[k], lifts[k], ex_l[k], ey_l[k] = 0.0, RAY_BELOW_M, 0.0, 0.0
                 continue
             s = st[k]
+            if patches:     # the surface under this tyre's ray hit (rollover_gym.sim.patches)
+                tc = tcs[surface_index_at(patches, hit[3][0], hit[3][1])]
             (px, py, pz), (vx_, vy_, vz_), (wx, wy, wz) = s[0], s[6], s[7]
             xx, xy, xz, zx, zy, zz = axes[k]
             if self._smooth_normals:
