@@ -44,7 +44,6 @@ def run_variant(name: str, kw: dict, rows: dict) -> None:
     rows.setdefault("iters", []).extend(mpc.solver_iterations)
     rows["fallbacks"] = rows.get("fallbacks", 0) + st["fallbacks"]
     rows["tip_ups"] = rows.get("tip_ups", 0) + int(bool(trace[-1]["tip_up"]))
-    rows.setdefault("max_ltr", {})[name] = ltr
     rows.setdefault("per_scenario", {})[name] = (st["step_ms_p50"], st["step_ms_p95"],
                                                 st["step_ms_max"], st["iter_p50"],
                                                 st["fallbacks"], ltr)
@@ -88,9 +87,9 @@ def main() -> None:
               f"{rows[v]['fallbacks']:5d} {rows[v]['tip_ups']:7d} "
               f"{np.percentile(base, 50) / np.percentile(t, 50):6.2f} "
               f"{np.percentile(base, 95) / np.percentile(t, 95):6.2f}")
-    first = rows[variants[0]]["max_ltr"]
+    first = rows[variants[0]]["per_scenario"]
     for v in variants[1:]:
-        d = max(abs(rows[v]["max_ltr"][n] - first[n]) for n in names)
+        d = max(abs(rows[v]["per_scenario"][n][-1] - first[n][-1]) for n in names)
         print(f"# {v}: max |change of the true max |LTR|| against {variants[0]}: {d:.3f}")
 
 

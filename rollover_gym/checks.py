@@ -53,3 +53,28 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
     if hi is not None and (v > hi or (hi_open and v == hi)):
         raise ParameterError(f"{name} = {v:g} is outside the allowed range {rng}")
     return v
+
+
+def dataclass_from_mapping(cls, spec, where: str, required, defaults=None):
+    """``cls(**spec)`` for a mapping read from YAML, every error a :class:`ParameterError`
+    naming ``where`` (e.g. ``features[2]``): not a mapping, unknown keys (and the allowed
+    ones), missing ``required`` keys, and ``cls``'s own range errors as ``where.field``.
+    ``defaults`` fill keys the mapping may leave out."""
+    if isinstance(spec, cls):
+        return spec
+    if not isinstance(spec, dict):
+        raise ParameterError(f"{where} must be a mapping, got {type(spec).__name__}")
+    allowed = set(cls.__dataclass_fields__)
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ParameterError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: "
+                             f"{sorted(allowed)}")
+    missing = set(required) - set(spec)
+    if missing:
+        raise ParameterError(f"{where}: missing key(s) {sorted(missing)}")
+    try:
+        return cls(**{**(defaults or {}), **spec})
+    except ParameterError as e:
+        raise ParameterError(f"{where}.{e}") from None
+    except TypeError as e:
+        raise ParameterError(f"{where}: {e}") from None

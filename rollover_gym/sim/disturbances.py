@@ -17,10 +17,9 @@ lateral_force  a horizontal force on the chassis at its centre of mass,        N
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from ..params import ParameterError
+from ..params import ParameterError, check_range
 
 DISTURBANCE_KINDS = ("steer_offset", "lateral_force")
 VALUE_LIMITS = {"steer_offset": 0.6, "lateral_force": 1e5}    # |value| (rad, N)
@@ -44,7 +43,7 @@ class Disturbance:
             raise ParameterError(f"disturbance kind = {self.kind!r} is unknown; allowed: "
                                  f"{list(DISTURBANCE_KINDS)}")
         lim = VALUE_LIMITS[self.kind]
-        _finite(self.kind, "value", self.value, -lim, lim)
+        check_range(f"disturbance {self.kind!r}: value", self.value, -lim, lim)
         by_time = self.start_s is not None or self.duration_s is not None
         by_path = self.s_m is not None or self.length_m is not None
         if by_time == by_path:
@@ -56,8 +55,9 @@ class Disturbance:
             if getattr(self, name) is None:
                 raise ParameterError(f"disturbance {self.kind!r}: {name} is missing "
                                      f"(with {' and '.join(pair)})")
-        _finite(self.kind, pair[0], getattr(self, pair[0]), 0.0, math.inf)
-        _finite(self.kind, pair[1], getattr(self, pair[1]), 0.0, math.inf, lo_open=True)
+        check_range(f"disturbance {self.kind!r}: {pair[0]}", getattr(self, pair[0]), 0.0)
+        check_range(f"disturbance {self.kind!r}: {pair[1]}", getattr(self, pair[1]), 0.0,
+                    lo_open=True)
 
     def active(self, t_s: float, s_m: float) -> bool:
         """Whether it acts at time t [s] and path progress s [m]."""
@@ -80,15 +80,6 @@ class Disturbance:
             return cls(**d)
         except ParameterError as e:
             raise ParameterError(f"{where}: {e}") from None
-
-
-def _finite(kind, name, v, lo, hi, lo_open=False) -> None:
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and \
-        (v > lo if lo_open else v >= lo) and v <= hi
-    if not ok:
-        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-        raise ParameterError(f"disturbance {kind!r}: {name} = {v!r} must be a finite number "
-                             f"in {rng}")
 
 
 def disturbance_inputs(disturbances, t_s: float, s_m: float) -> tuple[float, float]:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checks import dataclass_from_mapping
 from ..params import ParameterError, check_range
 
 FEATURE_KINDS = ("bump", "ridge", "ditch", "kerb", "incline")
@@ -72,26 +73,11 @@ class TerrainFeature:
     @classmethod
     def from_spec(cls, spec, index: int) -> "TerrainFeature":
         """A feature from a mapping (a scenario's YAML); errors name ``features[i].field``."""
-        if isinstance(spec, TerrainFeature):
-            return spec
-        where = f"features[{index}]"
-        if not isinstance(spec, dict):
-            raise ParameterError(f"{where} must be a mapping, got {type(spec).__name__}")
-        unknown = set(spec) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ParameterError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: "
-                                 f"{sorted(cls.__dataclass_fields__)}")
-        needed = {"kind", "x_m", "y_m", "width_m"}
-        needed.add("grade_pct" if spec.get("kind") == "incline" else "height_m")
-        missing = needed - set(spec)
-        if missing:
-            raise ParameterError(f"{where}: missing key(s) {sorted(missing)}")
-        try:
-            return cls(**{"height_m": 0.0, **spec})
-        except ParameterError as e:
-            raise ParameterError(f"{where}.{e}") from None
-        except TypeError as e:
-            raise ParameterError(f"{where}: {e}") from None
+        kind = spec.get("kind") if isinstance(spec, dict) else None
+        required = {"kind", "x_m", "y_m", "width_m",
+                    "grade_pct" if kind == "incline" else "height_m"}
+        return dataclass_from_mapping(cls, spec, f"features[{index}]", required,
+                                      defaults={"height_m": 0.0})
 
 
 def _cosine_bump(u: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..checks import dataclass_from_mapping
 from ..params import ParameterError, check_range, surface
 
 
@@ -42,25 +43,8 @@ class SurfacePatch:
     @classmethod
     def from_spec(cls, spec, index: int) -> "SurfacePatch":
         """A patch from a mapping (a scenario's YAML); errors name ``patches[i].field``."""
-        if isinstance(spec, SurfacePatch):
-            return spec
-        where = f"patches[{index}]"
-        if not isinstance(spec, dict):
-            raise ParameterError(f"{where} must be a mapping, got {type(spec).__name__}")
-        fields = set(cls.__dataclass_fields__)
-        unknown = set(spec) - fields
-        if unknown:
-            raise ParameterError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: "
-                                 f"{sorted(fields)}")
-        missing = fields - {"heading_deg"} - set(spec)
-        if missing:
-            raise ParameterError(f"{where}: missing key(s) {sorted(missing)}")
-        try:
-            return cls(**spec)
-        except ParameterError as e:
-            raise ParameterError(f"{where}.{e}") from None
-        except TypeError as e:
-            raise ParameterError(f"{where}: {e}") from None
+        return dataclass_from_mapping(cls, spec, f"patches[{index}]",
+                                      set(cls.__dataclass_fields__) - {"heading_deg"})
 
     def contains(self, x: float, y: float) -> bool:
         ct, st = self._axes
