@@ -78,7 +78,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         k = k.strip()
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled")
         try:
-            if k in ("solver", "qpsol"):
+            if k in ("solver", "qpsol", "bias_mode"):
                 val = v.strip()
             elif k in flags:
                 if v.strip().lower() not in ("true", "false"):

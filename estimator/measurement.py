@@ -6,6 +6,7 @@ out only degrades the estimate."""
 from __future__ import annotations
 
 import math
+import sys
 
 REQUIRED = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
             "pitch_rad", "steer_rad", "cylinder_output_m", "tank_fill")
@@ -68,16 +69,38 @@ def invalid_channels(meas) -> tuple[str, ...]:
     return tuple(k for k in REQUIRED if _required_problem(meas, k)[0] is not None)
 
 
+# (channel, lowest, highest) of every required channel: the finite float range where no
+# limit is set, so that one chained comparison also refuses NaN and +-inf
+_BOUNDS = tuple((k, *LIMITS.get(k, (-sys.float_info.max, sys.float_info.max)))
+                for k in REQUIRED)
+
+
+def _required_channels(meas) -> dict[str, float]:
+    """The required channels as floats; on any problem the first one's message (the
+    slow path, :func:`_required_problem`, only when the fast one fails)."""
+    out = {}
+    try:
+        for k, lo, hi in _BOUNDS:
+            v = float(meas[k])
+            if not lo <= v <= hi:
+                break
+            out[k] = v
+        else:
+            return out
+    except (KeyError, TypeError, ValueError):
+        pass
+    for k in REQUIRED:
+        problem, _ = _required_problem(meas, k)
+        if problem:
+            raise MeasurementError(problem)
+    raise AssertionError("unreachable: the fast path refused what the slow one accepts")
+
+
 def validate(meas, t_prev: float | None) -> tuple[dict[str, float], tuple[str, ...]]:
     """(the checked channels, the optional channels that dropped out) or
     :class:`MeasurementError` naming the first bad required channel. An optional channel
     that is non-finite is a dropout: not used for this sample."""
-    out = {}
-    for k in REQUIRED:
-        problem, v = _required_problem(meas, k)
-        if problem:
-            raise MeasurementError(problem)
-        out[k] = v
+    out = _required_channels(meas)
     if t_prev is not None and out["t_s"] <= t_prev:
         raise MeasurementError(f"measurement field 't_s' = {out['t_s']:g} is not after the "
                                f"previous update ({t_prev:g})")

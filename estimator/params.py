@@ -112,6 +112,9 @@ class ParamMaps:
                     f"{source}: boom_folded={folded} needs tank_fill levels {list(TANK_LEVELS)},"
                     f" found {fills}")
             lst.sort(key=lambda c: c["tank_fill"])
+        # each configuration's polynomials as (name, coefficients), found once
+        self._polys = {id(c): tuple((k[:-5], tuple(c[k])) for k in c if k.endswith("_poly"))
+                       for lst in self._by_fold.values() for c in lst}
         self.data = data
         self._last_key: tuple | None = None
         self._last_params: VehicleParams | None = None
@@ -130,7 +133,7 @@ class ParamMaps:
     def _eval(self, c: dict, x: float) -> dict[str, float]:
         lo, hi = c["x_range"]
         xc = min(max(x, lo), hi)            # outside the calibrated range: hold the edge
-        ev = {k[:-5]: _horner(c[k], xc) for k in c if k.endswith("_poly")}
+        ev = {name: _horner(coef, xc) for name, coef in self._polys[id(c)]}
         H, L_r = ev["H"], ev["L_r"]
         k_r, k_p = ev["k_r"], ev["k_p"]
         zeta, m = c["damping_ratio"], c["m"]

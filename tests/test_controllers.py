@@ -480,3 +480,24 @@ def test_the_tightening_never_makes_standing_still_infeasible():
     assert cap_tightening(-0.70, 0.0, (0.2, 0.0), 0.65, 0.85) == (0.0, 0.0)
     assert rest_floor_excess(-0.70, 0.0, 0.65, 0.85) == pytest.approx(0.05)
     assert rest_floor_excess(0.40, -0.30, 0.65, 0.85) == pytest.approx(-0.15)
+
+
+def test_the_one_sided_offset_never_lowers_the_prediction():
+    """The offset-free feedback (controllers/mpc/feedback.py): one-sided (the default), the
+    estimator-minus-model offset applies only where the estimate reads more |LTR| than the
+    model, so the planned LTR is the worse of the two; two-sided it always applies. The
+    tightening is the same 2 sigma of the raw offset either way; a bad mode is named."""
+    from controllers.mpc.feedback import OffsetFeedback
+    one, two = OffsetFeedback(0.05, 0.3, 0.25), OffsetFeedback(0.05, 0.3, 0.25, "two_sided")
+    for _ in range(60):       # estimate 0.58 where the model reads 0.74; LTR_Lo the reverse
+        b1, t1 = one.update((0.58, -0.30), (0.74, -0.10))
+        b2, t2 = two.update((0.58, -0.30), (0.74, -0.10))
+    assert b1[0] == 0.0 and b1[1] == pytest.approx(-0.2, abs=1e-3)
+    assert b2 == pytest.approx([-0.16, -0.2], abs=1e-3)
+    np.testing.assert_array_equal(t1, t2)
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ValueError, match=r"mpc.bias_mode = 'both' is unknown; allowed: "
+                                         r"\['one_sided', 'two_sided'\]"):
+        MPCController(env, bias_mode="both")
+    env.close()

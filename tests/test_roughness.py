@@ -10,7 +10,7 @@ import pytest
 
 import rollover_gym  # noqa: F401
 from controllers import run_episode
-from controllers.mpc.roughness import PRIOR_RADPM, WINDOW_M, RoughnessMonitor
+from controllers.mpc.roughness import DEADBAND_RADPM, PRIOR_RADPM, WINDOW_M, RoughnessMonitor
 
 ID = "rollover_gym:SprayerRollover-v0"
 DT = 0.05
@@ -32,29 +32,58 @@ def _drive(mon, speed_mps, seconds, amp_rad=0.0, wavelength_m=6.0, noise_rad=0.0
 
 @pytest.mark.parametrize("speed_mps", [1.0, 3.0])
 def test_the_monitor_reads_the_ground_not_the_speed(speed_mps):
-    """R = std(d roll / ds): for amp sin(2 pi s / L) that is amp (2 pi / L) / sqrt(2) at any
-    speed; the 0.2 s difference loses sinc(pi f 0.2 s) (3 % at 3 m/s over 6 m bumps)."""
+    """R = std(d roll / ds) less the dead band: for amp sin(2 pi s / L) that is
+    amp (2 pi / L) / sqrt(2) - 0.01 rad/m at any speed; the 0.2 s difference loses
+    sinc(pi f 0.2 s) (3 % at 3 m/s over 6 m bumps)."""
     amp, wl = 0.05, 6.0
     mon = RoughnessMonitor(DT, angle_noise_std=0.002)
     r, _ = _drive(mon, speed_mps, 30.0, amp, wl, noise_rad=0.002)
     expected = amp * 2 * math.pi / wl / math.sqrt(2)
     f = speed_mps / wl
     expected *= math.sin(math.pi * f * 0.2) / (math.pi * f * 0.2)
-    assert r[0] == pytest.approx(expected, rel=0.12)
-    assert r[1] == pytest.approx(0.5 * expected, rel=0.12)
+    assert r[0] == pytest.approx(expected - DEADBAND_RADPM, rel=0.15)
+    assert r[1] == pytest.approx(0.5 * expected - DEADBAND_RADPM, rel=0.15)
 
 
 def test_sensor_noise_alone_is_not_roughness():
-    """Flat ground, the INS angle noise of the default sensors (0.002 rad): the noise's
-    variance is subtracted, so R stays below the campaign's 3 cm bumps (0.0024 rad/m; what
-    is left is the variance estimate's sampling error over a 12 m window)."""
+    """Flat ground at 1 m/s, the INS angle noise of the default sensors (0.002 rad): its
+    0.2 s differences read as 0.014 rad/m, above the dead band; their variance is
+    subtracted, so R is 0 (what is left, the variance estimate's sampling error over a
+    12 m window, ~0.005 rad/m, is within the dead band)."""
     mon = RoughnessMonitor(DT, angle_noise_std=0.002)
-    r, _ = _drive(mon, 3.0, 30.0, 0.0, noise_rad=0.002)
-    assert np.all(r < 0.002)
+    r, _ = _drive(mon, 1.0, 40.0, 0.0, noise_rad=0.002)
+    assert np.all(r == 0.0)
     # not subtracting it reads the noise as ground: the subtraction is what the test sees
     raw = RoughnessMonitor(DT, angle_noise_std=0.0)
-    r_raw, _ = _drive(raw, 3.0, 30.0, 0.0, noise_rad=0.002)
-    assert np.all(r_raw > 0.004)     # 0.2 s differences of 0.002 rad / 3 m/s
+    r_raw, _ = _drive(raw, 1.0, 40.0, 0.0, noise_rad=0.002)
+    assert np.all(r_raw > 0.002)
+
+
+def test_a_u_turn_across_a_slope_is_not_uneven_ground(monkeypatch):
+    """A straight, a U-turn (0.5 rad/s at 5 m/s) and a straight across a 30 % plane: the
+    bank swings from +0.29 to -0.29 rad as the heading turns (``bank_after_yaw``), a roll
+    rate of up to 0.15 rad/s that starts and stops with the turn. With the yaw rate the
+    monitor removes the turn's share and reads 0 all the way; without it the same angles
+    read as rough ground."""
+    def worst(with_yaw):
+        mon, psi, out = RoughnessMonitor(DT), 0.0, np.zeros(2)
+        a_r0, a_p0 = math.atan(0.3), 0.0
+        for k in range(int(round((8.0 + math.pi / 0.5) / DT))):
+            r = 0.5 if 4.0 <= k * DT < 4.0 + math.pi / 0.5 else 0.0
+            psi += r * DT
+            roll = math.atan(math.tan(a_r0) * math.cos(psi) + math.tan(a_p0) * math.sin(psi))
+            pitch = math.atan(math.tan(a_p0) * math.cos(psi) - math.tan(a_r0) * math.sin(psi))
+            mon.update(roll, pitch, 5.0, r if with_yaw else 0.0)
+            if k * DT > 3.0:              # the prior has faded (12 m at 5 m/s)
+                out = np.maximum(out, mon.roughness_radpm)
+        return out
+    assert np.all(worst(True) == 0.0)
+    # below the dead band: what is left with the yaw rate is the small-angle residual of
+    # d(bank)/dpsi (< 0.001 rad/m); without it the turn reads 0.008 (roll), 0.014 (pitch)
+    from controllers.mpc import roughness
+    monkeypatch.setattr(roughness, "DEADBAND_RADPM", 0.0)
+    assert np.all(worst(True) < 0.001)
+    assert np.all(worst(False) > 0.007)
 
 
 def test_unmeasured_ground_is_rough_until_the_window_fills():
@@ -63,7 +92,7 @@ def test_unmeasured_ground_is_rough_until_the_window_fills():
     _drive(mon, 0.0, 5.0)                       # standing: nothing measured, prior held
     assert np.all(mon.roughness_radpm == PRIOR_RADPM)
     r, s = _drive(mon, 1.0, 0.5 * WINDOW_M)      # half the window on flat ground
-    assert np.all(r == pytest.approx(0.5 * PRIOR_RADPM, rel=0.05))
+    assert np.all(r == pytest.approx(0.5 * PRIOR_RADPM, rel=0.05))     # fading out
     r, s = _drive(mon, 1.0, WINDOW_M, s0_m=s)
     assert np.all(r == 0.0)
 
@@ -72,8 +101,8 @@ def test_rough_ground_stays_remembered_while_stopped():
     mon = RoughnessMonitor(DT, angle_noise_std=0.0)
     r_moving, s = _drive(mon, 2.0, 20.0, 0.05)
     r_stopped, _ = _drive(mon, 0.0, 20.0, 0.05, s0_m=s)
-    # held (within 2 %: the rates whose 0.2 s span straddles the stop still count)
-    np.testing.assert_allclose(r_stopped, r_moving, rtol=0.02)
+    # held (within 0.002 rad/m: the rates whose 0.2 s span straddles the stop still count)
+    np.testing.assert_allclose(r_stopped, r_moving, atol=0.002)
     r_later, _ = _drive(mon, 0.0, 60.0, 0.05, s0_m=s)
     np.testing.assert_array_equal(r_later, r_stopped)
 

@@ -23,6 +23,7 @@ from controllers.oracle import _Capped
 
 DEFAULT = ("acc_cross_slope_bumps_20pct@1.0", "acc_cross_slope_bumps_20pct@2.0",
            "acc_cross_slope_bumps_20pct@3.3", "acc_boom_raised_turn_cross25@9",
+           "acc_field_uturn_downhill_cross30@9", "acc_road_90deg_25kmh_full@9",
            "field_sbend_12kmh_full_boom_high@9", "field_sbend_6kmh_full_boom_high@9")
 
 
@@ -35,7 +36,8 @@ def calibrate(item: str) -> str:
 
     def observe(e, info):
         z = e.unwrapped.last_measurement
-        r = mon.update(z["roll_rad"], z["pitch_rad"], z["speed_mps"]).copy()
+        r = mon.update(z["roll_rad"], z["pitch_rad"], z["speed_mps"],
+                       z["yaw_rate_radps"]).copy()
         rows.append((z["speed_mps"], *r,
                      abs(info["ltr_la_true"]) - abs(info["ltr_la"]),
                      abs(info["ltr_lo_true"]) - abs(info["ltr_lo"])))

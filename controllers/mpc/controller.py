@@ -40,6 +40,7 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
+from .feedback import OffsetFeedback
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
@@ -66,6 +67,8 @@ class MPCController(TimedController):
     path_preview        -      previewed curvature/speed plan (else held at the driver's)
     disturbance_feedback -     add the estimator-minus-model LTR offset (offset-free MPC)
     bias_max            -      bound of that offset (0..1)
+    bias_mode           -      ``"one_sided"``: the offset only where it raises |LTR|;
+                               ``"two_sided"``: always (the model follows the estimator)
     tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
     roughness_scale     -      x the calibrated roughness tightening (0: off; .roughness)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
@@ -81,7 +84,7 @@ class MPCController(TimedController):
                  tighten_max: float = 0.25, qpsol: str = "osqp",
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
                  max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
-                 roughness_scale: float = 1.0):
+                 roughness_scale: float = 1.0, bias_mode: str = "one_sided"):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -90,7 +93,7 @@ class MPCController(TimedController):
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
-            roughness_scale=roughness_scale)
+            roughness_scale=roughness_scale, bias_mode=bias_mode)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.limit = ctx.ltr_limit - margin
@@ -101,10 +104,8 @@ class MPCController(TimedController):
         self.qpsol = qpsol
         self.ipopt_options, self.compiled = dict(ipopt_options or {}), bool(compiled)
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
-        self.disturbance_feedback, self.bias_max = disturbance_feedback, bias_max
-        self._bias = np.zeros(2)
-        self._resid: list[np.ndarray] = []
-        self.tighten_max = tighten_max
+        self.disturbance_feedback = disturbance_feedback
+        self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode)
         self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
                                           angle_noise_std(env))
         self._last_v_cmd = 0.0
@@ -146,8 +147,7 @@ class MPCController(TimedController):
         self.constraint_active_steps = 0
         self.recovery = InfeasibleRecovery(self.ctx.dt_s)
         self._stop_boom_m = None
-        self._bias = np.zeros(2)
-        self._resid = []
+        self.feedback.reset()
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
         self._failed_in_row = 0
         self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
@@ -160,7 +160,7 @@ class MPCController(TimedController):
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
-            self._bias, self._resid = np.zeros(2), []
+            self.feedback.reset()
             self.roughness.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)
@@ -212,7 +212,8 @@ class MPCController(TimedController):
         d0 = min(max(float(obs[ix["steer_rad"]]), -m.steer_max_rad), m.steer_max_rad)
         h_now = min(max(h_now, h_lo), h_hi)
         P = np.empty(self._P.size)
-        rough = self.roughness.update(obs[ix["roll_rad"]], obs[ix["pitch_rad"]], v0)
+        rough = self.roughness.update(obs[ix["roll_rad"]], obs[ix["pitch_rad"]], v0,
+                                      obs[ix["yaw_rate_radps"]])
         vals = dict(bias=[0.0, 0.0], tighten=[0.0, 0.0], rough=rough, x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
                         float(obs[ix["heading_error_rad"]])],
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
@@ -225,25 +226,15 @@ class MPCController(TimedController):
             P[self._P.slices["bias"]], P[self._P.slices["tighten"]] = self._update_bias(P, info)
         return P, v_max
 
-    def _update_bias(self, P, info) -> np.ndarray:
-        """Offset-free MPC: the estimator's LTR (dynamic roll/pitch, seed §2.1) minus the
-        prediction model's quasi-static one at the current state, low-passed (tau 0.5 s)
-        and bounded to +-bias_max; the model then errs on the estimator's side."""
+    def _update_bias(self, P, info) -> tuple[np.ndarray, np.ndarray]:
+        """(bias, tightening) of the offset-free feedback (:mod:`.feedback`) at the current
+        state: the estimator's LTR against the model's."""
         x0 = P[self._P.slices["x0"]]
         m = self.mp
         vdot = np.clip((self._last_v_cmd - x0[0]) / m.drive_time_constant_s,
                        -m.brake_decel_max_mps2, m.drive_accel_max_mps2)
-        la0, lo0 = (float(v) for v in self._model_ltr_now(x0[0], x0[1], x0[2], vdot, P))
-        est = np.array([info["ltr_la"], info["ltr_lo"]], dtype=float)
-        raw = np.clip(est - [la0, lo0], -self.bias_max, self.bias_max)
-        dt_ctrl = self.ctx.dt_s
-        a = dt_ctrl / (0.5 + dt_ctrl)
-        self._bias = (1 - a) * self._bias + a * raw
-        # the spread of the error over the last 2 s tightens the constraint by 2 sigma
-        self._resid.append(raw)
-        del self._resid[:-int(round(2.0 / dt_ctrl))]
-        sigma = np.std(np.asarray(self._resid), axis=0) if len(self._resid) > 4 else np.zeros(2)
-        return self._bias, np.minimum(self.tighten_max, 2.0 * sigma)
+        model_now = [float(v) for v in self._model_ltr_now(x0[0], x0[1], x0[2], vdot, P)]
+        return self.feedback.update((info["ltr_la"], info["ltr_lo"]), model_now)
 
     def _initial_guess(self, P) -> np.ndarray:
         X, q = self._X, self._P.split(P)

@@ -12,7 +12,7 @@ in 1 053 of 1 080 steps).
 
 Two parts:
 
-* the **tightening** (2 sigma of the model error while moving, ``MPCController._update_bias``)
+* the **tightening** (2 sigma of the model error while moving, ``.feedback``)
   is capped so that it never makes the rest floor infeasible (:func:`cap_tightening`): it
   measures the error of the dynamic prediction, which standing still removes, and
   uncapped it had the optimiser swerve for slack on ground where stopping is safe;

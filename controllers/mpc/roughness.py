@@ -6,7 +6,7 @@ around it and the quasi-static estimate does not see it. On ``acc_cross_slope_bu
 (15 cm bumps, 20 % cross-slope) at 3.3 m/s the estimate stayed at -0.45 ... -0.6 while the
 truth reached -1.00 and the machine tipped up; a capped driver is safe there only at
 <= 1.0 m/s (boom high) or 1.5 m/s (boom low). The offset tightening (2 sigma of the
-estimator-minus-model error, ``MPCController._update_bias``) cannot see it either: both are
+estimator-minus-model error, ``.feedback``) cannot see it either: both are
 quasi-static and agree.
 
 What the sensors do see is the body's roll and pitch *rate* (the INS angles differenced at
@@ -23,23 +23,30 @@ tube whose width follows the speed). (0.05 m/s keeps the term's curvature finite
 
 Calibration (2026-12-17, ``python tools/roughness_calibration.py``: this simulator, seed 0,
 a speed-capped driver, the monitor on the noisy INS angles as the MPC reads them): the 95th
-percentile of |true| - |estimate| while moving (> 0.5 m/s) against the median R and speed;
-c95 = p95 / (R v sqrt(v + 0.05)):
+percentile of |true| - |estimate| while moving (> 0.5 m/s) against the median R (after the
+dead band) and speed; c95 = p95 / (R v sqrt(v + 0.05)):
 
 | scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | R pitch | p95 miss LTR_Lo | c95 |
 |---|---|---|---|---|---|---|
-| acc_cross_slope_bumps_20pct @ 1.0 m/s | 0.0399 | 0.126 | 3.09 | 0.0330 | 0.052 | 1.53 |
-| acc_cross_slope_bumps_20pct @ 2.0 m/s | 0.0543 | 0.502 | 3.31 | 0.0549 | 0.229 | 1.50 |
-| acc_cross_slope_bumps_20pct @ 3.3 m/s | 0.0392 | 0.633 | 2.82 | 0.0587 | 0.415 | 1.24 |
-| acc_boom_raised_turn_cross25 (3 cm bumps, 16 km/h) | 0.0053 | 0.173 | 3.66 | 0.0081 | 0.128 | 1.76 |
-| field_sbend_12kmh_full_boom_high (3 cm bumps) | 0.0024 | 0.038 | 2.61 | 0.0137 | 0.070 | 0.84 |
-| field_sbend_6kmh_full_boom_high | 0.0000 | 0.024 | — (below the noise) | 0.0074 | 0.008 | 0.50 |
+| acc_cross_slope_bumps_20pct @ 1.0 m/s | 0.0565 | 0.126 | 2.18 | 0.0403 | 0.052 | 1.25 |
+| acc_cross_slope_bumps_20pct @ 2.0 m/s | 0.0554 | 0.502 | 3.25 | 0.0506 | 0.229 | 1.62 |
+| acc_cross_slope_bumps_20pct @ 3.3 m/s | 0.0375 | 0.633 | 2.95 | 0.0474 | 0.415 | 1.53 |
+| acc_boom_raised_turn_cross25 (3 cm bumps) | 0.0017 | 0.173 | (11.6) | 0.0022 | 0.128 | (6.6) |
+| acc_field_uturn_downhill_cross30 (3 cm bumps) | 0.0089 | 0.450 | (5.1) | 0.0056 | 0.252 | (4.5) |
+| acc_road_90deg_25kmh_full (asphalt) | 0.0001 | 0.265 | — | 0.0000 | 0.074 | — |
+| field_sbend_12kmh_full_boom_high (3 cm bumps) | 0.0000 | 0.038 | — | 0.0052 | 0.070 | 2.20 |
+| field_sbend_6kmh_full_boom_high | 0.0000 | 0.024 | — | 0.0030 | 0.008 | 1.22 |
 
-hence GAIN = (3.0, 1.5) for (LTR_La, LTR_Lo): one constant across 1-4.3 m/s and 3-15 cm
-bumps, where a term linear in v needed 3.2 at 1 m/s and 4.9 at 3.3 m/s. On the campaign's
-3 cm bumps at 12 km/h the term is ~0.06 on LTR_La, far from binding there; on the 15 cm
-bumps it is ~0.15 at 1 m/s, so the MPC (limit 0.65, the slope alone 0.5) drives at ~1 m/s,
-where the capped driver stays at 0.74.
+hence GAIN = (3.0, 1.5) for (LTR_La, LTR_Lo), one constant across 1-3.3 m/s on the 15 cm
+bumps (a term linear in v needed 3.2 at 1 m/s and 4.9 at 3.3 m/s in a first calibration). The
+misses in brackets are the turn's own roll dynamics on nearly smooth ground, not roughness: the term is not
+meant to cover them (the offset tightening and the margin do). Two things keep it off
+smooth ground: the turn's share of the angle rates on a tilted plane is removed (a U-turn
+across a 30 % slope swings the bank by 0.6 rad), and a dead band of 0.01 rad/m is
+subtracted (asphalt with the turns of a road accident reads <= 0.006 rad/m without it, the
+campaign's 3 cm bumps 0.003-0.005). On the campaign the term is <= 0.05 on LTR_Lo and 0 on
+LTR_La; on the 15 cm bumps ~0.15 at 1 m/s, so the MPC (limit 0.65, the slope alone 0.5)
+drives at ~1 m/s, where the capped driver stays at 0.74.
 """
 
 from __future__ import annotations
@@ -55,7 +62,9 @@ WINDOW_S = 2.0             # ... and at least the last 2 s
 LAG_STEPS = 4              # the rates' difference span [control steps]
 MIN_SPEED_MPS = 0.5        # rates at a lower speed are left out: the noise / v blows up
 MIN_SAMPLES = 10           # fewer rates in the window than this: R is held
-PRIOR_RADPM = 0.03         # R before any is measured (the 15 cm bumps read 0.04-0.05)
+DEADBAND_RADPM = 0.01      # R above what smooth ground and the manoeuvres give (<= 0.006)
+PRIOR_RADPM = 0.03         # R before any is measured (the 15 cm bumps read 0.03-0.055)
+RECENT_M = 4.0             # ... and the spread over the last 4 m, if larger
 MAX_GAIN_R = 1.0           # bound of GAIN x R (a spike of the rates is not a wall)
 
 
@@ -78,6 +87,7 @@ class RoughnessMonitor:
 
     def reset(self) -> None:
         self._angles: deque[tuple[float, float]] = deque()
+        self._turned = np.zeros(2)    # the turn's integrated share of roll and pitch
         self._speeds: deque[float] = deque()
         self._window_m = 0.0          # the distance the kept samples span
         self._travel_m = 0.0
@@ -86,9 +96,16 @@ class RoughnessMonitor:
         self.roughness_radpm = np.full(2, PRIOR_RADPM)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
 
-    def _push(self, roll_rad: float, pitch_rad: float, speed_mps: float) -> None:
-        """Keep the samples of the last WINDOW_M of travel (at least WINDOW_S)."""
-        self._angles.append((float(roll_rad), float(pitch_rad)))
+    def _push(self, roll_rad: float, pitch_rad: float, speed_mps: float,
+              yaw_rate_radps: float) -> None:
+        """Keep the samples of the last WINDOW_M of travel (at least WINDOW_S): the angles
+        less what turning on the local plane gives them, d(alpha_r, alpha_p)/dpsi =
+        (alpha_p, -alpha_r) (``estimator.models.bank_after_yaw`` at small angles), so that
+        a U-turn across a slope is not read as uneven ground."""
+        r = float(yaw_rate_radps) * self.dt
+        self._turned += (float(pitch_rad) * r, -float(roll_rad) * r)
+        self._angles.append((float(roll_rad) - self._turned[0],
+                             float(pitch_rad) - self._turned[1]))
         self._speeds.append(abs(float(speed_mps)))
         self._window_m += self._speeds[-1] * self.dt
         self._travel_m += self._speeds[-1] * self.dt
@@ -97,8 +114,9 @@ class RoughnessMonitor:
             self._window_m -= self._speeds.popleft() * self.dt
             self._angles.popleft()
 
-    def update(self, roll_rad: float, pitch_rad: float, speed_mps: float) -> np.ndarray:
-        self._push(roll_rad, pitch_rad, speed_mps)
+    def update(self, roll_rad: float, pitch_rad: float, speed_mps: float,
+               yaw_rate_radps: float = 0.0) -> np.ndarray:
+        self._push(roll_rad, pitch_rad, speed_mps, yaw_rate_radps)
         if len(self._angles) > LAG_STEPS + MIN_SAMPLES:
             a, v = np.asarray(self._angles), np.asarray(self._speeds)
             rates = (a[LAG_STEPS:] - a[:-LAG_STEPS]) / (LAG_STEPS * self.dt)
@@ -107,14 +125,24 @@ class RoughnessMonitor:
             v_span = 0.5 * (v[LAG_STEPS:] + v[:-LAG_STEPS])
             ok = v_span >= MIN_SPEED_MPS
             if ok.sum() >= MIN_SAMPLES:
-                per_m = rates[ok] / v_span[ok, None]
-                centred = per_m - per_m.mean(axis=0)
-                noise = self.noise_var * np.mean(1.0 / v_span[ok] ** 2)
-                var = np.maximum(np.mean(centred ** 2, axis=0) - noise, 0.0)
+                per_m, v_ok = rates[ok] / v_span[ok, None], v_span[ok]
+                # the whole window, and its last RECENT_M: rougher ground ahead is seen
+                # within a few metres, not diluted by the smoother 12 m behind
+                recent = np.cumsum(v_ok[::-1] * self.dt)[::-1] <= RECENT_M
+                spread = self._spread(per_m, v_ok)
+                if recent.sum() >= MIN_SAMPLES:
+                    spread = np.maximum(spread, self._spread(per_m[recent], v_ok[recent]))
                 prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / WINDOW_M)
-                self.roughness_radpm = np.maximum(np.sqrt(var), prior)
+                rough = np.maximum(spread - DEADBAND_RADPM, 0.0)
+                self.roughness_radpm = np.maximum(rough, prior)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
         return self.gain_r
+
+    def _spread(self, per_m: np.ndarray, v_mps: np.ndarray) -> np.ndarray:
+        """std of the per-metre rates (roll, pitch), less the sensor noise's share."""
+        centred = per_m - per_m.mean(axis=0)
+        noise = self.noise_var * np.mean(1.0 / v_mps ** 2)
+        return np.sqrt(np.maximum(np.mean(centred ** 2, axis=0) - noise, 0.0))
 
 
 def angle_noise_std(env) -> float:

@@ -1,0 +1,54 @@
+"""Offset-free MPC: the estimator-minus-model LTR offset and the tightening by its spread.
+
+The estimator's LTR (dynamic roll/pitch, seed §2.1) minus the prediction model's
+quasi-static one at the current state is low-passed (tau 0.5 s), bounded to +-bias_max and
+held over the horizon (``bias``); the spread of the raw offset over the last 2 s tightens
+the constraint by 2 sigma (``tighten``, <= tighten_max; tube-style).
+
+``mode="one_sided"`` (the default since 2026-12-17) applies the offset only where the
+estimator reads more load transfer than the model: in a U-turn across a 30 % slope
+(``acc_field_uturn_downhill_cross30``) the estimate lagged the truth by 0.3-0.4 (0.58 at a
+true 1.00) while the model read 0.16 more; two-sided, the offset pulled the prediction
+down to the estimate, a wheel lifted and the boom struck the ground. One-sided, the worse
+of the two is planned against (max |LTR| 0.62, no strike). ``"two_sided"``: the model
+always follows the estimator (the design before).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BIAS_MODES = ("one_sided", "two_sided")
+BIAS_TAU_S = 0.5            # low-pass of the offset
+SPREAD_WINDOW_S = 2.0       # the raw offset's window for the 2 sigma tightening
+
+
+class OffsetFeedback:
+    """``update(est, model_now)`` once per control step -> (bias, tightening), each a
+    (LTR_La, LTR_Lo) pair."""
+
+    def __init__(self, ctrl_dt_s: float, bias_max: float, tighten_max: float,
+                 mode: str = "one_sided"):
+        self.dt, self.bias_max, self.tighten_max = float(ctrl_dt_s), bias_max, tighten_max
+        self.mode = mode
+        self.reset()
+
+    def reset(self) -> None:
+        self.bias = np.zeros(2)
+        self._resid: list[np.ndarray] = []
+
+    def update(self, est, model_now) -> tuple[np.ndarray, np.ndarray]:
+        est, model_now = np.asarray(est, dtype=float), np.asarray(model_now, dtype=float)
+        raw = np.clip(est - model_now, -self.bias_max, self.bias_max)
+        a = self.dt / (BIAS_TAU_S + self.dt)
+        self.bias = (1 - a) * self.bias + a * raw
+        self._resid.append(raw)
+        del self._resid[:-int(round(SPREAD_WINDOW_S / self.dt))]
+        sigma = np.std(np.asarray(self._resid), axis=0) if len(self._resid) > 4 else np.zeros(2)
+        bias = self.bias.copy()
+        if self.mode == "one_sided":
+            # off at once where the estimate falls below the model (a low-pass of only the
+            # excess, fading in and out over tau, was measured too: it let the bumpy
+            # cross-slope and the U-turn on 30 % reach 1.00 again)
+            bias = np.where(np.abs(est) > np.abs(model_now), bias, 0.0)
+        return bias, np.minimum(self.tighten_max, 2.0 * sigma)
