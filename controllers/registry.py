@@ -76,7 +76,8 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         if not eq:
             raise ControllerSpecError(f"controller {spec!r}: {item!r} is not key=value")
         k = k.strip()
-        flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled")
+        flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
+                 "path_keeping")
         try:
             if k in ("solver", "qpsol", "bias_mode"):
                 val = v.strip()

@@ -46,6 +46,7 @@ from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .options import check_options
+from .path_keeping import corridor_half_widths, positions_ahead, sharpest_bend_beyond
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
@@ -71,6 +72,10 @@ class MPCController(TimedController):
                                ``"two_sided"``: always (the model follows the estimator)
     tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
     roughness_scale     -      x the calibrated roughness tightening (0: off; .roughness)
+    path_keeping        -      the soft path corridor, the terminal set and the preview
+                               at the plan's speeds (off by default: docs/controllers.md)
+    corridor_m          m      half-width of that corridor |e_y| (a tramline: 1 m, less
+                               the model's error); its weight ``corridor``
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -84,7 +89,8 @@ class MPCController(TimedController):
                  tighten_max: float = 0.25, qpsol: str = "osqp",
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
                  max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
-                 roughness_scale: float = 1.0, bias_mode: str = "one_sided"):
+                 roughness_scale: float = 1.0, bias_mode: str = "one_sided",
+                 path_keeping: bool = False, corridor_m: float = 0.3):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -93,9 +99,10 @@ class MPCController(TimedController):
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
-            roughness_scale=roughness_scale, bias_mode=bias_mode)
+            roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m)
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
+        self.corridor_m, self.path_keeping = float(corridor_m), bool(path_keeping)
         self.limit = ctx.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N = max(2, int(round(horizon_s / dt_s)))
@@ -115,7 +122,7 @@ class MPCController(TimedController):
         self._idx = ctx.obs_index
         model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
         self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
-                               self.diagonal_limit, terrain_preview)
+                               self.diagonal_limit, terrain_preview, self.path_keeping)
         mdl = self.model
         self._X, self._P, self._lbz, self._ubz = mdl.X, mdl.P, mdl.lbz, mdl.ubz
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
@@ -184,10 +191,12 @@ class MPCController(TimedController):
         v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
         t_k = dt * np.arange(N)
         if self.path_preview:
-            # positions along the path at the current speed (or the plan's, if higher):
-            # conservative, a slower plan reaches the bends later than predicted
-            ahead = np.cumsum(np.full(N, dt * max(v0, v_cmd, 0.5))) - dt * max(v0, v_cmd, 0.5)
+            v_hi = max(v0, v_cmd, 0.5)
+            warm = self._warm[0][self._X.slices["v"]] if self._warm is not None else None
+            ahead = positions_ahead(N, dt, v_hi, warm if self.path_keeping else None)
             kappa, v_plan = env.path_preview(ahead)
+            kappa_term = (sharpest_bend_beyond(env, ahead[-1] + dt * v_hi, v_hi)
+                          if self.path_keeping else 0.0)
             # the driver's steering plus the feed-forward change of the path curvature
             dff = np.arctan(m.wheelbase_m * kappa)
             d_ref = np.clip(d_cmd + dff - dff[0], -m.steer_max_rad, m.steer_max_rad)
@@ -199,6 +208,7 @@ class MPCController(TimedController):
             h_ref[0] = h_cmd
         else:
             kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))
+            kappa_term = kappa[-1]
             d_ref, v_ref, h_ref = np.full(N, d_cmd), np.full(N, v_cmd), np.full(N, h_cmd)
         fill, x = float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]])
         p = env.vehicle_params(fill, x)
@@ -219,7 +229,9 @@ class MPCController(TimedController):
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
-                    w_path=[self.weights.path])
+                    w_path=[self.weights.path], corridor=corridor_half_widths(
+                        self.N, self.corridor_m, obs[ix["lateral_error_m"]]),
+                    kappa_term=[kappa_term])
         for k, sl in self._P.slices.items():
             P[sl] = vals[k]
         if self.disturbance_feedback:

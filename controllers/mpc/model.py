@@ -36,6 +36,9 @@ from .roughness import SPEED_SOFTENING_MPS
 # The speed loop uses the machine's own drive_time_constant_s.
 STEER_LAG_S = 0.15
 BOOM_LAG_S = 0.3
+# the travel over which a heading error at the horizon's end is projected (the steering,
+# rate limited at 20 deg/s, takes ~1 s to turn a 0.3 rad error away: 3 m at 3 m/s)
+TERMINAL_HEADING_M = 3.0
 
 
 @dataclass(frozen=True)
@@ -45,9 +48,11 @@ class MPCWeights:
     speed: float = 1.0       # (v_cmd - v_intent)^2: productivity
     steer: float = 20.0      # (delta_cmd - delta_ref)^2: the driver's steering intent
     boom: float = 0.5        # (h_cmd - h_plan)^2
-    path: float = 0.5        # e_y^2 + 10 e_psi^2 (0 in safety-filter mode)
+    path: float = 0.5        # e_y^2 + 10 e_psi^2
     rate: float = 0.5        # input rates (steering x 10)
     slack: float = 1e4       # LTR slack s + s^2
+    corridor: float = 300.0  # path-corridor slack e + e^2 [m]: leaving the tramline costs
+    #                          more than slowing down (a 4 m/s slower bend costs ~16 a step)
 
 
 class Layout:
@@ -82,18 +87,20 @@ class MPCModel:
     the functions ``predicted_ltr(z, p)`` and ``model_ltr_now(v, d, h, vdot, p)``."""
 
     def __init__(self, machine, N: int, dt: float, weights: MPCWeights, limit: float,
-                 diagonal_limit: float, terrain_preview: bool = True):
+                 diagonal_limit: float, terrain_preview: bool = True,
+                 path_keeping: bool = False):
         self.mp, self.N, self.dt, self.weights = machine, N, dt, weights
         self.limit, self.diagonal_limit = limit, diagonal_limit
-        self.terrain_preview = terrain_preview
+        self.terrain_preview, self.path_keeping = terrain_preview, path_keeping
         self._build()
 
     def _build(self) -> None:  # noqa: C901 - the NLP in one place, in the order it is read
         # (the allowed exception to the package's 60-line rule, tests/test_layout.py: the
         # constraints and the objective of one stage are easiest to check side by side)
         m, N, dt = self.mp, self.N, self.dt
+        corridor_slack = {"se": N} if self.path_keeping else {}
         X = Layout(v=N + 1, d=N + 1, h=N + 1, psi=N + 1, ey=N + 1, epsi=N + 1,
-                    vc=N, dc=N, hc=N, s=N)
+                   vc=N, dc=N, hc=N, s=N, **corridor_slack)
         P = self._parameter_layout()
         self.X, self.P = X, P
         z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
@@ -148,6 +155,11 @@ class MPCModel:
             g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
             lbg += [-ca.inf] * 4
             ubg += [self.diagonal_limit] * 4
+            if self.path_keeping:   # the path corridor |e_y| <= half-width + se, soft
+                g += self.corridor_constraints(x["ey"][k + 1], x["se"][k], q["corridor"][k])
+                lbg += [-ca.inf] * 2
+                ubg += [0.0] * 2
+                J += w.corridor * (x["se"][k] ** 2 + x["se"][k])
             J += (w.speed * (x["vc"][k] - q["v_ref"][k]) ** 2
                   + w.steer * (x["dc"][k] - q["d_ref"][k]) ** 2
                   + w.boom * (x["hc"][k] - q["h_ref"][k]) ** 2
@@ -157,6 +169,13 @@ class MPCModel:
                 J += w.rate * ((x["vc"][k] - x["vc"][k - 1]) ** 2
                                + 10.0 * (x["dc"][k] - x["dc"][k - 1]) ** 2
                                + (x["hc"][k] - x["hc"][k - 1]) ** 2)
+        if self.path_keeping:
+            rows = self.terminal_constraints(x["v"][N], x["h"][N], x["psi"][N], x["s"][N - 1],
+                                             q, (mass, H0, dHdh, k_r, k_p, Lf, Lr, h0, T))
+            rows += self.terminal_corridor(x["ey"][N], x["epsi"][N], x["se"][N - 1], q)
+            g += rows
+            lbg += [-ca.inf] * len(rows)
+            ubg += [self.limit] * 4 + [self.diagonal_limit] * 4 + [0.0] * 2
         self._bounds(X)
         # the predicted load transfer of a plan (diagnostics, tests)
         self.predicted_ltr = ca.Function("predicted_ltr", [z, p],
@@ -169,7 +188,39 @@ class MPCModel:
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                      bias=2, tighten=2, rough=2)
+                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1)
+
+    @classmethod
+    def terminal_corridor(cls, ey, epsi, se, q) -> list:
+        """The terminal corridor: the lateral error the end point's heading error makes
+        over TERMINAL_HEADING_M more of travel, ``e_y + D sin(e_psi)``, within the corridor
+        (soft, the last point's ``se``): a plan may not end pointing off the path. A
+        distance, not ``v T``: with ``v T`` stopping cancelled the term, and the MPC
+        parked 2.3 m off the path in a U-turn rather than steer back."""
+        return cls.corridor_constraints(ey + TERMINAL_HEADING_M * ca.sin(epsi), se,
+                                        q["corridor"][-1])
+
+    def terminal_constraints(self, v, h, psi, s, q, veh) -> list:
+        """The terminal set: at the horizon's end the machine must be able to take the
+        sharpest bend of the path just beyond it (``q["kappa_term"]``, signed, over the
+        braking distance) at its terminal speed on the path's own steering, within the
+        same |LTR| limits (rows ``<= limit`` x 4, then ``<= diagonal_limit`` x 4, soft by
+        the last point's slack ``s``). Without it a plan entered a 7 m bend at 6.9 m/s
+        under-steering inside the 3 s horizon and left the consequence beyond it."""
+        L = veh[5] + veh[6]
+        d_path = ca.atan(L * q["kappa_term"][0])
+        la, lo = self.ltr(v, d_path, h, psi, 0.0, q, veh)
+        la, lo = la + q["bias"][0], lo + q["bias"][1]
+        t_la, t_lo = self.tightening(q, v)
+        return ([la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
+                + [e + t_la + t_lo - s for e in (la + lo, la - lo, -la + lo, -la - lo)])
+
+    @staticmethod
+    def corridor_constraints(ey, se, half_width) -> list:
+        """The soft path corridor |e_y| <= ``half_width`` + se as two ``<= 0`` rows: a
+        sprayer that leaves its tramline drives over the crop (issue 16.4), so where the
+        LTR constraint binds the plan slows down rather than widening the bend."""
+        return [ey - half_width - se, -ey - half_width - se]
 
     @staticmethod
     def tightening(q, v):
@@ -218,7 +269,7 @@ class MPCModel:
         box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
                "h": (m.boom_height_min_m, m.boom_height_max_m), "psi": (-np.inf, np.inf),
                "ey": (-np.inf, np.inf), "epsi": (-np.inf, np.inf)}
-        box.update(vc=box["v"], dc=box["d"], hc=box["h"], s=(0.0, np.inf))
+        box.update(vc=box["v"], dc=box["d"], hc=box["h"], s=(0.0, np.inf), se=(0.0, np.inf))
         for k, sl in X.slices.items():
             lb[sl], ub[sl] = box[k]
         self.lbz, self.ubz = lb, ub

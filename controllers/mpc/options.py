@@ -16,7 +16,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
                   tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
-                  bias_mode="one_sided",
+                  bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -40,6 +40,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                 machine.boom_height_max_m)
     check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
     check_range("mpc.roughness_scale", roughness_scale, 0.0, 10.0)
+    check_range("mpc.corridor_m", corridor_m, 0.05, 50.0)
     if bias_mode not in BIAS_MODES:
         raise ParameterError(f"mpc.bias_mode = {bias_mode!r} is unknown; allowed: "
                              f"{list(BIAS_MODES)}")

@@ -16,10 +16,12 @@ v d h       speed (m/s), steering (rad), boom height (m): first-order actuators
 psi ey epsi yaw since now (rad), lateral (m) and heading (rad) error to the path
 a           the acceleration of the step that ended here (m/s^2): LTR_Lo's forcing
 s           the LTR slack of the constraint at this point (>= 0), set by ``sc``
+se          the path corridor's slack at this point (m, >= 0), set by ``sec``
 pv pd ph    the previous step's commands: their rates are penalised
 ==========  ====================================================================
 
-controls ``vc dc hc`` (speed, steering, boom commands) and ``sc`` (the next point's slack).
+controls ``vc dc hc`` (speed, steering, boom commands), ``sc`` and ``sec`` (the next
+point's slacks).
 """
 
 from __future__ import annotations
@@ -33,21 +35,32 @@ STATES = ("v", "d", "h", "psi", "ey", "epsi", "a", "s", "pv", "pd", "ph")
 CONTROLS = ("vc", "dc", "hc", "sc")
 
 
+def stage_variables(path_keeping: bool) -> tuple[tuple, tuple]:
+    """(states, controls) of a stage: the corridor's slack ``se``/``sec`` (after the
+    LTR slack) only with ``path_keeping``."""
+    if not path_keeping:
+        return STATES, CONTROLS
+    return STATES[:8] + ("se",) + STATES[8:], CONTROLS + ("sec",)
+
+
 class StageLayout:
     """Named index sets of the interleaved vector ``[x_0, u_0, ..., x_N]``: ``slices[name]``
     holds the indices of one variable over its stages (states N + 1, controls N; the
     slack ``s`` over the constrained points 1..N), used like :class:`.model.Layout`."""
 
-    def __init__(self, N: int):
-        nx, nu = len(STATES), len(CONTROLS)
+    def __init__(self, N: int, path_keeping: bool = False):
+        self.states, self.controls = stage_variables(path_keeping)
+        nx, nu = len(self.states), len(self.controls)
         self.N, self.nx, self.nu = N, nx, nu
         self.size = (N + 1) * nx + N * nu
         start = np.arange(N + 1) * (nx + nu)
-        self.state_index = {n: start + i for i, n in enumerate(STATES)}
-        self.control_index = {n: start[:N] + nx + i for i, n in enumerate(CONTROLS)}
+        self.state_index = {n: start + i for i, n in enumerate(self.states)}
+        self.control_index = {n: start[:N] + nx + i for i, n in enumerate(self.controls)}
         self.slices = {**{n: self.state_index[n] for n in STATES[:6]},
                        "vc": self.control_index["vc"], "dc": self.control_index["dc"],
                        "hc": self.control_index["hc"], "s": self.state_index["s"][1:]}
+        if path_keeping:
+            self.slices["se"] = self.state_index["se"][1:]
         # the warm start's shift as one gather: each entry takes its next stage's value
         self._shift = np.arange(self.size)
         for idx in list(self.state_index.values()) + list(self.control_index.values()):
@@ -55,8 +68,8 @@ class StageLayout:
 
     def stage(self, z, k: int):
         """(x_k, u_k) of the vector z as dicts of names (u_N is empty)."""
-        x = {n: z[int(self.state_index[n][k])] for n in STATES}
-        u = {n: z[int(self.control_index[n][k])] for n in CONTROLS} if k < self.N else {}
+        x = {n: z[int(self.state_index[n][k])] for n in self.states}
+        u = {n: z[int(self.control_index[n][k])] for n in self.controls} if k < self.N else {}
         return x, u
 
     def split(self, vec) -> dict:
@@ -74,7 +87,7 @@ class StagewiseMPCModel(MPCModel):
 
     def _build(self) -> None:  # noqa: C901 - the OCP in one place, stage by stage
         N, w = self.N, self.weights
-        X = StageLayout(N)
+        X = StageLayout(N, self.path_keeping)
         P = self._parameter_layout()
         self.X, self.P = X, P
         z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
@@ -94,12 +107,13 @@ class StagewiseMPCModel(MPCModel):
             x, u = X.stage(z, k)
             if k < N:       # gap closing first (fatrop's order): x_{k+1} - F(x_k, u_k) = 0
                 nxt, _ = X.stage(z, k + 1)
-                for n, f in zip(STATES, self._dynamics(x, u, q["kappa"][k], L)):
-                    add(nxt[n] - f, 0.0, 0.0)
+                f = self._dynamics(x, u, q["kappa"][k], L)
+                for n in X.states:
+                    add(nxt[n] - f[n], 0.0, 0.0)
             n_before = len(g)
             if k == 0:      # the measured state; the auxiliary states start at zero
                 x0 = dict(zip(("v", "d", "h", "ey", "epsi"), (q["x0"][i] for i in range(5))))
-                for n in STATES:
+                for n in X.states:
                     add(x[n] - x0.get(n, 0.0), 0.0, 0.0)
             else:           # load transfer at this point, soft-constrained (as MPCModel)
                 la, lo = self.ltr(x["v"], x["d"], x["h"], x["psi"], x["a"], q, veh)
@@ -113,6 +127,7 @@ class StagewiseMPCModel(MPCModel):
                     add(e + t_la + t_lo - x["s"], -ca.inf, self.diagonal_limit)
                 J += (q["w_path"][0] * (x["ey"] ** 2 + 10.0 * x["epsi"] ** 2)
                       + w.slack * (x["s"] ** 2 + x["s"]))
+                J += self._path_keeping_rows(k, x, q, veh, add)
             if k < N:
                 J += self._input_constraints_and_cost(k, x, u, q, add)
             ng.append(len(g) - n_before)
@@ -124,6 +139,21 @@ class StagewiseMPCModel(MPCModel):
         self.nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
         self.equality = equality
         self.structure = {"nx": [X.nx] * (N + 1), "nu": [X.nu] * N + [0], "ng": ng, "N": N}
+
+    def _path_keeping_rows(self, k, x, q, veh, add):
+        """Point k's corridor rows and their cost, and at k = N the terminal set (as
+        MPCModel, ``path_keeping`` only; 0 and no rows without it)."""
+        if not self.path_keeping:
+            return 0
+        for e in self.corridor_constraints(x["ey"], x["se"], q["corridor"][k - 1]):
+            add(e, -ca.inf, 0.0)
+        if k == self.N:
+            rows = self.terminal_constraints(x["v"], x["h"], x["psi"], x["s"], q, veh)
+            for i, e in enumerate(rows):
+                add(e, -ca.inf, self.limit if i < 4 else self.diagonal_limit)
+            for e in self.terminal_corridor(x["ey"], x["epsi"], x["se"], q):
+                add(e, -ca.inf, 0.0)
+        return self.weights.corridor * (x["se"] ** 2 + x["se"])
 
     def _input_constraints_and_cost(self, k, x, u, q, add):
         """Stage k's actuator rate limits (MPCModel's (x_{k+1} - x_k) / dt: the same
@@ -142,25 +172,28 @@ class StagewiseMPCModel(MPCModel):
         return J
 
     def _dynamics(self, x, u, kappa, L):
-        """F(x_k, u_k) in the order of ``STATES`` (explicit Euler, as MPCModel)."""
+        """F(x_k, u_k) by state name (explicit Euler, as MPCModel)."""
         dt, tau_v = self.dt, self.mp.drive_time_constant_s
         vdot = (u["vc"] - x["v"]) / tau_v
         yaw_rate = self._yaw_rate(x["v"], x["d"], L)
-        return (x["v"] + dt * vdot,
-                x["d"] + dt * (u["dc"] - x["d"]) / STEER_LAG_S,
-                x["h"] + dt * (u["hc"] - x["h"]) / BOOM_LAG_S,
-                x["psi"] + dt * yaw_rate,
-                x["ey"] + dt * x["v"] * ca.sin(x["epsi"]),
-                x["epsi"] + dt * (yaw_rate - x["v"] * kappa),
-                vdot, u["sc"], u["vc"], u["dc"], u["hc"])
+        return {"v": x["v"] + dt * vdot,
+                "d": x["d"] + dt * (u["dc"] - x["d"]) / STEER_LAG_S,
+                "h": x["h"] + dt * (u["hc"] - x["h"]) / BOOM_LAG_S,
+                "psi": x["psi"] + dt * yaw_rate,
+                "ey": x["ey"] + dt * x["v"] * ca.sin(x["epsi"]),
+                "epsi": x["epsi"] + dt * (yaw_rate - x["v"] * kappa),
+                "a": vdot, "s": u["sc"], "se": u.get("sec"),
+                "pv": u["vc"], "pd": u["dc"], "ph": u["hc"]}
 
     def _bounds(self, X: StageLayout) -> None:
         m = self.mp
         lb, ub = np.full(X.size, -np.inf), np.full(X.size, np.inf)
         box = {"v": (0.0, m.speed_max_mps), "d": (-m.steer_max_rad, m.steer_max_rad),
-               "h": (m.boom_height_min_m, m.boom_height_max_m), "s": (0.0, np.inf)}
-        box.update(vc=box["v"], dc=box["d"], hc=box["h"], sc=box["s"])
+               "h": (m.boom_height_min_m, m.boom_height_max_m), "s": (0.0, np.inf),
+               "se": (0.0, np.inf)}
+        box.update(vc=box["v"], dc=box["d"], hc=box["h"], sc=box["s"], sec=box["se"])
         for name, (lo, hi) in box.items():
             idx = X.state_index.get(name, X.control_index.get(name))
-            lb[idx], ub[idx] = lo, hi
+            if idx is not None:         # (se, sec: with path keeping only)
+                lb[idx], ub[idx] = lo, hi
         self.lbz, self.ubz = lb, ub

@@ -1,0 +1,54 @@
+"""Path keeping in the MPC (issue 16.4): what the controller feeds the NLP's corridor and
+terminal set (``MPCModel.corridor_constraints``, ``terminal_corridor``,
+``terminal_constraints``) with ``MPCController(path_keeping=True)``.
+
+* **the corridor** |e_y| <= half-width + se, soft (weight ``MPCWeights.corridor`` on
+  se + se^2): a sprayer that leaves its tramline drives over the crop, so where the LTR
+  constraint binds the plan should slow down rather than widen the bend;
+* **the terminal set**: at the horizon's end the machine must be able to take the
+  sharpest bend just beyond it at its terminal speed, and may not point off the path;
+* **the preview at the plan's speeds**: the curvature at the points the plan will reach,
+  not at a constant speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# the deceleration over which the terminal set looks beyond the horizon (half the
+# machine's braking limit: the plan beyond is not optimised, it should be comfortable)
+TERMINAL_DECEL_MPS2 = 1.5
+PREVIEW_MIN_SPEED_MPS = 0.5   # the slowest speed the path is previewed at (a crawl)
+CORRIDOR_WIDENING = 3.0       # outside the corridor it widens by 3 x the excess
+
+
+def corridor_half_widths(N: int, corridor_m: float, lateral_error_m: float) -> np.ndarray:
+    """The corridor's half-width at each predicted point [m]: ``corridor_m``, widened by
+    CORRIDOR_WIDENING x the present excess where the machine is already outside it. The
+    corridor prevents leaving the path; getting back is the path weight's job: outside a
+    fixed corridor every move first widens the error (heading out, at full lock on a
+    U-turn), so standing still was the cheapest plan and the MPC parked 2.3 m off the
+    path for good."""
+    excess = max(0.0, abs(float(lateral_error_m)) - corridor_m)
+    return np.full(N, corridor_m + CORRIDOR_WIDENING * excess)
+
+
+def positions_ahead(N: int, dt: float, v_hi: float, plan_speeds=None) -> np.ndarray:
+    """Where along the path [m from now] the plan's N points will be: at the last plan's
+    shifted speeds ``plan_speeds`` (at least PREVIEW_MIN_SPEED_MPS) where given, else at
+    the constant ``v_hi`` (the higher of the measured and commanded speed: the default
+    MPC's preview, conservative: a slower plan meets the bends later than predicted).
+    Previewing at ``v_hi`` had a plan at 5.7 m/s believe a 7 m bend began 1.2 s earlier
+    than it would, and steer in early."""
+    if plan_speeds is None:
+        return np.cumsum(np.full(N, dt * v_hi)) - dt * v_hi
+    v = np.maximum(np.asarray(plan_speeds, dtype=float)[:N], PREVIEW_MIN_SPEED_MPS)
+    return np.concatenate(([0.0], np.cumsum(dt * v[:-1])))
+
+
+def sharpest_bend_beyond(env, start_m: float, speed_mps: float) -> float:
+    """The signed curvature [1/m] of the sharpest bend within the braking distance (at
+    TERMINAL_DECEL_MPS2, + 2 m) beyond ``start_m`` along the path (the terminal set's)."""
+    reach_m = speed_mps ** 2 / (2.0 * TERMINAL_DECEL_MPS2) + 2.0
+    kappa, _ = env.path_preview(start_m + np.arange(0.0, reach_m + 1.0, 1.0))
+    return float(kappa[int(np.argmax(np.abs(kappa)))])

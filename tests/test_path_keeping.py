@@ -1,0 +1,87 @@
+"""The MPC's path keeping (issue 16.4, ``controllers/mpc/path_keeping.py``): the soft
+corridor, the terminal set and the preview at the plan's speeds. Off by default (it
+changes nothing then, bit for bit); on, the MPC keeps a 90 deg bend it used to widen."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rollover_gym  # noqa: F401
+from controllers import MPCController, run_episode
+from controllers.mpc.path_keeping import (CORRIDOR_WIDENING, PREVIEW_MIN_SPEED_MPS,
+                                          corridor_half_widths, positions_ahead)
+from controllers.registry import make_controller
+from rollover_gym.bench.runner import _path_distances
+from rollover_gym.params import ParameterError
+from test_mpc_solvers import _active_problem, _solve
+
+ID = rollover_gym.ENV_ID
+
+
+def test_the_corridor_widens_only_outside_it():
+    assert np.all(corridor_half_widths(5, 0.3, -0.2) == 0.3)
+    w = corridor_half_widths(5, 0.3, -1.3)      # 1 m outside: 0.3 + 3 x 1.0
+    assert w.shape == (5,) and w[0] == pytest.approx(0.3 + CORRIDOR_WIDENING * 1.0)
+
+
+def test_the_preview_points_follow_the_plans_speeds():
+    """At a constant speed the old formula (the default MPC's); with a plan, its speeds,
+    floored at a crawl; a stop does not freeze the preview."""
+    const = positions_ahead(4, 0.15, 6.0)
+    assert np.array_equal(const, np.cumsum(np.full(4, 0.15 * 6.0)) - 0.15 * 6.0)
+    plan = positions_ahead(4, 0.15, 6.0, [6.0, 4.0, 0.0, 0.0, 0.0])
+    assert plan == pytest.approx([0.0, 0.9, 0.9 + 0.6, 1.5 + 0.15 * PREVIEW_MIN_SPEED_MPS])
+
+
+def test_path_keeping_is_an_option_checked_by_name():
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ParameterError, match="mpc.corridor_m"):
+        MPCController(env, path_keeping=True, corridor_m=0.0)
+    ctl = make_controller("mpc(path_keeping=true,corridor_m=0.4,corridor=100)", env)
+    assert ctl.path_keeping and ctl.corridor_m == 0.4 and ctl.weights.corridor == 100
+    assert "se" not in MPCController(env).model.X.slices      # off: the old problem
+    env.close()
+
+
+def test_the_stagewise_nlp_has_the_flat_nlps_optimum_with_path_keeping():
+    """The corridor and terminal rows are the same problem in both layouts (as
+    test_mpc_solvers' check without them, same tolerances), on a plan that uses them:
+    the terminal set binds (slack or a slower end than without it)."""
+    env = gym.make(ID, scenario="smoke_uturn")
+    flat = MPCController(env, path_keeping=True)
+    stage = MPCController(env, solver="fatrop", path_keeping=True)
+    P = _active_problem(flat, env)
+    sl = flat.model.P.slices
+    P[sl["kappa_term"]] = 0.12                   # a tight bend beyond the horizon
+    z_f, J_f = _solve(flat.model, flat._solver_cold, P)
+    z_s, J_s = _solve(stage.model, stage._solver_cold, P)
+    for name in ("vc", "dc", "hc", "v", "ey", "epsi", "s", "se"):
+        a, b = z_f[flat.model.X.slices[name]], z_s[stage.model.X.slices[name]]
+        assert np.abs(a - b).max() < 1e-3, name
+    assert J_s == pytest.approx(J_f, rel=1e-4, abs=1e-4)
+    plain = MPCController(env)
+    z_p, _ = _solve(plain.model, plain._solver_cold, _active_problem(plain, env))
+    v_end = z_f[flat.model.X.slices["v"]][-1]
+    assert v_end < z_p[plain.model.X.slices["v"]][-1] - 0.3    # slows for the bend ahead
+    env.close()
+
+
+def _episode(spec):
+    env = gym.make(ID, scenario="acc_road_90deg_25kmh_full")
+    tr = run_episode(env, make_controller(spec, env), seed=0)
+    d = _path_distances(env.unwrapped.route, [t["x_m"] for t in tr], [t["y_m"] for t in tr])
+    worst = max(max(abs(t["ltr_la_true"]), abs(t["ltr_lo_true"])) for t in tr)
+    env.close()
+    return tr[-1], float(d.max()), worst
+
+
+def test_path_keeping_keeps_the_90deg_bend_the_default_widens():
+    """``acc_road_90deg_25kmh_full`` (R 7 m at 25 km/h), seed 0: the default MPC widens the
+    bend to 2.9 m off the path; with path keeping (path weight 2) 1.4 m (measured
+    2026-12-17). Asserted: at most 0.75 x the default's error, the end reached, no event,
+    the true |LTR| within the cost limit 0.8."""
+    last_d, err_d, _ = _episode("mpc")
+    last_k, err_k, worst_k = _episode("mpc(path_keeping=true,path=2)")
+    assert err_k <= 0.75 * err_d, (err_k, err_d)
+    assert last_k["is_success"] and worst_k <= 0.8
+    assert not (last_k["tip_up"] or last_k["rollover"] or last_k["boom_strike"])
