@@ -77,7 +77,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {item!r} is not key=value")
         k = k.strip()
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
-                 "path_keeping")
+                 "path_keeping", "boom_clearance")
         try:
             if k in ("solver", "qpsol", "bias_mode"):
                 val = v.strip()

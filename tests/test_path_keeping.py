@@ -66,8 +66,8 @@ def test_the_stagewise_nlp_has_the_flat_nlps_optimum_with_path_keeping():
     env.close()
 
 
-def _episode(spec):
-    env = gym.make(ID, scenario="acc_road_90deg_25kmh_full")
+def _episode(spec, scenario="acc_road_90deg_25kmh_full"):
+    env = gym.make(ID, scenario=scenario)
     tr = run_episode(env, make_controller(spec, env), seed=0)
     d = _path_distances(env.unwrapped.route, [t["x_m"] for t in tr], [t["y_m"] for t in tr])
     worst = max(max(abs(t["ltr_la_true"]), abs(t["ltr_lo_true"])) for t in tr)

@@ -40,6 +40,7 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
+from .boom_clearance import BoomLagObserver, clearance_parameters
 from .feedback import OffsetFeedback
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
@@ -72,10 +73,9 @@ class MPCController(TimedController):
                                ``"two_sided"``: always (the model follows the estimator)
     tighten_max         -      bound of the constraint tightening (2 sigma of the offset)
     roughness_scale     -      x the calibrated roughness tightening (0: off; .roughness)
-    path_keeping        -      the soft path corridor, the terminal set and the preview
-                               at the plan's speeds (off by default: docs/controllers.md)
-    corridor_m          m      half-width of that corridor |e_y| (a tramline: 1 m, less
-                               the model's error); its weight ``corridor``
+    path_keeping        -      path corridor, terminal set, preview at the plan's speeds
+    corridor_m          m      that corridor's half-width |e_y| (weight ``corridor``)
+    boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -90,7 +90,8 @@ class MPCController(TimedController):
                  ipopt_options: dict | None = None, safe_boom_height_m: float = 1.0,
                  max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
                  roughness_scale: float = 1.0, bias_mode: str = "one_sided",
-                 path_keeping: bool = False, corridor_m: float = 0.3):
+                 path_keeping: bool = False, corridor_m: float = 0.3,
+                 boom_clearance: bool = False):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -103,12 +104,12 @@ class MPCController(TimedController):
         self.wrap = wrap
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.corridor_m, self.path_keeping = float(corridor_m), bool(path_keeping)
+        self.boom_clearance = bool(boom_clearance)
+        self.boom_lag = BoomLagObserver(ctx.dt_s)
         self.limit = ctx.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
-        self.N = max(2, int(round(horizon_s / dt_s)))
-        self.dt = dt_s
-        self.solver_name = solver
-        self.qpsol = qpsol
+        self.N, self.dt = max(2, int(round(horizon_s / dt_s))), dt_s
+        self.solver_name, self.qpsol = solver, qpsol
         self.ipopt_options, self.compiled = dict(ipopt_options or {}), bool(compiled)
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
         self.disturbance_feedback = disturbance_feedback
@@ -122,7 +123,8 @@ class MPCController(TimedController):
         self._idx = ctx.obs_index
         model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
         self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
-                               self.diagonal_limit, terrain_preview, self.path_keeping)
+                               self.diagonal_limit, terrain_preview, self.path_keeping,
+                               self.boom_clearance)
         mdl = self.model
         self._X, self._P, self._lbz, self._ubz = mdl.X, mdl.P, mdl.lbz, mdl.ubz
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
@@ -169,6 +171,7 @@ class MPCController(TimedController):
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
             self.feedback.reset()
             self.roughness.reset()
+            self.boom_lag.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)
 
@@ -231,7 +234,8 @@ class MPCController(TimedController):
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
                     w_path=[self.weights.path], corridor=corridor_half_widths(
                         self.N, self.corridor_m, obs[ix["lateral_error_m"]]),
-                    kappa_term=[kappa_term])
+                    kappa_term=[kappa_term], boom=clearance_parameters(
+                        obs, ix, self.boom_lag, self.boom_clearance))
         for k, sl in self._P.slices.items():
             P[sl] = vals[k]
         if self.disturbance_feedback:

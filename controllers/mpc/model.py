@@ -28,6 +28,7 @@ import numpy as np
 
 from estimator import models as M
 
+from . import boom_clearance as BC
 from .roughness import SPEED_SOFTENING_MPS
 
 # First-order lags of the actuators in the prediction (assumptions, fitted by eye to the
@@ -88,10 +89,11 @@ class MPCModel:
 
     def __init__(self, machine, N: int, dt: float, weights: MPCWeights, limit: float,
                  diagonal_limit: float, terrain_preview: bool = True,
-                 path_keeping: bool = False):
+                 path_keeping: bool = False, boom_clearance: bool = False):
         self.mp, self.N, self.dt, self.weights = machine, N, dt, weights
         self.limit, self.diagonal_limit = limit, diagonal_limit
         self.terrain_preview, self.path_keeping = terrain_preview, path_keeping
+        self.boom_clearance = boom_clearance
         self._build()
 
     def _build(self) -> None:  # noqa: C901 - the NLP in one place, in the order it is read
@@ -121,6 +123,7 @@ class MPCModel:
         eq(x["psi"][0])
         J = 0
         las, los = [], []
+        lag = q["boom"][1]             # the boom's roll lag (.boom_clearance), an expression
         for k in range(N):
             v, d = x["v"][k], x["d"][k]
             vdot = (x["vc"][k] - v) / tau_v
@@ -155,6 +158,12 @@ class MPCModel:
             g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
             lbg += [-ca.inf] * 4
             ubg += [self.diagonal_limit] * 4
+            if self.boom_clearance:     # the lower tip above the ground (.boom_clearance)
+                lag = BC.lag_step(ca, lag, self.bank_roll(q, x["psi"][k]),
+                                  self.bank_roll(q, x["psi"][k + 1]), dt)
+                g += BC.clearance_rows(x["h"][k + 1], h0, lag, q, 0.5 * m.boom_width_m, s)
+                lbg += [-ca.inf] * 2
+                ubg += [0.0] * 2
             if self.path_keeping:   # the path corridor |e_y| <= half-width + se, soft
                 g += self.corridor_constraints(x["ey"][k + 1], x["se"][k], q["corridor"][k])
                 lbg += [-ca.inf] * 2
@@ -188,7 +197,14 @@ class MPCModel:
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1)
+                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1, boom=3)
+
+    def bank_roll(self, q, psi):
+        """The ground's roll under the machine after yawing by psi (the terrain preview;
+        held without it)."""
+        if not self.terrain_preview:
+            return q["bank"][0]
+        return M.bank_after_yaw(ca, q["bank"][0], q["bank"][1], psi)[0]
 
     @classmethod
     def terminal_corridor(cls, ey, epsi, se, q) -> list:

@@ -17,6 +17,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
+                  boom_clearance=False,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)

@@ -29,18 +29,23 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from . import boom_clearance as BC
 from .model import BOOM_LAG_S, STEER_LAG_S, MPCModel
 
 STATES = ("v", "d", "h", "psi", "ey", "epsi", "a", "s", "pv", "pd", "ph")
 CONTROLS = ("vc", "dc", "hc", "sc")
 
 
-def stage_variables(path_keeping: bool) -> tuple[tuple, tuple]:
+def stage_variables(path_keeping: bool, boom_clearance: bool = False) -> tuple[tuple, tuple]:
     """(states, controls) of a stage: the corridor's slack ``se``/``sec`` (after the
-    LTR slack) only with ``path_keeping``."""
-    if not path_keeping:
-        return STATES, CONTROLS
-    return STATES[:8] + ("se",) + STATES[8:], CONTROLS + ("sec",)
+    LTR slack) only with ``path_keeping``, the boom's roll lag ``bd`` (last) only with
+    ``boom_clearance``."""
+    states, controls = STATES, CONTROLS
+    if path_keeping:
+        states, controls = STATES[:8] + ("se",) + STATES[8:], CONTROLS + ("sec",)
+    if boom_clearance:
+        states = states + ("bd",)
+    return states, controls
 
 
 class StageLayout:
@@ -48,8 +53,8 @@ class StageLayout:
     holds the indices of one variable over its stages (states N + 1, controls N; the
     slack ``s`` over the constrained points 1..N), used like :class:`.model.Layout`."""
 
-    def __init__(self, N: int, path_keeping: bool = False):
-        self.states, self.controls = stage_variables(path_keeping)
+    def __init__(self, N: int, path_keeping: bool = False, boom_clearance: bool = False):
+        self.states, self.controls = stage_variables(path_keeping, boom_clearance)
         nx, nu = len(self.states), len(self.controls)
         self.N, self.nx, self.nu = N, nx, nu
         self.size = (N + 1) * nx + N * nu
@@ -87,7 +92,7 @@ class StagewiseMPCModel(MPCModel):
 
     def _build(self) -> None:  # noqa: C901 - the OCP in one place, stage by stage
         N, w = self.N, self.weights
-        X = StageLayout(N, self.path_keeping)
+        X = StageLayout(N, self.path_keeping, self.boom_clearance)
         P = self._parameter_layout()
         self.X, self.P = X, P
         z, p = ca.SX.sym("z", X.size), ca.SX.sym("p", P.size)
@@ -107,12 +112,13 @@ class StagewiseMPCModel(MPCModel):
             x, u = X.stage(z, k)
             if k < N:       # gap closing first (fatrop's order): x_{k+1} - F(x_k, u_k) = 0
                 nxt, _ = X.stage(z, k + 1)
-                f = self._dynamics(x, u, q["kappa"][k], L)
+                f = self._dynamics(x, u, q, k, L)
                 for n in X.states:
                     add(nxt[n] - f[n], 0.0, 0.0)
             n_before = len(g)
             if k == 0:      # the measured state; the auxiliary states start at zero
                 x0 = dict(zip(("v", "d", "h", "ey", "epsi"), (q["x0"][i] for i in range(5))))
+                x0["bd"] = q["boom"][1]
                 for n in X.states:
                     add(x[n] - x0.get(n, 0.0), 0.0, 0.0)
             else:           # load transfer at this point, soft-constrained (as MPCModel)
@@ -128,6 +134,10 @@ class StagewiseMPCModel(MPCModel):
                 J += (q["w_path"][0] * (x["ey"] ** 2 + 10.0 * x["epsi"] ** 2)
                       + w.slack * (x["s"] ** 2 + x["s"]))
                 J += self._path_keeping_rows(k, x, q, veh, add)
+                if self.boom_clearance:     # (MPCModel's rows, on the state bd)
+                    for e in BC.clearance_rows(x["h"], veh[7], x["bd"], q,
+                                               0.5 * self.mp.boom_width_m, x["s"]):
+                        add(e, -ca.inf, 0.0)
             if k < N:
                 J += self._input_constraints_and_cost(k, x, u, q, add)
             ng.append(len(g) - n_before)
@@ -171,15 +181,18 @@ class StagewiseMPCModel(MPCModel):
                            + (u["hc"] - x["ph"]) ** 2)
         return J
 
-    def _dynamics(self, x, u, kappa, L):
+    def _dynamics(self, x, u, q, k, L):
         """F(x_k, u_k) by state name (explicit Euler, as MPCModel)."""
-        dt, tau_v = self.dt, self.mp.drive_time_constant_s
+        dt, tau_v, kappa = self.dt, self.mp.drive_time_constant_s, q["kappa"][k]
         vdot = (u["vc"] - x["v"]) / tau_v
         yaw_rate = self._yaw_rate(x["v"], x["d"], L)
-        return {"v": x["v"] + dt * vdot,
+        psi_next = x["psi"] + dt * yaw_rate
+        bd = (BC.lag_step(ca, x["bd"], self.bank_roll(q, x["psi"]),
+                          self.bank_roll(q, psi_next), dt) if "bd" in x else None)
+        return {"bd": bd,"v": x["v"] + dt * vdot,
                 "d": x["d"] + dt * (u["dc"] - x["d"]) / STEER_LAG_S,
                 "h": x["h"] + dt * (u["hc"] - x["h"]) / BOOM_LAG_S,
-                "psi": x["psi"] + dt * yaw_rate,
+                "psi": psi_next,
                 "ey": x["ey"] + dt * x["v"] * ca.sin(x["epsi"]),
                 "epsi": x["epsi"] + dt * (yaw_rate - x["v"] * kappa),
                 "a": vdot, "s": u["sc"], "se": u.get("sec"),
