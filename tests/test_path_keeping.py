@@ -85,3 +85,27 @@ def test_path_keeping_keeps_the_90deg_bend_the_default_widens():
     assert err_k <= 0.75 * err_d, (err_k, err_d)
     assert last_k["is_success"] and worst_k <= 0.8
     assert not (last_k["tip_up"] or last_k["rollover"] or last_k["boom_strike"])
+
+
+def test_the_stall_guard_releases_a_standing_machine_once_it_should():
+    """Standing (measured and commanded < 0.2 m/s) for 2 s while the driver wants > 1 m/s
+    releases the path terms for 8 m of travel; a recovery stop (``held``) or a driver who
+    wants to stop never does; the release ends after the distance."""
+    from controllers.mpc.path_keeping import (RELEASE_M, RELEASED_PATH_WEIGHT, STALL_S,
+                                              StallGuard, path_term_parameters)
+    dt = 0.05
+    g = StallGuard(dt)
+    steps = int(round(STALL_S / dt))
+    assert not any(g.update(0.0, 0.0, 5.0, held=True) for _ in range(3 * steps))
+    assert not any(g.update(0.0, 0.0, 0.5, held=False) for _ in range(3 * steps))
+    out = [g.update(0.0, 0.0, 5.0, held=False) for _ in range(steps)]
+    assert out[-1] and not any(out[:-1]) and g.releases == 1
+    moving = [g.update(2.0, 2.0, 5.0, held=False) for _ in range(int(RELEASE_M / (2.0 * dt)) + 2)]
+    assert moving[0] and not moving[-1]
+    w, corridor = path_term_parameters(StallGuard(dt), 4, 0.3, 2.0, 0.1, 3.0, 3.0, 5.0, False)
+    assert w == [2.0] and np.all(corridor == 0.3)
+    g2 = StallGuard(dt)
+    for _ in range(steps - 1):
+        g2.update(0.0, 0.0, 5.0, False)
+    w, corridor = path_term_parameters(g2, 4, 0.3, 2.0, 1.5, 0.0, 0.0, 5.0, False)
+    assert w == [RELEASED_PATH_WEIGHT] and corridor.min() > 100

@@ -47,7 +47,8 @@ from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .options import check_options
-from .path_keeping import corridor_half_widths, positions_ahead, sharpest_bend_beyond
+from .path_keeping import (StallGuard, path_term_parameters, positions_ahead,
+                           sharpest_bend_beyond)
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
@@ -105,7 +106,7 @@ class MPCController(TimedController):
         self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
         self.corridor_m, self.path_keeping = float(corridor_m), bool(path_keeping)
         self.boom_clearance = bool(boom_clearance)
-        self.boom_lag = BoomLagObserver(ctx.dt_s)
+        self.boom_lag, self.stall = BoomLagObserver(ctx.dt_s), StallGuard(ctx.dt_s)
         self.limit = ctx.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N, self.dt = max(2, int(round(horizon_s / dt_s))), dt_s
@@ -150,9 +151,7 @@ class MPCController(TimedController):
         super().reset(seed=seed, env_info=env_info)
         if self.wrap is not None:
             self.wrap.reset(seed=seed, env_info=env_info)
-        self._iters = []
-        self._warm = None
-        self.last_status = ""
+        self._iters, self._warm, self.last_status = [], None, ""
         self.constraint_active_steps = 0
         self.recovery = InfeasibleRecovery(self.ctx.dt_s)
         self._stop_boom_m = None
@@ -169,9 +168,8 @@ class MPCController(TimedController):
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
-            self.feedback.reset()
-            self.roughness.reset()
-            self.boom_lag.reset()
+            for monitor in (self.feedback, self.roughness, self.boom_lag, self.stall):
+                monitor.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)
 
@@ -232,10 +230,11 @@ class MPCController(TimedController):
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
-                    w_path=[self.weights.path], corridor=corridor_half_widths(
-                        self.N, self.corridor_m, obs[ix["lateral_error_m"]]),
                     kappa_term=[kappa_term], boom=clearance_parameters(
                         obs, ix, self.boom_lag, self.boom_clearance))
+        vals["w_path"], vals["corridor"] = path_term_parameters(
+            self.stall if self.path_keeping else None, N, self.corridor_m, self.weights.path,
+            obs[ix["lateral_error_m"]], v0, self._last_v_cmd, v_cmd, self.recovery.active)
         for k, sl in self._P.slices.items():
             P[sl] = vals[k]
         if self.disturbance_feedback:
@@ -419,7 +418,8 @@ class MPCController(TimedController):
                    sanitised_steps=int(self.sanitised_steps),
                    cold_retries=int(self.cold_retries),
                    infeasible_steps=int(self.recovery.steps),
-                   infeasible_entries=int(self.recovery.entries))
+                   infeasible_entries=int(self.recovery.entries),
+                   stall_releases=int(self.stall.releases))
         return out
 
     def step_info(self) -> dict:

@@ -52,3 +52,60 @@ def sharpest_bend_beyond(env, start_m: float, speed_mps: float) -> float:
     reach_m = speed_mps ** 2 / (2.0 * TERMINAL_DECEL_MPS2) + 2.0
     kappa, _ = env.path_preview(start_m + np.arange(0.0, reach_m + 1.0, 1.0))
     return float(kappa[int(np.argmax(np.abs(kappa)))])
+
+
+STALL_SPEED_MPS = 0.2   # below this (measured and commanded) the machine is standing
+STALL_S = 2.0           # standing this long while the driver wants to go: a stall
+RELEASE_M = 8.0         # the path terms are off until the machine has moved this far
+
+
+class StallGuard:
+    """Breaks the path terms' deadlock. Off the path and pointing away from a bend tighter
+    than it can turn back into, every move widens the error, so a plan that keeps the path
+    stands still for good (`gen_acc_s1000_000`: 17 s at 1.5 m off the path, heading 0.75
+    rad away, full lock). When the machine has stood STALL_S while the driver's speed
+    intent is above 1 m/s, and no recovery stop holds it, the path terms are dropped
+    until it has travelled RELEASE_M: it follows the driver (who loops back) within the
+    same |LTR| limits, as the MPC without path keeping does (its path weight,
+    RELEASED_PATH_WEIGHT, and no corridor)."""
+
+    def __init__(self, dt_s: float):
+        self.dt_s = float(dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self.stood_s, self.release_left_m, self.releases = 0.0, 0.0, 0
+
+    def update(self, speed_mps: float, last_cmd_mps: float, intent_mps: float,
+               held: bool) -> bool:
+        """True while the path terms are off (call once a control step)."""
+        if self.release_left_m > 0.0:
+            self.release_left_m -= self.dt_s * max(0.0, speed_mps)
+            return self.release_left_m > 0.0
+        standing = (speed_mps < STALL_SPEED_MPS and last_cmd_mps < STALL_SPEED_MPS
+                    and intent_mps > 1.0 and not held)
+        self.stood_s = self.stood_s + self.dt_s if standing else 0.0
+        if self.stood_s >= STALL_S:
+            self.stood_s, self.release_left_m = 0.0, RELEASE_M
+            self.releases += 1
+            return True
+        return False
+
+
+def path_term_parameters(guard: StallGuard | None, N: int, corridor_m: float, w_path: float,
+                         lateral_error_m: float, speed_mps: float, last_cmd_mps: float,
+                         intent_mps: float, held: bool) -> tuple[list, np.ndarray]:
+    """(``w_path``, ``corridor``) of the NLP this step: the path weight and the corridor's
+    half-widths, both off while ``guard`` releases a stall; without a guard (no path
+    keeping: the NLP has no corridor rows) the weight as it is."""
+    if guard is None:
+        return [w_path], np.full(N, corridor_m)
+    if guard.update(speed_mps, last_cmd_mps, intent_mps, held):
+        return [min(w_path, RELEASED_PATH_WEIGHT)], np.full(N, RELEASED_CORRIDOR_M)
+    return [w_path], corridor_half_widths(N, corridor_m, lateral_error_m)
+
+
+RELEASED_CORRIDOR_M = 1e3     # a corridor that never binds
+# the path weight while released: the default MPC's (which does not stall there; with
+# 0 the machine slid 25-32 m off the path on wet grass, against 7-8 m by default)
+RELEASED_PATH_WEIGHT = 0.5
