@@ -109,3 +109,22 @@ def test_the_stall_guard_releases_a_standing_machine_once_it_should():
         g2.update(0.0, 0.0, 5.0, False)
     w, corridor = path_term_parameters(g2, 4, 0.3, 2.0, 1.5, 0.0, 0.0, 5.0, False)
     assert w == [RELEASED_PATH_WEIGHT] and corridor.min() > 100
+
+
+def test_the_yaw_gain_follows_the_measured_ratio_while_turning():
+    """Turning at 5 m/s on 0.2 rad while yawing 0.8 x the kinematic rate: the gain settles
+    at 0.8 (1 s low-pass); standing, or driving straight, it relaxes back to 1; a ratio
+    beyond YAW_GAIN_RANGE is clipped."""
+    from controllers.mpc.path_keeping import YAW_GAIN_RANGE, YawGainObserver
+    L, dt = 3.6, 0.05
+    obs = YawGainObserver(dt, L)
+    r_kin = 5.0 * np.tan(0.2) / L
+    for _ in range(200):
+        g = obs.update(5.0, 0.2, 0.8 * r_kin)
+    assert g == pytest.approx(0.8, abs=0.01)
+    for _ in range(400):
+        g = obs.update(5.0, 0.0, 0.0)
+    assert g == pytest.approx(1.0, abs=0.01)
+    for _ in range(200):
+        g = obs.update(5.0, 0.2, 3.0 * r_kin)
+    assert g == pytest.approx(YAW_GAIN_RANGE[1], abs=0.01)

@@ -47,8 +47,8 @@ from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .options import check_options
-from .path_keeping import (StallGuard, path_term_parameters, positions_ahead,
-                           sharpest_bend_beyond)
+from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
+                           positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
@@ -102,11 +102,12 @@ class MPCController(TimedController):
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m)
-        self.wrap = wrap
-        self.safe_boom_height_m, self.max_plan_reuse = float(safe_boom_height_m), int(max_plan_reuse)
-        self.corridor_m, self.path_keeping = float(corridor_m), bool(path_keeping)
-        self.boom_clearance = bool(boom_clearance)
+        self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
+            wrap, float(safe_boom_height_m), int(max_plan_reuse))
+        self.corridor_m, self.path_keeping, self.boom_clearance = (
+            float(corridor_m), bool(path_keeping), bool(boom_clearance))
         self.boom_lag, self.stall = BoomLagObserver(ctx.dt_s), StallGuard(ctx.dt_s)
+        self.yaw_gain = YawGainObserver(ctx.dt_s, self.mp.wheelbase_m)
         self.limit = ctx.ltr_limit - margin
         self.diagonal_limit = 1.0 - margin
         self.N, self.dt = max(2, int(round(horizon_s / dt_s))), dt_s
@@ -168,7 +169,8 @@ class MPCController(TimedController):
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
-            for monitor in (self.feedback, self.roughness, self.boom_lag, self.stall):
+            for monitor in (self.feedback, self.roughness, self.boom_lag, self.stall,
+                            self.yaw_gain):
                 monitor.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)
@@ -186,15 +188,13 @@ class MPCController(TimedController):
         env, acts = self.env.unwrapped, self.ctx.actions
         ix, m, N, dt = self._idx, self.mp, self.N, self.dt
         ref = self._reference(obs, info) if reference is None else reference
-        v_max = acts.speed_max_mps
-        h_lo, h_hi = m.boom_height_min_m, m.boom_height_max_m
+        v_max, h_lo, h_hi = acts.speed_max_mps, m.boom_height_min_m, m.boom_height_max_m
         v_cmd, d_cmd, h_cmd = acts.speed_mps(ref[0]), acts.steer_rad(ref[1]), acts.boom_height_m(ref[2])
         v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
-        t_k = dt * np.arange(N)
         if self.path_preview:
             v_hi = max(v0, v_cmd, 0.5)
-            warm = self._warm[0][self._X.slices["v"]] if self._warm is not None else None
-            ahead = positions_ahead(N, dt, v_hi, warm if self.path_keeping else None)
+            warm = self._warm is not None and self.path_keeping
+            ahead = positions_ahead(N, dt, v_hi, self._warm[0][self._X.slices["v"]] if warm else None)
             kappa, v_plan = env.path_preview(ahead)
             kappa_term = (sharpest_bend_beyond(env, ahead[-1] + dt * v_hi, v_hi)
                           if self.path_keeping else 0.0)
@@ -203,9 +203,8 @@ class MPCController(TimedController):
             d_ref = np.clip(d_cmd + dff - dff[0], -m.steer_max_rad, m.steer_max_rad)
             v_ref = np.minimum(v_plan, v_max)
             v_ref[0] = v_cmd
-            if self.wrap is not None:     # the wrapped controller's speed over the horizon
-                v_ref[:] = v_cmd
-            h_ref = np.clip(env.boom_preview(t_k, ahead), h_lo, h_hi)
+            v_ref[:] = v_cmd if self.wrap is not None else v_ref   # (the wrapped one's speed)
+            h_ref = np.clip(env.boom_preview(dt * np.arange(N), ahead), h_lo, h_hi)
             h_ref[0] = h_cmd
         else:
             kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))
@@ -230,6 +229,7 @@ class MPCController(TimedController):
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
+                    yaw_gain=[self.yaw_gain.update(v0, d0, obs[ix["yaw_rate_radps"]])],
                     kappa_term=[kappa_term], boom=clearance_parameters(
                         obs, ix, self.boom_lag, self.boom_clearance))
         vals["w_path"], vals["corridor"] = path_term_parameters(

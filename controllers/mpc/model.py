@@ -127,7 +127,7 @@ class MPCModel:
         for k in range(N):
             v, d = x["v"][k], x["d"][k]
             vdot = (x["vc"][k] - v) / tau_v
-            yaw_rate = M.kinematic_yaw_rate(ca, v, d, L)
+            yaw_rate = self._path_yaw_rate(q, v, d, L)
             eq(x["v"][k + 1] - (v + dt * vdot))
             eq(x["d"][k + 1] - (d + dt * (x["dc"][k] - d) / tau_d))
             eq(x["h"][k + 1] - (x["h"][k] + dt * (x["hc"][k] - x["h"][k]) / tau_h))
@@ -197,7 +197,7 @@ class MPCModel:
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1, boom=3)
+                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1, boom=3, yaw_gain=1)
 
     def bank_roll(self, q, psi):
         """The ground's roll under the machine after yawing by psi (the terrain preview;
@@ -247,9 +247,14 @@ class MPCModel:
         return (q["tighten"][0] + q["rough"][0] * speed_term,
                 q["tighten"][1] + q["rough"][1] * speed_term)
 
-    @staticmethod
-    def _yaw_rate(v, d, L):
-        return M.kinematic_yaw_rate(ca, v, d, L)
+    def _path_yaw_rate(self, q, v, d, L):
+        """The yaw rate the path geometry is predicted with (psi, e_psi): kinematic, times
+        the measured ratio ``q["yaw_gain"]`` with ``path_keeping`` (:mod:`.path_keeping`:
+        the machine turns less than the kinematic bicycle on soft ground and at speed, and
+        a plan that ignores it drifts out of the bend). The LTR keeps the kinematic rate
+        (it over-estimates the load transfer where the machine under-steers: safe)."""
+        r = M.kinematic_yaw_rate(ca, v, d, L)
+        return r * q["yaw_gain"][0] if self.path_keeping else r
 
     def _model_ltr_now_function(self, q, veh, p) -> ca.Function:
         """The model's LTR at the current state (no bias): the disturbance estimate."""

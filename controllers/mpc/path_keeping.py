@@ -109,3 +109,31 @@ RELEASED_CORRIDOR_M = 1e3     # a corridor that never binds
 # the path weight while released: the default MPC's (which does not stall there; with
 # 0 the machine slid 25-32 m off the path on wet grass, against 7-8 m by default)
 RELEASED_PATH_WEIGHT = 0.5
+
+
+YAW_GAIN_RANGE = (0.5, 1.3)   # the measured/kinematic yaw-rate ratio is clipped to this
+YAW_GAIN_TAU_S = 1.0          # its low-pass while turning (> 1 m/s, |r_kin| > 0.05 rad/s)
+YAW_GAIN_RELAX_S = 3.0        # ... and back to 1 when not turning
+
+
+class YawGainObserver:
+    """The machine's yaw rate over the kinematic bicycle's, r / (v tan(delta) / L), low-passed
+    while it turns: the path prediction's ``yaw_gain``. On the 7 m bend at 25 km/h the
+    machine yawed 0.83 x the kinematic rate at 5.8 m/s, 0.95 x at 4.6 m/s."""
+
+    def __init__(self, dt_s: float, wheelbase_m: float):
+        self.dt_s, self.wheelbase_m = float(dt_s), float(wheelbase_m)
+        self.reset()
+
+    def reset(self) -> None:
+        self.gain = 1.0
+
+    def update(self, speed_mps: float, steer_rad: float, yaw_rate_radps: float) -> float:
+        r_kin = float(speed_mps) * np.tan(float(steer_rad)) / self.wheelbase_m
+        if speed_mps > 1.0 and abs(r_kin) > 0.05:
+            ratio = float(np.clip(float(yaw_rate_radps) / r_kin, *YAW_GAIN_RANGE))
+            tau = YAW_GAIN_TAU_S
+        else:
+            ratio, tau = 1.0, YAW_GAIN_RELAX_S
+        self.gain += self.dt_s / tau * (ratio - self.gain)
+        return self.gain

@@ -185,7 +185,7 @@ class StagewiseMPCModel(MPCModel):
         """F(x_k, u_k) by state name (explicit Euler, as MPCModel)."""
         dt, tau_v, kappa = self.dt, self.mp.drive_time_constant_s, q["kappa"][k]
         vdot = (u["vc"] - x["v"]) / tau_v
-        yaw_rate = self._yaw_rate(x["v"], x["d"], L)
+        yaw_rate = self._path_yaw_rate(q, x["v"], x["d"], L)
         psi_next = x["psi"] + dt * yaw_rate
         bd = (BC.lag_step(ca, x["bd"], self.bank_roll(q, x["psi"]),
                           self.bank_roll(q, psi_next), dt) if "bd" in x else None)
