@@ -9,8 +9,14 @@ import importlib.util
 import inspect
 from pathlib import Path
 
-BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "oracle")
-OPT_IN_CONTROLLERS = ("oracle",)   # built in, not in the default list (it searches offline)
+BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "oracle",
+                       "mpc_keep")
+# built in, not in the default list: the oracle searches offline; mpc_keep is the MPC with
+# path keeping (docs/controllers.md: measured, not yet the default, decision 56)
+OPT_IN_CONTROLLERS = ("oracle", "mpc_keep")
+# mpc_keep = mpc(path_keeping=true,path=2,boom_clearance=true,spread_mode=excess)
+MPC_KEEP_OPTIONS = dict(path_keeping=True, boom_clearance=True, spread_mode="excess",
+                        weights={"path": 2.0})
 
 
 class ControllerSpecError(ValueError):
@@ -79,7 +85,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
                  "path_keeping", "boom_clearance")
         try:
-            if k in ("solver", "qpsol", "bias_mode"):
+            if k in ("solver", "qpsol", "bias_mode", "spread_mode"):
                 val = v.strip()
             elif k in flags:
                 if v.strip().lower() not in ("true", "false"):
@@ -173,6 +179,8 @@ def make_controller(spec: str, env):
         return MPCController(env)
     if spec == "mpc_filter":
         return MPCController(env, wrap=DriverOnly(env))
+    if spec == "mpc_keep":
+        return MPCController(env, **MPC_KEEP_OPTIONS)
     if spec == "ppo":
         from .sb3 import SB3Controller
         return SB3Controller.from_pretrained(env, "ppo")

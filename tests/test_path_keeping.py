@@ -128,3 +128,43 @@ def test_the_yaw_gain_follows_the_measured_ratio_while_turning():
     for _ in range(200):
         g = obs.update(5.0, 0.2, 3.0 * r_kin)
     assert g == pytest.approx(YAW_GAIN_RANGE[1], abs=0.01)
+
+
+def test_the_excess_spread_ignores_a_model_that_reads_more():
+    """``spread_mode="excess"``: where the model reads more |LTR| than the estimate (a
+    bend's entry: the kinematic yaw leads the machine's) the constraint is not tightened;
+    the default spread tightens by 2 sigma of any offset."""
+    from controllers.mpc.feedback import OffsetFeedback
+    rng = np.random.default_rng(0)
+    spread, excess = (OffsetFeedback(0.05, 0.3, 0.25, "one_sided", m) for m in ("spread", "excess"))
+    for _ in range(40):
+        model = 0.5 + 0.05 * np.clip(rng.standard_normal(), -3, 3)
+        est = (0.3, 0.0)                            # the model reads 0.05-0.35 more
+        _, t_spread = spread.update(est, (model, 0.0))
+        _, t_excess = excess.update(est, (model, 0.0))
+    assert t_spread[0] > 0.05 and t_excess[0] == 0.0
+    for _ in range(40):                             # the estimate reads 0.1 more
+        _, t_excess = excess.update((0.6, 0.0), (0.5, 0.0))
+    assert t_excess[0] == pytest.approx(0.2, abs=0.01)
+
+
+def test_mpc_keep_is_the_named_opt_in_variant():
+    env = gym.make(ID, scenario="smoke_uturn")
+    ctl = make_controller("mpc_keep", env)
+    assert ctl.path_keeping and ctl.boom_clearance and ctl.feedback.spread_mode == "excess"
+    assert ctl.weights.path == 2.0
+    with pytest.raises(ParameterError, match="mpc.spread_mode"):
+        MPCController(env, spread_mode="wide")
+    from controllers.registry import OPT_IN_CONTROLLERS, available_controllers
+    assert "mpc_keep" in OPT_IN_CONTROLLERS and "mpc_keep" not in available_controllers()
+    env.close()
+
+
+def test_mpc_keep_completes_the_road_uturn_on_the_tramline():
+    """``acc_road_uturn_25kmh_full_high`` (R 8 m at 25 km/h, full tank, boom high), seed 0:
+    the default MPC is safe but 2.6 m off the path; ``mpc_keep`` a safe completion (the end
+    reached within 1 m of the path, no event, true |LTR| <= 0.8): measured 0.54 m, 0.71,
+    18.4 s (the oracle 18.2 s), 2026-12-17."""
+    last, err, worst = _episode("mpc_keep", "acc_road_uturn_25kmh_full_high")
+    assert last["is_success"] and err <= 1.0 and worst <= 0.8
+    assert not (last["tip_up"] or last["rollover"] or last["boom_strike"])

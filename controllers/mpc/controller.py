@@ -77,6 +77,7 @@ class MPCController(TimedController):
     path_keeping        -      path corridor, terminal set, preview at the plan's speeds
     corridor_m          m      that corridor's half-width |e_y| (weight ``corridor``)
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
+    spread_mode         -      tightening by the offset's ``"spread"`` or ``"excess"`` (.feedback)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -92,7 +93,7 @@ class MPCController(TimedController):
                  max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
                  roughness_scale: float = 1.0, bias_mode: str = "one_sided",
                  path_keeping: bool = False, corridor_m: float = 0.3,
-                 boom_clearance: bool = False):
+                 boom_clearance: bool = False, spread_mode: str = "spread"):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -101,27 +102,26 @@ class MPCController(TimedController):
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
-            roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m)
+            roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
+            spread_mode=spread_mode)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance = (
             float(corridor_m), bool(path_keeping), bool(boom_clearance))
         self.boom_lag, self.stall = BoomLagObserver(ctx.dt_s), StallGuard(ctx.dt_s)
         self.yaw_gain = YawGainObserver(ctx.dt_s, self.mp.wheelbase_m)
-        self.limit = ctx.ltr_limit - margin
-        self.diagonal_limit = 1.0 - margin
+        self.limit, self.diagonal_limit = ctx.ltr_limit - margin, 1.0 - margin
         self.N, self.dt = max(2, int(round(horizon_s / dt_s))), dt_s
         self.solver_name, self.qpsol = solver, qpsol
         self.ipopt_options, self.compiled = dict(ipopt_options or {}), bool(compiled)
         self.terrain_preview, self.path_preview = terrain_preview, path_preview
         self.disturbance_feedback = disturbance_feedback
-        self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode)
+        self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode, spread_mode)
         self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
                                           angle_noise_std(env))
-        self._last_v_cmd = 0.0
-        self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = 0
-        self.cold_retries = 0
-        self._last_good: dict = {}
+        self._monitors = (self.feedback, self.roughness, self.boom_lag, self.stall, self.yaw_gain)
+        self._last_v_cmd, self._last_good = 0.0, {}
+        self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
         self._idx = ctx.obs_index
         model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
         self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
@@ -156,7 +156,8 @@ class MPCController(TimedController):
         self.constraint_active_steps = 0
         self.recovery = InfeasibleRecovery(self.ctx.dt_s)
         self._stop_boom_m = None
-        self.feedback.reset()
+        for monitor in self._monitors:
+            monitor.reset()
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
         self._failed_in_row = 0
         self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
@@ -169,8 +170,7 @@ class MPCController(TimedController):
             P, _ = self._params(obs, env_info, reference=np.asarray(env_info["driver_action"]))
             self._solve(P)
             self._iters, self.fallbacks, self.cold_retries = [], 0, 0
-            for monitor in (self.feedback, self.roughness, self.boom_lag, self.stall,
-                            self.yaw_gain):
+            for monitor in self._monitors:      # (the warm-up solve updated them)
                 monitor.reset()
             self._failed_in_row = 0
             self._remember(obs, env_info)

@@ -12,6 +12,12 @@ true 1.00) while the model read 0.16 more; two-sided, the offset pulled the pred
 down to the estimate, a wheel lifted and the boom struck the ground. One-sided, the worse
 of the two is planned against (max |LTR| 0.62, no strike). ``"two_sided"``: the model
 always follows the estimator (the design before).
+
+``spread_mode="excess"`` (opt-in) tightens by 2 x the RMS of the estimator's excess over
+the model, max(0, |est| - |model|), instead of 2 sigma of the raw offset: at a bend's
+entry the kinematic model leads the machine's yaw and reads more than the estimate, and
+that spread (0.09 -> 0.17 in 0.25 s on the transport U-turn) tightened a model that was
+already the conservative one.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 BIAS_MODES = ("one_sided", "two_sided")
+SPREAD_MODES = ("spread", "excess")
 BIAS_TAU_S = 0.5            # low-pass of the offset
 SPREAD_WINDOW_S = 2.0       # the raw offset's window for the 2 sigma tightening
 
@@ -28,9 +35,9 @@ class OffsetFeedback:
     (LTR_La, LTR_Lo) pair."""
 
     def __init__(self, ctrl_dt_s: float, bias_max: float, tighten_max: float,
-                 mode: str = "one_sided"):
+                 mode: str = "one_sided", spread_mode: str = "spread"):
         self.dt, self.bias_max, self.tighten_max = float(ctrl_dt_s), bias_max, tighten_max
-        self.mode = mode
+        self.mode, self.spread_mode = mode, spread_mode
         self.reset()
 
     def reset(self) -> None:
@@ -42,9 +49,18 @@ class OffsetFeedback:
         raw = np.clip(est - model_now, -self.bias_max, self.bias_max)
         a = self.dt / (BIAS_TAU_S + self.dt)
         self.bias = (1 - a) * self.bias + a * raw
-        self._resid.append(raw)
+        # "excess": only the estimator's excess over the model counts (the one-sided
+        # offset's view: where the model reads more, it is already the conservative one)
+        self._resid.append(raw if self.spread_mode == "spread"
+                           else np.maximum(0.0, np.abs(est) - np.abs(model_now)))
         del self._resid[:-int(round(SPREAD_WINDOW_S / self.dt))]
-        sigma = np.std(np.asarray(self._resid), axis=0) if len(self._resid) > 4 else np.zeros(2)
+        r = np.asarray(self._resid)
+        if len(self._resid) <= 4:
+            sigma = np.zeros(2)
+        elif self.spread_mode == "spread":
+            sigma = np.std(r, axis=0)
+        else:
+            sigma = np.sqrt(np.mean(r ** 2, axis=0))
         bias = self.bias.copy()
         if self.mode == "one_sided":
             # off at once where the estimate falls below the model (a low-pass of only the
