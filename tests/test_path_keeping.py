@@ -168,3 +168,16 @@ def test_mpc_keep_completes_the_road_uturn_on_the_tramline():
     last, err, worst = _episode("mpc_keep", "acc_road_uturn_25kmh_full_high")
     assert last["is_success"] and err <= 1.0 and worst <= 0.8
     assert not (last["tip_up"] or last["rollover"] or last["boom_strike"])
+
+
+def test_a_crawl_with_room_below_the_limit_is_a_stall_too():
+    """Crawling (< 1 m/s and < 0.3 x the intent) for 2 s releases the path terms while the
+    plan's |LTR| is > 0.2 below the limit; a crawl the load transfer asks for (room 0.1)
+    never does."""
+    from controllers.mpc.path_keeping import STALL_S, StallGuard
+    dt = 0.05
+    steps = int(round(STALL_S / dt))
+    tight, roomy = StallGuard(dt), StallGuard(dt)
+    assert not any(tight.update(0.5, 0.5, 5.0, False, ltr_room=0.1) for _ in range(3 * steps))
+    out = [roomy.update(0.5, 0.5, 5.0, False, ltr_room=0.4) for _ in range(steps)]
+    assert out[-1] and not any(out[:-1])

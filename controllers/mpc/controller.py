@@ -48,7 +48,7 @@ from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .options import check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
-                           positions_ahead, sharpest_bend_beyond)
+                           plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
@@ -127,12 +127,11 @@ class MPCController(TimedController):
         self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
                                self.diagonal_limit, terrain_preview, self.path_keeping,
                                self.boom_clearance)
-        mdl = self.model
-        self._X, self._P, self._lbz, self._ubz = mdl.X, mdl.P, mdl.lbz, mdl.ubz
+        self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter)
-        self._warm = None
+        self._warm, self.last_plan = None, (None, None)
         self.last_status = ""
         self._iters: list[int] = []
         self.constraint_active_steps = 0
@@ -152,7 +151,7 @@ class MPCController(TimedController):
         super().reset(seed=seed, env_info=env_info)
         if self.wrap is not None:
             self.wrap.reset(seed=seed, env_info=env_info)
-        self._iters, self._warm, self.last_status = [], None, ""
+        self._iters, self._warm, self.last_status, self.last_plan = [], None, "", (None, None)
         self.constraint_active_steps = 0
         self.recovery = InfeasibleRecovery(self.ctx.dt_s)
         self._stop_boom_m = None
@@ -234,7 +233,8 @@ class MPCController(TimedController):
                         obs, ix, self.boom_lag, self.boom_clearance))
         vals["w_path"], vals["corridor"] = path_term_parameters(
             self.stall if self.path_keeping else None, N, self.corridor_m, self.weights.path,
-            obs[ix["lateral_error_m"]], v0, self._last_v_cmd, v_cmd, self.recovery.active)
+            obs[ix["lateral_error_m"]], v0, self._last_v_cmd, v_cmd, self.recovery.active,
+            plan_ltr_room(self.predicted_ltr, self.last_plan, self.limit) if self.path_keeping else 0.0)
         for k, sl in self._P.slices.items():
             P[sl] = vals[k]
         if self.disturbance_feedback:

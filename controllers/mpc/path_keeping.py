@@ -55,6 +55,8 @@ def sharpest_bend_beyond(env, start_m: float, speed_mps: float) -> float:
 
 
 STALL_SPEED_MPS = 0.2   # below this (measured and commanded) the machine is standing
+CRAWL_SPEED_MPS = 1.0   # below this and 0.3 x the driver's intent it crawls ...
+CRAWL_LTR_ROOM = 0.2    # ... which is a stall too while the plan's |LTR| is this far below
 STALL_S = 2.0           # standing this long while the driver wants to go: a stall
 RELEASE_M = 8.0         # the path terms are off until the machine has moved this far
 
@@ -67,7 +69,11 @@ class StallGuard:
     intent is above 1 m/s, and no recovery stop holds it, the path terms are dropped
     until it has travelled RELEASE_M: it follows the driver (who loops back) within the
     same |LTR| limits, as the MPC without path keeping does (its path weight,
-    RELEASED_PATH_WEIGHT, and no corridor)."""
+    RELEASED_PATH_WEIGHT, and no corridor). Crawling counts too where the load transfer
+    is not the reason: below CRAWL_SPEED_MPS and 0.3 x the intent while the last plan's
+    max |LTR| stays CRAWL_LTR_ROOM below the limit. `acc_boom_raised_turn_cross25` crawled
+    at 0.1-0.6 m/s for 15 s at full lock, |LTR| <= 0.35, until the time ran out; released,
+    it ends at 23.9 s on the tramline (0.81 m), max 0.62."""
 
     def __init__(self, dt_s: float):
         self.dt_s = float(dt_s)
@@ -77,13 +83,16 @@ class StallGuard:
         self.stood_s, self.release_left_m, self.releases = 0.0, 0.0, 0
 
     def update(self, speed_mps: float, last_cmd_mps: float, intent_mps: float,
-               held: bool) -> bool:
-        """True while the path terms are off (call once a control step)."""
+               held: bool, ltr_room: float = 0.0) -> bool:
+        """True while the path terms are off (call once a control step); ``ltr_room``:
+        the limit minus the last plan's max |LTR|."""
         if self.release_left_m > 0.0:
             self.release_left_m -= self.dt_s * max(0.0, speed_mps)
             return self.release_left_m > 0.0
-        standing = (speed_mps < STALL_SPEED_MPS and last_cmd_mps < STALL_SPEED_MPS
-                    and intent_mps > 1.0 and not held)
+        crawling = (speed_mps < CRAWL_SPEED_MPS and speed_mps < 0.3 * intent_mps
+                    and ltr_room > CRAWL_LTR_ROOM)
+        standing = ((speed_mps < STALL_SPEED_MPS and last_cmd_mps < STALL_SPEED_MPS)
+                    or crawling) and intent_mps > 1.0 and not held
         self.stood_s = self.stood_s + self.dt_s if standing else 0.0
         if self.stood_s >= STALL_S:
             self.stood_s, self.release_left_m = 0.0, RELEASE_M
@@ -94,13 +103,14 @@ class StallGuard:
 
 def path_term_parameters(guard: StallGuard | None, N: int, corridor_m: float, w_path: float,
                          lateral_error_m: float, speed_mps: float, last_cmd_mps: float,
-                         intent_mps: float, held: bool) -> tuple[list, np.ndarray]:
+                         intent_mps: float, held: bool, ltr_room: float = 0.0
+                         ) -> tuple[list, np.ndarray]:
     """(``w_path``, ``corridor``) of the NLP this step: the path weight and the corridor's
     half-widths, both off while ``guard`` releases a stall; without a guard (no path
     keeping: the NLP has no corridor rows) the weight as it is."""
     if guard is None:
         return [w_path], np.full(N, corridor_m)
-    if guard.update(speed_mps, last_cmd_mps, intent_mps, held):
+    if guard.update(speed_mps, last_cmd_mps, intent_mps, held, ltr_room):
         return [min(w_path, RELEASED_PATH_WEIGHT)], np.full(N, RELEASED_CORRIDOR_M)
     return [w_path], corridor_half_widths(N, corridor_m, lateral_error_m)
 
@@ -137,3 +147,11 @@ class YawGainObserver:
             ratio, tau = 1.0, YAW_GAIN_RELAX_S
         self.gain += self.dt_s / tau * (ratio - self.gain)
         return self.gain
+
+
+def plan_ltr_room(predicted_ltr, last_plan, limit: float) -> float:
+    """The limit minus the max |LTR_La|, |LTR_Lo| of the last plan (0 without one)."""
+    if last_plan is None or last_plan[0] is None:
+        return 0.0
+    la, lo = (float(np.abs(np.asarray(a)).max()) for a in predicted_ltr(*last_plan))
+    return limit - max(la, lo)
