@@ -148,16 +148,9 @@ class MPCModel:
             s = x["s"][k]
             # constraint tightening by the observed spread of the model error (tube-style)
             # plus the ground's roughness times the predicted speed (.roughness)
-            t_la, t_lo = self.tightening(q, x["v"][k + 1])
-            g += [la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
-            lbg += [-ca.inf] * 4
-            ubg += [self.limit] * 4
-            # one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1 (F_wheel ~ F/4 (1 +- la +- lo)
-            # on a rigid four-wheel machine): the diagonal constraint, 4 sign combinations
-            t_d = t_la + t_lo
-            g += [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s]
-            lbg += [-ca.inf] * 4
-            ubg += [self.diagonal_limit] * 4
+            g += self.ltr_rows(la, lo, *self.tightening(q, x["v"][k + 1]), s)
+            lbg += [-ca.inf] * 8
+            ubg += [self.limit] * 4 + [self.diagonal_limit] * 4
             if self.boom_clearance:     # the lower tip above the ground (.boom_clearance)
                 lag = BC.lag_step(ca, lag, self.bank_roll(q, x["psi"][k]),
                                   self.bank_roll(q, x["psi"][k + 1]), dt)
@@ -227,9 +220,17 @@ class MPCModel:
         d_path = ca.atan(L * q["kappa_term"][0])
         la, lo = self.ltr(v, d_path, h, psi, 0.0, q, veh)
         la, lo = la + q["bias"][0], lo + q["bias"][1]
-        t_la, t_lo = self.tightening(q, v)
+        return self.ltr_rows(la, lo, *self.tightening(q, v), s)
+
+    @staticmethod
+    def ltr_rows(la, lo, t_la, t_lo, s) -> list:
+        """The soft |LTR| rows at a point: |LTR_La|, |LTR_Lo| + tightening <= ``limit`` + s
+        (4 rows), then the diagonal: one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1
+        (F_wheel ~ F/4 (1 +- la +- lo) on a rigid four-wheel machine), 4 sign combinations
+        <= ``diagonal_limit`` + s."""
+        t_d = t_la + t_lo
         return ([la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
-                + [e + t_la + t_lo - s for e in (la + lo, la - lo, -la + lo, -la - lo)])
+                + [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s])
 
     @staticmethod
     def corridor_constraints(ey, se, half_width) -> list:
