@@ -38,6 +38,7 @@ from .params import ParamMaps, VehicleParams
 from .measurement import (LIMITS, REQUIRED, MeasurementError, StuckDetector,  # noqa: F401
                           checked_preview, invalid_channels, suspension_angles, validate)
 from .observer import S_MIN, U_BLEND, ObserverMixin  # noqa: F401 (re-exported)
+from .offset import OFFSET_MODES, HeightCorrector, check_scale, suspension_ltr
 from .prediction import (INPUT_MODES, STEER_LIMIT_RAD, U_MIN, PredictionMixin,  # noqa: F401
                          clip_ltr)
 
@@ -65,6 +66,7 @@ class Estimate:
     #                               (degraded), 0 held (a required channel unusable)
     faults: tuple = ()            # the channels at fault in this sample (names)
     sliding: bool = False         # the tyres saturate: the roll forcing is the measured one
+    height_scale: float = 1.0     # H used / H of the maps (offset_correction, estimator.offset)
 
 
 class LTREstimator(ObserverMixin, PredictionMixin):
@@ -97,6 +99,12 @@ class LTREstimator(ObserverMixin, PredictionMixin):
                            "hold" mode an inertial channel frozen for 1 s while the
                            others move is held too (``stuck_samples``). Every estimate
                            carries ``quality`` (1 / 0.5 degraded / 0 held) and ``faults``
+    offset_correction      ``"off"`` (default) or ``"suspension"``: the CoG height
+                           corrected online from the bellows' roll, an H-free reading
+                           of the load transfer (:mod:`estimator.offset`, the seed's
+                           Figure 12 offset); without bellows in the stream, off
+    height_scale           the correction's start value (default 1: the maps), e.g.
+                           ``est.height.scale`` saved from an earlier drive
     =====================  ========================================================
     """
 
@@ -105,7 +113,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
                  ltr_limit: float = DEFAULT_LTR_LIMIT,
                  predict_every: int = 10, track_m: float | None = None,
                  gains: dict | None = None, c0_per_newton: float = 5.0,
-                 inputs: str = "preview", on_invalid: str = "raise"):
+                 inputs: str = "preview", on_invalid: str = "raise",
+                 offset_correction: str = "off", height_scale: float = 1.0):
         if variant not in VARIANTS:
             raise ValueError(f"variant = {variant!r} is unknown; allowed: {list(VARIANTS)}")
         if not (0.1 <= horizon_s <= 10.0):
@@ -118,6 +127,12 @@ class LTREstimator(ObserverMixin, PredictionMixin):
             raise ValueError(f"inputs = {inputs!r} is unknown; allowed: {list(INPUT_MODES)}")
         if on_invalid not in ("raise", "hold"):
             raise ValueError(f"on_invalid = {on_invalid!r} is unknown; allowed: ['raise', 'hold']")
+        if offset_correction not in OFFSET_MODES:
+            raise ValueError(f"offset_correction = {offset_correction!r} is unknown; allowed: "
+                             f"{list(OFFSET_MODES)}")
+        check_scale(height_scale)
+        self.offset_correction = offset_correction
+        self.height_scale0 = float(height_scale)
         self.inputs = inputs
         self.on_invalid = on_invalid
         self.variant = variant
@@ -178,6 +193,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self.stuck_samples = 0       # of which a required channel was stuck
         self._stuck = StuckDetector()
         self._slide = 0.0            # 0..1: the tyres saturate (low friction), see _slide_blend
+        self.height = HeightCorrector(self.height_scale0)   # online H correction
         self.last: Estimate | None = None
 
     def vehicle_params(self, tank_fill: float, cylinder_x_m: float) -> VehicleParams:
@@ -234,19 +250,13 @@ class LTREstimator(ObserverMixin, PredictionMixin):
             return self._hold(stuck)
         self.dropout_samples += bool(dropped)
         p = self.vehicle_params(z["tank_fill"], z["cylinder_output_m"])
+        correcting = self.offset_correction != "off" and "bellows" in z
+        if self.offset_correction != "off" and self.height.scale != 1.0:
+            p = p.with_height(p.H * self.height.scale)
         t = z["t_s"]
         dt = 0.01 if self._t is None else min(t - self._t, 0.2)
         g = self.gains
-        u_meas = z["speed_mps"]
-        # filtered speed derivative (u_d of the roll and pitch equations)
-        if self._u_prev is not None:
-            a = dt / (g["tau_u_s"] + dt)
-            self._u_d += a * ((u_meas - self._u_prev) / dt - self._u_d)
-        self._u_prev = u_meas
-        if self._steer_prev is not None:
-            a = dt / (g["tau_u_s"] + dt)
-            self._steer_d += a * ((z["steer_rad"] - self._steer_prev) / dt - self._steer_d)
-        self._steer_prev = z["steer_rad"]
+        self._input_rates(z, dt)
         alpha_r, alpha_p = self._bank_angles(z, p)
         a_y = (self._terrain_lateral_force(z, alpha_r) if self.variant == "corrected"
                else z["acc_y_mps2"])
@@ -263,6 +273,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self._observer(z, p, alpha_r, dt)
         la, phi = self._roll(z, p, alpha_r, dt)
         lo = self._pitch(z, p, alpha_p)
+        if correcting:
+            self._correct_height(z, p, la, dt, trusted=not dropped and self._slide < 0.5)
         self._n += 1
         if self._n % self.predict_every == 1 or self.predict_every == 1:
             self._pred = self._predict(z, p, alpha_r, alpha_p, la, lo)
@@ -273,9 +285,30 @@ class LTREstimator(ObserverMixin, PredictionMixin):
                        ttl if now < self.ltr_limit else 0.0, ltr_pred_low=max(low, now),
                        ltr_pred_high=max(high, now),
                        quality=0.5 if (dropped or self._slide > 0.5) else 1.0,
-                       faults=dropped, sliding=self._slide > 0.5)
+                       faults=dropped, sliding=self._slide > 0.5,
+                       height_scale=self.height.scale)
         self.last = est
         return est
+
+    def _input_rates(self, z: dict, dt: float) -> None:
+        """The filtered speed derivative (u_d of the roll and pitch equations) and steering
+        rate (the prediction's extrapolation)."""
+        a = dt / (self.gains["tau_u_s"] + dt)
+        if self._u_prev is not None:
+            self._u_d += a * ((z["speed_mps"] - self._u_prev) / dt - self._u_d)
+        self._u_prev = z["speed_mps"]
+        if self._steer_prev is not None:
+            self._steer_d += a * ((z["steer_rad"] - self._steer_prev) / dt - self._steer_d)
+        self._steer_prev = z["steer_rad"]
+
+    def _correct_height(self, z, p: VehicleParams, la: float, dt: float,
+                        trusted: bool) -> None:
+        """One sample of the online H correction: the model's LTR_La against the
+        suspension's (:func:`~estimator.offset.suspension_ltr`), same track as the bank."""
+        track = self._track if self._track else p.T_l + p.T_r
+        roll_susp, _ = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
+        self.height.update(la, suspension_ltr(roll_susp, p.lean_body, p.lean_tyre), dt,
+                           trusted)
 
     def _hold(self, faults: tuple = ()) -> Estimate:
         """The answer to a rejected measurement in ``on_invalid="hold"`` mode: the last

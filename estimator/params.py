@@ -74,11 +74,24 @@ class VehicleParams:
         """A copy with some fields multiplied (sensitivity studies): scaled(H=1.1)."""
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
 
+    def with_height(self, H_m: float) -> "VehicleParams":
+        """A copy with another CoG height (the online correction's hot path, once per
+        update: no re-validation of the other fields)."""
+        if not (H_m > 0 and math.isfinite(H_m)):
+            raise ValueError(f"VehicleParams.H = {H_m!r} must be a finite number > 0")
+        obj = self.__class__.__new__(self.__class__)
+        obj.__dict__.update(self.__dict__)
+        object.__setattr__(obj, "H", H_m)
+        return obj
+
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
 
 
 _MAY_BE_ZERO = ("lean_tyre", "lean_body")
+# the order of ParamMaps._eval's values (the fields of VehicleParams)
+_EVAL_KEYS = ("m", "H", "L_r", "L_f", "T_l", "T_r", "I_x", "I_y", "I_z", "k_r", "k_p",
+              "lean_tyre", "lean_body", "b_r", "b_p")
 _CONFIG_KEYS = ("tank_fill", "boom_folded", "m", "T_l", "T_r", "wheelbase_m", "x_range",
                 "H_poly", "L_r_poly", "I_x_poly", "I_y_poly", "I_z_poly", "k_r_poly",
                 "k_p_poly", "lean_tyre_poly", "lean_body_poly", "damping_ratio")
@@ -130,7 +143,8 @@ class ParamMaps:
             raise ParameterFileError(f"{path}: not valid JSON ({e.msg}, line {e.lineno})") from None
         return cls(data, str(path))
 
-    def _eval(self, c: dict, x: float) -> dict[str, float]:
+    def _eval(self, c: dict, x: float) -> tuple[float, ...]:
+        """The configuration's parameters at cylinder output x, in :data:`_EVAL_KEYS` order."""
         lo, hi = c["x_range"]
         xc = min(max(x, lo), hi)            # outside the calibrated range: hold the edge
         ev = {name: _horner(coef, xc) for name, coef in self._polys[id(c)]}
@@ -138,10 +152,9 @@ class ParamMaps:
         k_r, k_p = ev["k_r"], ev["k_p"]
         zeta, m = c["damping_ratio"], c["m"]
         # damping from a damping ratio of the roll / pitch pendulum: b = 2 zeta H sqrt(k m)
-        return dict(m=m, H=H, L_r=L_r, L_f=c["wheelbase_m"] - L_r, T_l=c["T_l"], T_r=c["T_r"],
-                    I_x=ev["I_x"], I_y=ev["I_y"], I_z=ev["I_z"], k_r=k_r, k_p=k_p,
-                    lean_tyre=max(0.0, ev["lean_tyre"]), lean_body=max(0.0, ev["lean_body"]),
-                    b_r=2 * zeta * H * math.sqrt(k_r * m), b_p=2 * zeta * H * math.sqrt(k_p * m))
+        return (m, H, L_r, c["wheelbase_m"] - L_r, c["T_l"], c["T_r"], ev["I_x"], ev["I_y"],
+                ev["I_z"], k_r, k_p, max(0.0, ev["lean_tyre"]), max(0.0, ev["lean_body"]),
+                2 * zeta * H * math.sqrt(k_r * m), 2 * zeta * H * math.sqrt(k_p * m))
 
     def at(self, tank_fill: float, boom_folded: bool, cylinder_x_m: float) -> VehicleParams:
         """Parameters at a tank level (linear between the three levels) and cylinder output."""
@@ -159,8 +172,14 @@ class ParamMaps:
         j = 0 if tank_fill <= 0.5 else 1
         f0, f1 = lst[j]["tank_fill"], lst[j + 1]["tank_fill"]
         w = (tank_fill - f0) / (f1 - f0)
+        # at a tank level one side's weight is 0: (1 - 0) a + 0 b = a and 0 a + 1 b = b,
+        # bit for bit, so that side is not evaluated
+        if w == 0.0 or w == 1.0:
+            c = lst[j] if w == 0.0 else lst[j + 1]
+            return VehicleParams._trusted(dict(zip(_EVAL_KEYS, self._eval(c, cylinder_x_m))))
         a, b = self._eval(lst[j], cylinder_x_m), self._eval(lst[j + 1], cylinder_x_m)
-        return VehicleParams._trusted({k: (1 - w) * a[k] + w * b[k] for k in a})
+        return VehicleParams._trusted({k: (1 - w) * va + w * vb
+                                       for k, va, vb in zip(_EVAL_KEYS, a, b)})
 
     def x_range(self, boom_folded: bool) -> tuple[float, float]:
         lo, hi = self._by_fold[bool(boom_folded)][0]["x_range"]

@@ -7,6 +7,8 @@ the prediction first does).
 
     python tools/warning_report.py [--inputs preview|extrapolate|hold] [--suite all|campaign|accident]
     python tools/warning_report.py --mismatch     # H, L_r, k_r, m off by +-10 % (seed §3.3)
+    python tools/warning_report.py [--mismatch] --offset-correction suspension
+                                                  # the online H correction (estimator.offset)
 """
 
 from __future__ import annotations
@@ -25,17 +27,23 @@ SKIP_S = 3.0          # the issue's "after the first 3 s" for RMSE / correlation
 
 
 MISMATCH = [(k, f) for k in ("H", "L_r", "k_r", "m") for f in (0.9, 1.1)]
+WARM_UP = "field_sbend_12kmh_full_boom_high"   # the earlier drive the correction learns on
 
 
 def episode(args: tuple) -> tuple[str, np.ndarray]:
-    """(t, est LTR_La, est LTR_Lo, true LTR_La, true LTR_Lo, ltr_pred_max, tip_up) rows;
-    ``args`` = (scenario, inputs[, (parameter, factor)]): with a parameter the estimator
-    runs on maps with that parameter off by the factor (a calibration error)."""
+    """(t, est LTR_La, est LTR_Lo, true LTR_La, true LTR_Lo, ltr_pred_max, tip_up, H scale)
+    rows;
+    ``args`` = (scenario, inputs[, (parameter, factor)[, offset_correction[, scale0]]]):
+    with a parameter the estimator runs on maps with that parameter off by the factor (a
+    calibration error); scale0 the H correction's start value."""
     name, inputs = args[:2]
+    correction = args[3] if len(args) > 3 else "off"
+    scale0 = args[4] if len(args) > 4 else 1.0
     from rollover_gym.envs.config import EnvConfig
     from rollover_gym.envs.env import SprayerRolloverEnv
     cfg = EnvConfig()
-    cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, inputs=inputs))
+    cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(
+        cfg.estimator, inputs=inputs, offset_correction=correction, height_scale=scale0))
     env = SprayerRolloverEnv(scenario=name, config=cfg)
     _, info = env.reset(seed=0)
     if len(args) > 2 and args[2] is not None:
@@ -47,7 +55,8 @@ def episode(args: tuple) -> tuple[str, np.ndarray]:
         _, _, term, trunc, info = env.step(info["driver_action"])
         e = env.unwrapped._est
         rows.append((env.unwrapped.sim.t_s, e.ltr_la, e.ltr_lo, info["ltr_la_true"],
-                     info["ltr_lo_true"], e.ltr_pred_max, float(info["tip_up"])))
+                     info["ltr_lo_true"], e.ltr_pred_max, float(info["tip_up"]),
+                     e.height_scale))
         done = term or trunc or info["tip_up"]
     env.close()
     return name, np.array(rows)
@@ -84,18 +93,23 @@ def main() -> None:
     ap.add_argument("--mismatch", action="store_true",
                     help="the lead on the accidents and the false alarms on the road "
                          "campaign with H, L_r, k_r, m off by +-10 %%")
+    ap.add_argument("--offset-correction", default="off", choices=["off", "suspension"],
+                    help="the estimator's online H correction (estimator.offset)")
     args = ap.parse_args()
     if args.mismatch:
-        return mismatch(args.inputs, args.workers)
+        return mismatch(args.inputs, args.workers, args.offset_correction)
     camp = list_scenarios("campaign") if args.suite in ("all", "campaign") else []
     acc = list_scenarios("accident") if args.suite in ("all", "accident") else []
     with ProcessPoolExecutor(args.workers) as ex:
-        res = dict(ex.map(episode, [(n, args.inputs) for n in camp + acc]))
+        res = dict(ex.map(episode, [(n, args.inputs, None, args.offset_correction)
+                                    for n in camp + acc]))
     if camp:
         rows = [(n, *campaign_row(res[n])) for n in camp]
-        print("| campaign scenario | LTR_La RMSE | corr | false alarm |\n|---|---|---|---|")
+        print("| campaign scenario | LTR_La RMSE | corr | false alarm | H scale at the end |\n"
+              "|---|---|---|---|---|")
         for n, rmse, corr, fa in rows:
-            print(f"| {n} | {rmse:.3f} | {corr:.3f} | {'yes' if fa else 'no'} |")
+            print(f"| {n} | {rmse:.3f} | {corr:.3f} | {'yes' if fa else 'no'} | "
+                  f"{res[n][-1, 7]:.3f} |")
         print(f"\nworst RMSE {max(r[1] for r in rows):.3f}, worst corr "
               f"{min(r[2] for r in rows):.3f}, false alarms {sum(r[3] for r in rows)}\n")
     if acc:
@@ -105,19 +119,26 @@ def main() -> None:
             print(f"| {n} | {tip:.2f} | {excess:.3f} | {lead:+.2f} |")
 
 
-def mismatch(inputs: str, workers: int) -> None:
+def mismatch(inputs: str, workers: int, correction: str = "off") -> None:
     """Seed §3.3's next step in closed loop: how the warning moves with a wrong parameter."""
     from rollover_gym.scenarios import list_scenarios
     acc = list_scenarios("accident")
     road = [n for n in list_scenarios("campaign") if n.startswith("road_")]
     cases = [None] + MISMATCH
-    jobs = [(n, inputs, c) for c in cases for n in acc + road]
     with ProcessPoolExecutor(workers) as ex:
+        # with the correction on, each case starts from the scale learnt on one earlier
+        # drive of the same (mis-parametrised) machine, as a user who keeps est.height.scale
+        warm = {c: 1.0 for c in cases}
+        if correction != "off":
+            learnt = ex.map(episode, [(WARM_UP, inputs, c, correction) for c in cases])
+            warm = {c: float(r[1][-1, 7]) for c, r in zip(cases, learnt)}
+        jobs = [(n, inputs, c, correction, warm[c]) for c in cases for n in acc + road]
         res = list(ex.map(episode, jobs))
     by = {(j[0], j[2]): r[1] for j, r in zip(jobs, res)}
     print("| parameter | factor | lead on the 3 road accidents s | accidents warned >= 1 s "
-          "ahead | false alarms (12 road campaign) | max prediction, road campaign |")
-    print("|---|---|---|---|---|---|")
+          "ahead | false alarms (12 road campaign) | max prediction, road campaign | "
+          "RMSE LTR_La, road campaign (worst) | H scale: start / end (road campaign) |")
+    print("|---|---|---|---|---|---|---|---|")
     roads = ("acc_road_90deg_25kmh_full", "acc_road_uturn_25kmh_full_high",
              "acc_swerve_25kmh_half")
     for c in cases:
@@ -125,9 +146,12 @@ def mismatch(inputs: str, workers: int) -> None:
         road_leads = [accident_row(by[(n, c)])[1] for n in roads]
         fa = sum(campaign_row(by[(n, c)])[2] for n in road)
         pmax = max(float(by[(n, c)][:, 5].max()) for n in road)
+        rmse = max(campaign_row(by[(n, c)])[0] for n in road)
+        scales = [float(by[(n, c)][-1, 7]) for n in road]
         name, f = c if c else ("nominal", 1.0)
         print(f"| {name} | ×{f:g} | {' / '.join(f'{v:+.2f}' for v in road_leads)} | "
-              f"{sum(1 for v in leads if v >= 1.0)}/9 | {fa} | {pmax:.2f} |")
+              f"{sum(1 for v in leads if v >= 1.0)}/9 | {fa} | {pmax:.2f} | {rmse:.3f} | "
+              f"{warm[c]:.3f} / {min(scales):.3f}-{max(scales):.3f} |")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from estimator.ltr import DEFAULT_LTR_LIMIT
+from estimator.offset import OFFSET_MODES, SCALE_RANGE
 
 from ..params import MachineParams, ParameterError, check_range, read_yaml_text
 from ..sim.config import SensorChannel, SensorConfig
@@ -41,6 +42,8 @@ class EstimatorConfig:
     horizon_s: float = 2.0
     predict_every: int = 2        # at the 20 Hz control rate: a 10 Hz prediction
     inputs: str = "preview"       # the route's curvature ahead (issue 13.4)
+    offset_correction: str = "off"    # "suspension": H corrected online (estimator.offset)
+    height_scale: float = 1.0         # the correction's start value (a learnt one carried over)
 
     def __post_init__(self) -> None:
         if self.variant not in ("corrected", "seed"):
@@ -49,6 +52,10 @@ class EstimatorConfig:
         if self.inputs not in ("hold", "extrapolate", "preview"):
             raise ParameterError(f"estimator.inputs = {self.inputs!r}; allowed: "
                                  "['hold', 'extrapolate', 'preview']")
+        if self.offset_correction not in OFFSET_MODES:
+            raise ParameterError(f"estimator.offset_correction = {self.offset_correction!r}; "
+                                 f"allowed: {list(OFFSET_MODES)}")
+        check_range("estimator.height_scale", self.height_scale, *SCALE_RANGE)
         check_range("estimator.horizon_s", self.horizon_s, 0.1, 10.0)
         check_range("estimator.predict_every", self.predict_every, 1, 100)
 

@@ -198,6 +198,8 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
                                       variant=e.variant, horizon_s=e.horizon_s,
                                       ltr_limit=self.cfg.cost.ltr_limit,
                                       predict_every=e.predict_every, inputs=e.inputs,
+                                      offset_correction=e.offset_correction,
+                                      height_scale=e.height_scale,
                                       on_invalid="hold")    # a faulty sensor: never raises
         self._meas = self.sim.read_sensors()
         self._s = 0.0
