@@ -10,6 +10,11 @@ import math
 from . import models as M
 from .params import VehicleParams
 
+try:                        # the compiled rollout (estimator/_rollout.c); optional at install
+    from . import _rollout as _compiled
+except ImportError:         # pragma: no cover - a build without a C compiler
+    _compiled = None
+
 U_MIN = 1.0                 # [m/s] observer and prediction frozen below this speed
 STEER_LIMIT_RAD = 0.7       # [rad] bound of the extrapolated steering (prediction)
 
@@ -27,7 +32,11 @@ PREVIEW_STEP_M = 1.0        # [m] spacing of the curvature preview the env hands
 
 
 class PredictionMixin:
-    """``_predict`` of :class:`~estimator.ltr.LTREstimator`."""
+    """``_predict`` of :class:`~estimator.ltr.LTREstimator`. ``compiled_rollout``: the
+    corrected variant's rollout in C where the extension is built (the same numbers, bit
+    for bit, ``tests/test_rollout_c.py``); False runs the Python loop, the reference."""
+
+    compiled_rollout = True
 
     def _predict(self, z, p: VehicleParams, alpha_r, alpha_p, la0, lo0,
                  step_s: float = 0.1) -> tuple[float, float, float, float]:
@@ -95,6 +104,11 @@ class PredictionMixin:
         phi, phi_d = self._phi, self._phi_d
         Cf, Cr = self._split(self._C, p)
         schedule = self._input_schedule(z, p, mode, step_s)
+        if self.variant != "seed" and self.compiled_rollout and _compiled is not None:
+            return _compiled.rollout(schedule, r, beta, alpha_r, alpha_p, worst, lo,
+                                     self.ltr_limit, step_s, mode != "hold", Cf, Cr, p.m,
+                                     p.L_f, p.L_r, p.I_x, p.I_y, p.I_z, p.H, p.k_r, p.b_r,
+                                     p.T_l, p.T_r)
         prev_t, prev_v, t_hit = 0.0, worst, math.inf
         seed = self.variant == "seed"
         yaw, a_r = 0.0, alpha_r
