@@ -53,3 +53,19 @@ def test_full_campaign_reproduces_committed_maps():
     for new, old in zip(data["configurations"], COMMITTED["configurations"]):
         for k in ("H_poly", "L_r_poly", "k_r_poly", "k_p_poly", "I_x_poly"):
             np.testing.assert_allclose(new[k], old[k], rtol=1e-4, atol=1e-6)
+
+
+def test_every_calibrated_point_lies_on_its_fit():
+    """The tilt-table points of H, k_r and k_p are within 0.5 % of their polynomial in
+    the cylinder output (measured <= 0.02 %). With 10 s settles the full tank's slosh and
+    the unfolded boom's slant levelling had not settled: k_r scattered by 2.2-3.2 % about
+    the fit and the estimate read 3-4 % low on a 25 % contour (issue 13); 30 s now."""
+    for c in COMMITTED["configurations"]:
+        pts = [q for q in COMMITTED["points"] if q["tank_fill"] == c["tank_fill"]
+               and q["boom_folded"] == c["boom_folded"]]
+        assert len(pts) == 6
+        for k in ("H", "k_r", "k_p"):
+            for q in pts:
+                fit = np.polyval(c[k + "_poly"], q["x_m"])
+                assert fit == pytest.approx(q[k], rel=0.005), (c["tank_fill"],
+                                                               c["boom_folded"], k, q)

@@ -312,12 +312,14 @@ def test_bank_after_yaw_matches_the_simulator():
 # --------------------------------------------------------------------------------------
 # issue 13: each compliance counted once, no flips, no spike at the observer switch
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("folded,tol", [(True, 0.03), (False, 0.04)])
-def test_contour_drive_on_25pct_cross_slope_has_no_lean_bias(folded, tol):
-    """Contour drive (8 km/h) on a smooth 25 % cross-slope, full tank. The lean on the
-    tyres and bellows was counted in the bank and again in k_r: +6 % (unfolded) to +9 %
-    (folded) before. Measured now: -0.5 % folded; -3.3 % unfolded (the truth rises by
-    0.017 once rolling, which the tilt-table maps do not hold), hence 3 / 4 %."""
+@pytest.mark.parametrize("folded", [True, False])
+def test_contour_drive_on_25pct_cross_slope_has_no_lean_bias(folded):
+    """Contour drive (8 km/h) on a smooth 25 % cross-slope, full tank: within the issue's
+    3 %. The lean on the tyres and bellows was counted in the bank and again in k_r: +6 %
+    (unfolded) to +9 % (folded) before issue 13. Measured (2026-12-17): -0.5 % folded and
+    unfolded. Unfolded read -3.3 % on maps calibrated with 10 s settles (the slosh and the
+    boom's slant levelling still moving: its k_r points scattered by 3 %); 30 s now."""
+    tol = 0.03
     cfg = SimConfig(terrain=TerrainConfig(kind="plane", cross_slope_pct=25.0), tank_fill=1.0,
                     boom_folded=folded, boom_height_m=1.0, ctrl_hz=20)
     sim = SprayerSim(cfg, seed=1)

@@ -159,8 +159,9 @@ def test_a_wrong_cog_height_is_corrected_online(h_factor):
 
 
 def test_the_correction_leaves_a_calibrated_machine_and_a_stream_without_bellows():
-    """Calibrated maps: the ratio stays within the contour test's 4 % (measured 0.969
-    with, 0.967 without); without bellows nothing is learnt."""
+    """Calibrated maps: the ratio stays within 4 % (measured 0.969 with, 0.995 without:
+    the suspension reads ~3 % low on this steep slope, which is why the correction is
+    opt-in); without bellows nothing is learnt."""
     on, est = _contour(1.0, "suspension", seconds=20.0)
     assert abs(on - 1.0) < 0.04 and abs(est.height.scale - 1.0) < 0.03
     off_b, est_b = _contour(0.9, "suspension", bellows=False, seconds=10.0)

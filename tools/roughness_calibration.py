@@ -3,8 +3,10 @@
 For each scenario @ speed cap, the driver's steering and boom with the speed capped drive
 the episode (seed 0); the monitor reads the noisy INS angles and speed as the MPC does,
 and the miss is |true LTR| - |estimated LTR| (what the quasi-static estimate does not see).
-Prints, per axis, the median roughness R [rad/m], the 95th percentile of the miss while
-moving (> 0.5 m/s) and c95 = p95 / (R v sqrt(v + 0.05)) at the median speed: the GAIN.
+Prints, per axis, the median roughness R [rad/m], the 95th and 99th percentiles of the miss
+while moving (> 0.5 m/s) and c = p / (R v sqrt(v + 0.05)) at the median speed; the GAIN is
+the 99th's (a 95th let a wheel lift in a 30 s crawl over the 15 cm bumps: 5 % of the steps
+beyond it is ~30 steps a crawl).
 
     python tools/roughness_calibration.py [scenario@cap_mps ...]
 """
@@ -50,15 +52,17 @@ def calibrate(item: str) -> str:
     cells = [item]
     for r_col, miss_col in ((1, 3), (2, 4)):
         R = float(np.median(a[moving, r_col]))
-        p95 = float(np.percentile(a[moving, miss_col], 95))
         scale = R * v * np.sqrt(v + SPEED_SOFTENING_MPS)
-        cells += [f"{R:.4f}", f"{p95:.3f}", f"{p95 / scale:.2f}" if scale > 1e-6 else "— (R 0)"]
+        cells.append(f"{R:.4f}")
+        for pct in (95, 99):
+            p = float(np.percentile(a[moving, miss_col], pct))
+            cells += [f"{p:.3f}", f"{p / scale:.2f}" if scale > 1e-6 else "— (R 0)"]
     return "| " + " | ".join(cells) + " |"
 
 
 def main(argv: list[str]) -> None:
-    print("| scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | R pitch | "
-          "p95 miss LTR_Lo | c95 |\n|---|---|---|---|---|---|---|")
+    print("| scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | p99 | c99 | R pitch | "
+          "p95 miss LTR_Lo | c95 | p99 | c99 |\n|---|---|---|---|---|---|---|---|---|---|---|")
     for item in argv or DEFAULT:
         print(calibrate(item), flush=True)
 

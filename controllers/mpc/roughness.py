@@ -22,31 +22,38 @@ the quasi-static LTR plus that term stays within the limit (do-mpc's soft constr
 tube whose width follows the speed). (0.05 m/s keeps the term's curvature finite at rest.)
 
 Calibration (2026-12-17, ``python tools/roughness_calibration.py``: this simulator, seed 0,
-a speed-capped driver, the monitor on the noisy INS angles as the MPC reads them): the 95th
-percentile of |true| - |estimate| while moving (> 0.5 m/s) against the median R (after the
-dead band) and speed; c95 = p95 / (R v sqrt(v + 0.05)):
+a speed-capped driver, the monitor on the noisy INS angles as the MPC reads them; the
+estimator on the maps calibrated with 30 s settles): the 95th and 99th percentiles of
+|true| - |estimate| while moving (> 0.5 m/s) against the median R (after the dead band)
+and speed; c = p / (R v sqrt(v + 0.05)):
 
-| scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | R pitch | p95 miss LTR_Lo | c95 |
-|---|---|---|---|---|---|---|
-| acc_cross_slope_bumps_20pct @ 1.0 m/s | 0.0565 | 0.126 | 2.18 | 0.0403 | 0.052 | 1.25 |
-| acc_cross_slope_bumps_20pct @ 2.0 m/s | 0.0554 | 0.502 | 3.25 | 0.0506 | 0.229 | 1.62 |
-| acc_cross_slope_bumps_20pct @ 3.3 m/s | 0.0375 | 0.633 | 2.95 | 0.0474 | 0.415 | 1.53 |
-| acc_boom_raised_turn_cross25 (3 cm bumps) | 0.0017 | 0.173 | (11.6) | 0.0022 | 0.128 | (6.6) |
-| acc_field_uturn_downhill_cross30 (3 cm bumps) | 0.0089 | 0.450 | (5.1) | 0.0056 | 0.252 | (4.5) |
-| acc_road_90deg_25kmh_full (asphalt) | 0.0001 | 0.265 | — | 0.0000 | 0.074 | — |
-| field_sbend_12kmh_full_boom_high (3 cm bumps) | 0.0000 | 0.038 | — | 0.0052 | 0.070 | 2.20 |
-| field_sbend_6kmh_full_boom_high | 0.0000 | 0.024 | — | 0.0030 | 0.008 | 1.22 |
+| scenario @ cap | R roll [rad/m] | p95 miss LTR_La | c95 | p99 | c99 | R pitch | p95 miss LTR_Lo | c95 | p99 | c99 |
+|---|---|---|---|---|---|---|---|---|---|---|
+| acc_cross_slope_bumps_20pct @ 1.0 m/s | 0.0641 | 0.134 | 2.04 | 0.226 | 3.43 | 0.0413 | 0.052 | 1.22 | 0.109 | 2.56 |
+| acc_cross_slope_bumps_20pct @ 2.0 m/s | 0.0692 | 0.511 | 2.64 | 0.603 | 3.12 | 0.0542 | 0.229 | 1.52 | 0.371 | 2.45 |
+| acc_cross_slope_bumps_20pct @ 3.3 m/s | 0.0397 | 0.635 | 2.79 | 0.888 | 3.91 | 0.0501 | 0.415 | 1.45 | 0.463 | 1.62 |
+| acc_boom_raised_turn_cross25 (3 cm bumps) | 0.0019 | 0.212 | (12.8) | 0.289 | (17.4) | 0.0026 | 0.128 | (5.5) | 0.242 | (10.4) |
+| acc_field_uturn_downhill_cross30 (3 cm bumps) | 0.0151 | 0.467 | (3.1) | 0.799 | (5.3) | 0.0084 | 0.252 | (3.0) | 0.304 | (3.7) |
+| acc_road_90deg_25kmh_full (asphalt) | 0.0014 | 0.258 | — | 0.366 | — | 0.0000 | 0.074 | — | 0.215 | — |
+| field_sbend_12kmh_full_boom_high (3 cm bumps) | 0.0000 | 0.038 | — | 0.056 | — | 0.0057 | 0.070 | 2.01 | 0.119 | 3.42 |
+| field_sbend_6kmh_full_boom_high | 0.0000 | 0.024 | — | 0.032 | — | 0.0033 | 0.008 | 1.10 | 0.013 | 1.79 |
 
-hence GAIN = (3.0, 1.5) for (LTR_La, LTR_Lo), one constant across 1-3.3 m/s on the 15 cm
-bumps (a term linear in v needed 3.2 at 1 m/s and 4.9 at 3.3 m/s in a first calibration). The
+hence GAIN = (3.9, 2.5) for (LTR_La, LTR_Lo): the 99th percentiles' largest across
+1-3.3 m/s on the 15 cm bumps, one constant. It was (3.0, 1.5), the 95th's, until the maps'
+recalibration made the estimate ~2 % less conservative there: then the MPC crawled on for
+30 s instead of stopping, and with 5 % of the steps beyond the tightening (~30 in such a
+crawl) a wheel lifted (|LTR| 1.00 at 30.65 s, 1.8 m/s, where R read low). With the 99th:
+max 0.79, no event. (A term linear in v needed 3.2 at 1 m/s and 4.9 at 3.3 m/s in a first
+calibration.) The
 misses in brackets are the turn's own roll dynamics on nearly smooth ground, not roughness: the term is not
 meant to cover them (the offset tightening and the margin do). Two things keep it off
 smooth ground: the turn's share of the angle rates on a tilted plane is removed (a U-turn
 across a 30 % slope swings the bank by 0.6 rad), and a dead band of 0.01 rad/m is
 subtracted (asphalt with the turns of a road accident reads <= 0.006 rad/m without it, the
 campaign's 3 cm bumps 0.003-0.005). On the campaign the term is <= 0.05 on LTR_Lo and 0 on
-LTR_La; on the 15 cm bumps ~0.15 at 1 m/s, so the MPC (limit 0.65, the slope alone 0.5)
-drives at ~1 m/s, where the capped driver stays at 0.74.
+LTR_La; on the 15 cm bumps ~0.25 at 1 m/s, so the MPC (limit 0.65, the slope alone 0.5)
+crawls below 1 m/s and stops where even that is too much (the capped driver stays at 0.74
+at 1 m/s).
 """
 
 from __future__ import annotations
@@ -55,7 +62,7 @@ from collections import deque
 
 import numpy as np
 
-GAIN = (3.0, 1.5)          # LTR_La, LTR_Lo per (rad/m x (m/s)^1.5), the table above
+GAIN = (3.9, 2.5)          # LTR_La, LTR_Lo per (rad/m x (m/s)^1.5): the 99th percentiles below
 SPEED_SOFTENING_MPS = 0.05
 WINDOW_M = 12.0            # the rate spread's window: the last 12 m of travel (2 bumps of 6 m)
 WINDOW_S = 2.0             # ... and at least the last 2 s

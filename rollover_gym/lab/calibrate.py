@@ -43,7 +43,11 @@ from ..sim import Command, SensorConfig, SimConfig, SprayerSim
 BOOM_HEIGHTS_M = (0.5, 1.0, 1.6, 2.2, 2.7, 3.15)
 ROLL_ANGLES_DEG = (3.0, 6.0)
 PITCH_ANGLE_DEG = 4.0
-SETTLE_S = 10.0
+# a tilt's settle: the full tank's slosh and the unfolded boom's slant levelling still
+# swing LTR_La by +-0.005 (3 %) 10 s after a tilt, steady to 1e-4 after ~24 s; with 10 s the
+# k_r points of the unfolded full tank scattered by 3 % about their fit (the estimate read
+# 3-4 % low on a 25 % contour, issue 13), hence 30 s
+SETTLE_S = 30.0
 DAMPING_RATIO = 0.5       # roll / pitch restoring damping: "expert feedback" (seed §3.1)
 POLY_DEGREE = 2
 
