@@ -56,10 +56,17 @@ def _estimate_paths_problem(log: Path, out: Path, plot: Path | None) -> str | No
 
 
 def run_estimate(log_path, out_path, plot_path=None, params=None, boom_folded=False,
-                 variant="corrected", progress=True) -> int:
+                 variant="corrected", progress=True, offset_correction="off",
+                 height_scale=1.0) -> int:
     """The ``estimate`` command: exit 0, or 2 with the message on stderr."""
     args = argparse.Namespace(log=log_path, out=out_path, plot=plot_path, params=params,
                               boom_folded=boom_folded, variant=variant, no_progress=not progress)
+    from .offset import check_scale
+    try:
+        check_scale(height_scale, "--height-scale")
+    except ValueError as e:
+        print(f"rollover-gym estimate: error: {e}", file=sys.stderr)
+        return 2
     import time
 
     from .logformat import LogFormatError
@@ -76,16 +83,21 @@ def run_estimate(log_path, out_path, plot_path=None, params=None, boom_folded=Fa
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         faulty: list = []
+        state: dict = {}
         with _row_progress(Path(args.log), not args.no_progress) as bar:
             n, dropped, result = estimate_to_csv(
                 args.log, args.out, maps, boom_folded=args.boom_folded, variant=args.variant,
-                keep=bool(args.plot), on_chunk=bar, faulty=faulty)
+                keep=bool(args.plot), on_chunk=bar, faulty=faulty,
+                offset_correction=offset_correction, height_scale=height_scale, state=state)
         wall = time.perf_counter() - t0
     except (LogFormatError, ParameterFileError, MeasurementError) as e:
         print(f"rollover-gym estimate: error: {args.log}: {e}" if isinstance(e, MeasurementError)
               else f"rollover-gym estimate: error: {e}", file=sys.stderr)
         return 2
     log.info(f"wrote {args.out} ({n} rows, {n / max(wall, 1e-9):.0f} rows/s)")
+    if offset_correction != "off":
+        log.info(f"CoG-height scale learnt: {state['height_scale']:.3f} (start "
+                 f"{height_scale:g}; pass it as --height-scale to the next log)")
     if dropped:        # tolerated, not hidden: the estimator ran without those channels
         log.warning("optional channels dropped out (samples): " + ", ".join(
             f"{k} {c}" for k, c in dropped.items()) + "; the estimator used its fallback "

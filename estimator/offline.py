@@ -14,7 +14,8 @@ from .ltr import LTREstimator, MeasurementError
 from .params import ParamMaps
 
 OUTPUT_COLUMNS = ("t_s", "ltr_la", "ltr_lo", "roll_phi", "beta", "lateral_force",
-                  "cornering_stiffness", "ltr_pred_max", "time_to_limit_s", "quality")
+                  "cornering_stiffness", "ltr_pred_max", "time_to_limit_s", "quality",
+                  "height_scale")
 
 
 def estimate_log(path, maps: ParamMaps | None = None, boom_folded: bool = False,
@@ -53,16 +54,22 @@ def estimate_columns(cols: dict[str, np.ndarray], maps: ParamMaps | None = None,
 
 def estimate_to_csv(path, out, maps: ParamMaps | None = None, boom_folded: bool = False,
                     variant: str = "corrected", keep: bool = False, chunk_rows: int = 50_000,
-                    on_chunk=None, faulty: list | None = None
+                    on_chunk=None, faulty: list | None = None,
+                    offset_correction: str = "off", height_scale: float = 1.0,
+                    state: dict | None = None
                     ) -> tuple[int, dict[str, int], dict[str, np.ndarray] | None]:
     """Stream a log through the estimator into ``out`` (CSV, written atomically), in
     constant memory: chunks of ``chunk_rows`` rows (:func:`~.logformat.iter_log`).
     Returns (rows, dropped samples per optional channel, the whole result if ``keep``
     (for a plot) else None); ``on_chunk(rows_so_far)`` reports progress. A row whose
     required channel is empty, non-finite or out of range is a sensor fault: the
-    estimator holds its last estimate (quality 0) and ``faulty`` collects (row, channels)."""
+    estimator holds its last estimate (quality 0) and ``faulty`` collects (row, channels).
+    ``offset_correction`` / ``height_scale``: the online CoG-height correction from the
+    log's bellows columns (:mod:`estimator.offset`); its scale is the ``height_scale``
+    column, and the last one ``state["height_scale"]`` (a dict given)."""
     est = LTREstimator(maps if maps is not None else ParamMaps.load(),
-                       boom_folded=boom_folded, variant=variant, on_invalid="hold")
+                       boom_folded=boom_folded, variant=variant, on_invalid="hold",
+                       offset_correction=offset_correction, height_scale=height_scale)
     n, dropped, kept = 0, {}, []
     with atomic_writer(out, "w", newline="") as f:
         w = csv.writer(f)
@@ -82,6 +89,8 @@ def estimate_to_csv(path, out, maps: ParamMaps | None = None, boom_folded: bool 
             if on_chunk is not None:
                 on_chunk(n)
     result = {k: np.concatenate([r[k] for r in kept]) for k in kept[0]} if keep else None
+    if state is not None:
+        state["height_scale"] = est.height.scale
     return n, dropped, result
 
 

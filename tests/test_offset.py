@@ -166,3 +166,33 @@ def test_the_correction_leaves_a_calibrated_machine_and_a_stream_without_bellows
     assert abs(on - 1.0) < 0.04 and abs(est.height.scale - 1.0) < 0.03
     off_b, est_b = _contour(0.9, "suspension", bellows=False, seconds=10.0)
     assert est_b.height.scale == 1.0 and est_b.height.gated_s == 0.0
+
+
+def test_the_estimate_command_corrects_a_logs_offset(tmp_path, capsys):
+    """Offline (the seed's Figure 12 offset is a log's): the demo's log (bellows columns)
+    on maps whose H is 10 % low. With --offset-correction the height_scale column rises
+    above 1 and the scale learnt is logged; a start out of range is refused by name."""
+    import json
+
+    from rollover_gym.cli import main
+    log = tmp_path / "demo.csv"
+    assert main(["demo", "--out", str(tmp_path / "d.png"), "--log", str(log)]) == 0
+    data = json.loads(Path(MAPS.source).read_text())
+    for c in data["configurations"]:
+        c["H_poly"] = [0.9 * v for v in c["H_poly"]]
+    low = tmp_path / "low_h.json"
+    low.write_text(json.dumps(data))
+    outs = {}
+    for mode in ("off", "suspension"):
+        out = tmp_path / f"{mode}.csv"
+        assert main(["estimate", str(log), "--out", str(out), "--params", str(low),
+                     "--offset-correction", mode, "--no-progress"]) == 0
+        cols = out.read_text().splitlines()
+        k = cols[0].split(",").index("height_scale")
+        outs[mode] = [float(r.split(",")[k]) for r in cols[1:]]
+    assert set(outs["off"]) == {1.0}
+    assert outs["suspension"][-1] > 1.02, outs["suspension"][-1]    # measured 1.111
+    assert "CoG-height scale learnt: " in capsys.readouterr().out
+    assert main(["estimate", str(log), "--out", str(tmp_path / "x.csv"),
+                 "--height-scale", "2", "--no-progress"]) == 2
+    assert "--height-scale = 2.0 is outside the allowed range" in capsys.readouterr().err
