@@ -47,9 +47,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_estimate(args: argparse.Namespace) -> int:
     from estimator.command import run_estimate
     return run_estimate(args.log, args.out, args.plot, args.params, args.boom_folded,
-                        args.variant, progress=not args.no_progress,
-                        offset_correction=args.offset_correction,
-                        height_scale=args.height_scale)
+                        args.variant, not args.no_progress, args.offset_correction,
+                        args.height_scale)
 
 
 def _write_generated(args: argparse.Namespace) -> int:
@@ -245,8 +244,7 @@ def _add_estimate(sub) -> None:
     e.add_argument("--variant", default="corrected", choices=["corrected", "seed"])
     e.add_argument("--offset-correction", default="off", choices=["off", "suspension"],
                    help="correct the CoG height online from the bellows columns")
-    e.add_argument("--height-scale", type=float, default=1.0,
-                   help="start value of that correction (a scale learnt on an earlier log)")
+    e.add_argument("--height-scale", type=float, default=1.0, help="its start value")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_estimate)
 
