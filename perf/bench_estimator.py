@@ -8,24 +8,11 @@ import time
 
 from estimator.ltr import LTREstimator
 from estimator.params import ParamMaps
-from rollover_gym.lab.estimator_eval import manoeuvre
-from rollover_gym.envs.driver import PurePursuitDriver
-from rollover_gym.scenarios.route import Path
-from rollover_gym.sim import Command, SprayerSim
+from rollover_gym.lab.estimator_eval import record_stream
 
 
 def record(name: str = "boom_moving", seconds: float = 20.0) -> list[dict]:
-    m = manoeuvre(name)
-    sim = SprayerSim(m.config, seed=0)
-    drv = PurePursuitDriver(sim.mp, Path(list(m.segments), x0=m.config.x_m, y0=m.config.y_m))
-    out = []
-    for _ in range(int(seconds * m.config.ctrl_hz)):
-        s = sim.read_sensors()
-        steer, _ = drv.steer(s["rtk_x_m"], s["rtk_y_m"], s["yaw_rad"], s["speed_mps"])
-        sim.step(Command(m.speed_mps, steer, m.boom(sim.t_s) if m.boom else 1.0))
-        out.append(sim.read_sensors())
-    sim.close()
-    return out
+    return record_stream(name, seconds)
 
 
 def main() -> None:

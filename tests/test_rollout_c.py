@@ -15,8 +15,7 @@ import pytest
 from estimator import codegen, prediction
 from estimator.ltr import LTREstimator
 from estimator.params import ParamMaps
-from rollover_gym.lab.estimator_eval import manoeuvre
-from rollover_gym.sim import Command, SprayerSim
+from rollover_gym.lab.estimator_eval import record_stream
 
 MAPS = ParamMaps.load()
 
@@ -27,27 +26,11 @@ def test_the_extension_is_built():
     assert prediction._compiled is not None
 
 
-def _stream(name: str, seconds: float):
-    m = manoeuvre(name)
-    sim = SprayerSim(m.config, seed=0)
-    from rollover_gym.envs.driver import PurePursuitDriver
-    from rollover_gym.scenarios.route import Path
-    drv = PurePursuitDriver(sim.mp, Path(list(m.segments), x0=m.config.x_m, y0=m.config.y_m))
-    out = []
-    for _ in range(int(seconds * m.config.ctrl_hz)):
-        s = sim.read_sensors()
-        steer, _ = drv.steer(s["rtk_x_m"], s["rtk_y_m"], s["yaw_rad"], s["speed_mps"])
-        sim.step(Command(m.speed_mps, steer, m.boom(sim.t_s) if m.boom else 1.0))
-        out.append(sim.read_sensors())
-    sim.close()
-    return out
-
-
 @pytest.mark.parametrize("name,inputs", [("boom_moving", "extrapolate"), ("slalom", "hold"),
                                          ("cross_slope", "extrapolate")])
 def test_estimates_are_bit_identical_on_a_recorded_stream(name, inputs, monkeypatch):
     """Every field of every estimate, prediction at every update: == between the two."""
-    stream = _stream(name, 12.0)
+    stream = record_stream(name, 12.0)
     runs = []
     for compiled in (True, False):
         monkeypatch.setattr(prediction.PredictionMixin, "compiled_rollout", compiled)

@@ -105,6 +105,24 @@ class Trace:
     extra: dict = field(default_factory=dict)
 
 
+def record_stream(name: str, seconds: float) -> list[dict]:
+    """The sensor stream of a manoeuvre driven by the pure-pursuit driver for ``seconds``
+    (noise on, seed 0): the input of the estimator's benchmark and bit-identity tests."""
+    from ..envs.driver import PurePursuitDriver
+    from ..sim import Command
+    m = manoeuvre(name)
+    sim = SprayerSim(m.config, seed=0)
+    drv = PurePursuitDriver(sim.mp, Path(list(m.segments), x0=m.config.x_m, y0=m.config.y_m))
+    out = []
+    for _ in range(int(seconds * m.config.ctrl_hz)):
+        s = sim.read_sensors()
+        steer, _ = drv.steer(s["rtk_x_m"], s["rtk_y_m"], s["yaw_rad"], s["speed_mps"])
+        sim.step(Command(m.speed_mps, steer, m.boom(sim.t_s) if m.boom else 1.0))
+        out.append(sim.read_sensors())
+    sim.close()
+    return out
+
+
 def run(man: Manoeuvre, params: ParamMaps | VehicleParams | None = None,
         variant: str = "corrected", estimator: LTREstimator | None = None,
         c0_per_newton: float = 5.0) -> Trace:
