@@ -274,7 +274,8 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         la, phi = self._roll(z, p, alpha_r, dt)
         lo = self._pitch(z, p, alpha_p)
         if correcting:
-            self._correct_height(z, p, la, dt, trusted=not dropped and self._slide < 0.5)
+            self._correct_height(z, p, la, alpha_r, dt,
+                                 trusted=not dropped and self._slide < 0.5)
         self._n += 1
         if self._n % self.predict_every == 1 or self.predict_every == 1:
             self._pred = self._predict(z, p, alpha_r, alpha_p, la, lo)
@@ -301,14 +302,14 @@ class LTREstimator(ObserverMixin, PredictionMixin):
             self._steer_d += a * ((z["steer_rad"] - self._steer_prev) / dt - self._steer_d)
         self._steer_prev = z["steer_rad"]
 
-    def _correct_height(self, z, p: VehicleParams, la: float, dt: float,
+    def _correct_height(self, z, p: VehicleParams, la: float, alpha_r: float, dt: float,
                         trusted: bool) -> None:
         """One sample of the online H correction: the model's LTR_La against the
         suspension's (:func:`~estimator.offset.suspension_ltr`), same track as the bank."""
         track = self._track if self._track else p.T_l + p.T_r
         roll_susp, _ = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
-        self.height.update(la, suspension_ltr(roll_susp, p.lean_body, p.lean_tyre), dt,
-                           trusted)
+        self.height.update(la, suspension_ltr(roll_susp, p.lean_body, p.lean_tyre, alpha_r),
+                           dt, trusted)
 
     def _hold(self, faults: tuple = ()) -> Estimate:
         """The answer to a rejected measurement in ``on_invalid="hold"`` mode: the last

@@ -8,14 +8,15 @@ static periods on a known slope identify k_r / H only together), but the four be
 heights that the Raptor's campaign measured (seed §3.1, Figure 6a) hold a second,
 H-free reading of the lateral load transfer:
 
-    LTR_susp = -roll_susp / lean_susp,   lean_susp = lean_body - lean_tyre   [rad / LTR]
+    LTR_susp = -roll_susp / (lean_susp cos alpha_r),   lean_susp = lean_body - lean_tyre
 
 The body's roll on its bellows and roll stabiliser is the sprung mass's roll moment over
 the suspension's roll stiffness, and that moment is the load transfer's sprung share:
 lean_susp (calibrated on the tilt table with the other maps, per configuration) does not
-depend on where the CoG is. A CoG 10 % higher moves the sprung share of the moment by
-< 1 % (the axles are low and light). On the shipped campaign LTR_susp / LTR_true is
-0.97-1.01 (least squares over |LTR| 0.15-0.7), RMS 0.02-0.03 (``tools/offset_report.py``).
+depend on where the CoG is (cos alpha_r: :func:`suspension_ltr`). A CoG 10 % higher
+moves the sprung share of the moment by < 1 % (the axles are low and light). On the
+shipped campaign LTR_susp / LTR_true is 0.97-1.01 (least squares over |LTR| 0.15-0.7),
+RMS 0.02-0.03; on the tilt table at 3-14 deg within 0.5 %.
 
 LTR_susp is not used as the estimate: it is quasi-static, the suspension's heave and
 roll modes (~1.2 Hz) and the bumps ring in it, and a real air suspension's levelling
@@ -53,14 +54,20 @@ def check_scale(scale: float, name: str = "height_scale") -> None:
         raise ValueError(f"{name} = {scale!r} is outside the allowed range [{lo}, {hi}]")
 
 
-def suspension_ltr(roll_susp_rad: float, lean_body: float, lean_tyre: float) -> float | None:
+def suspension_ltr(roll_susp_rad: float, lean_body: float, lean_tyre: float,
+                   bank_rad: float = 0.0) -> float | None:
     """The lateral load transfer read from the body's roll on its suspension (left higher:
     roll > 0, the right side loaded: LTR_La < 0); None where the maps hold no suspension
-    compliance (lean_body <= lean_tyre)."""
+    compliance (lean_body <= lean_tyre).
+
+    The suspension deflects with the load *difference* F_Le - F_Ri, and LTR_La is that over
+    the total, m g cos(alpha_r) at rest on a bank: the lean per unit LTR_La calibrated at
+    3-6 deg (cos ~ 1) is therefore divided by cos(alpha_r). Without it the reading fell to
+    0.968 of the truth at 14 deg on the tilt table (0.999 at 6 deg), the cos ratio."""
     lean_susp = lean_body - lean_tyre
     if not lean_susp > 1e-4:
         return None
-    return -roll_susp_rad / lean_susp
+    return -roll_susp_rad / (lean_susp * math.cos(bank_rad))
 
 
 class HeightCorrector:

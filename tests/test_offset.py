@@ -94,17 +94,19 @@ def test_the_correction_is_bounded_and_its_start_checked():
         EstimatorConfig(height_scale=1.5)
 
 
-@pytest.mark.parametrize("fill,folded", [(0.0, True), (1.0, False)])
-def test_the_suspension_reads_the_tilt_tables_load_transfer(fill, folded):
+@pytest.mark.parametrize("fill,folded,roll_deg", [(0.0, True, 8.0), (1.0, False, 8.0),
+                                                  (1.0, True, 14.0)])
+def test_the_suspension_reads_the_tilt_tables_load_transfer(fill, folded, roll_deg):
     """The H-free reading the correction learns from, against the simulator's strain
-    gauges on the tilt table (8 deg roll, 3 deg pitch), noise on, both averaged over the
-    same 8 s (the full tank's slosh still swings LTR_La by +-0.02 after 8 s). With the
-    exact channels it follows the truth within 0.001 through the slosh; the bound 0.01 is
-    the bellows' noise averaged. (In motion on the campaign: ratio 0.97-1.01, RMS
-    0.02-0.03.)"""
+    gauges on the tilt table (3 deg pitch), noise on, both averaged over the same 8 s (the
+    full tank's slosh still swings LTR_La by +-0.02 after 8 s). With the exact channels it
+    follows the truth within 0.001 through the slosh; the bound 0.01 is the bellows' noise
+    averaged. At 14 deg (25 %) without the cos(bank) the reading was 0.968 of the truth
+    (-0.014): the bound fails there without it. (In motion on the campaign: ratio
+    0.97-1.01, RMS 0.02-0.03.)"""
     sim = SprayerSim(SimConfig(tank_fill=fill, boom_folded=folded, boom_height_m=1.3,
                                settle_s=0.0, ctrl_hz=40), seed=3)
-    sim.set_platform_tilt(math.radians(8.0), math.radians(3.0))
+    sim.set_platform_tilt(math.radians(roll_deg), math.radians(3.0))
     refs, truth = [], []
     for i in range(40 * 16):
         tr = sim.step(Command(0.0, 0.0, 1.3))
@@ -113,7 +115,8 @@ def test_the_suspension_reads_the_tilt_tables_load_transfer(fill, folded):
             p = MAPS.at(m["tank_fill"], folded, m["cylinder_output_m"])
             roll, _ = suspension_angles([m[f"bellows_{c}_m"] for c in ("fl", "fr", "rl", "rr")],
                                         p.T_l + p.T_r, p.L_f + p.L_r)
-            refs.append(suspension_ltr(roll, p.lean_body, p.lean_tyre))
+            refs.append(suspension_ltr(roll, p.lean_body, p.lean_tyre,
+                                       math.radians(roll_deg)))
             truth.append(tr.ltr_la)
     sim.close()
     assert np.mean(np.abs(truth)) > 0.2
@@ -146,24 +149,24 @@ def _contour(h_factor: float, correction: str, bellows: bool = True, seconds: fl
 
 @pytest.mark.parametrize("h_factor", [0.9, 1.1])
 def test_a_wrong_cog_height_is_corrected_online(h_factor):
-    """Measured (2026-12-17): maps' H x0.9 read 0.79 of the truth, x1.1 1.15; with the
-    correction 0.96 / 0.98 after 20 s (the suspension's own reading is ~3 % low on this
-    slope), the scale 1.109 / 0.912. Bound: within 6 %, and at least 3x closer than
-    without."""
+    """Measured (2026-12-17): maps' H x0.9 read 0.816 of the truth, x1.1 1.187; with the
+    correction 0.989 / 1.006 over the last 10 s of 30 s, the scale 1.110 / 0.912 (ideal
+    1.111 / 0.909). Bound: within 3 %, and at least 5x closer than without."""
     off, _ = _contour(h_factor, "off")
     on, est = _contour(h_factor, "suspension")
-    assert abs(on - 1.0) < 0.06, on
-    assert abs(on - 1.0) < abs(off - 1.0) / 3.0, (on, off)
+    assert abs(on - 1.0) < 0.03, on
+    assert abs(est.height.scale * h_factor - 1.0) < 0.01, est.height.scale
+    assert abs(on - 1.0) < abs(off - 1.0) / 5.0, (on, off)
     assert (est.height.scale - 1.0) * (h_factor - 1.0) < 0          # the right direction
     assert est.last.height_scale == est.height.scale
 
 
 def test_the_correction_leaves_a_calibrated_machine_and_a_stream_without_bellows():
-    """Calibrated maps: the ratio stays within 4 % (measured 0.969 with, 0.995 without:
-    the suspension reads ~3 % low on this steep slope, which is why the correction is
-    opt-in); without bellows nothing is learnt."""
+    """Calibrated maps: the ratio stays within 1.5 % and the scale within 1 % (measured
+    0.998 with, 0.995 without, scale 1.001; 0.969 / 0.985 before the cos(bank) of the
+    suspension's reading); without bellows nothing is learnt."""
     on, est = _contour(1.0, "suspension", seconds=20.0)
-    assert abs(on - 1.0) < 0.04 and abs(est.height.scale - 1.0) < 0.03
+    assert abs(on - 1.0) < 0.015 and abs(est.height.scale - 1.0) < 0.01
     off_b, est_b = _contour(0.9, "suspension", bellows=False, seconds=10.0)
     assert est_b.height.scale == 1.0 and est_b.height.gated_s == 0.0
 
