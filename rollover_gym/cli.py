@@ -119,32 +119,21 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _resume_arguments(folder: str) -> dict:
-    """The options of the run recorded in ``folder/manifest.json`` (for --resume)."""
-    import json
-
-    from .bench import BenchError
-    try:
-        return json.loads((Path(folder) / "manifest.json").read_text(encoding="utf-8"))["arguments"]
-    except (OSError, ValueError, KeyError, TypeError):
-        raise BenchError(f"--resume {folder!r}: no readable manifest.json of an earlier run "
-                         "there") from None
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
     from controllers.registry import ControllerSpecError, split_specs
 
     from .bench import BenchError, BenchInterrupted, bench, invalid_user_outputs, summarise
+    from .bench.cli_args import read_env_config, read_faults, resume_arguments
     from .bench.video import list_videos
     try:
         if args.resume:        # the recorded run's options; --workers/--backend may change
-            old = _resume_arguments(args.resume)
+            old = resume_arguments(args.resume)
             suites, controllers, seeds = old["suites"], old["controllers"], old["seeds"]
             quick, estimator, out_dir = old["quick"], old["estimator"], args.resume
             ep_to, step_to = old.get("episode_timeout_s"), old.get("step_timeout_s")
             video = bool(old.get("video", False))
             tramline = float(old.get("tramline_m", 1.0))
-            faults = old.get("sensor_faults", [])
+            faults, env_config = old.get("sensor_faults", []), old.get("env_config", {})
         else:
             suites = [s for s in args.suite.split(",") if s]
             if not suites:
@@ -153,12 +142,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
             seeds, quick, estimator, out_dir = args.seeds, args.quick, args.estimator, args.out
             ep_to, step_to, video = args.episode_timeout, args.step_timeout, args.video
             tramline = args.tramline_m
-            faults = _read_faults(args.sensor_faults) if args.sensor_faults else []
+            faults = read_faults(args.sensor_faults) if args.sensor_faults else []
+            env_config = read_env_config(args.env_config) if args.env_config else {}
         rows, out = bench(suites, controllers, seeds, args.workers, args.backend, out_dir,
                           quick, estimator, progress=not args.no_progress,
                           resume=bool(args.resume), episode_timeout_s=ep_to,
                           step_timeout_s=step_to, video=video, tramline_m=tramline,
-                          sensor_faults=faults)
+                          sensor_faults=faults, env_config=env_config)
     except (BenchError, ControllerSpecError) as e:
         print(f"rollover-gym bench: error: {e}", file=sys.stderr)
         return 2
@@ -297,6 +287,9 @@ def _add_bench(sub) -> None:
                    help="a fault schedule fed to every episode's estimator: a YAML list of "
                         "{kind: nan|dropout|stuck|bias|outage, channels, start_s, "
                         "duration_s, value}")
+    b.add_argument("--env-config", default=None, metavar="YAML",
+                   help="a partial environment config merged onto the defaults for every "
+                        "episode, e.g. 'estimator: {offset_correction: suspension}'")
     b.add_argument("--video", action="store_true",
                    help="film each accident scenario x controller (first seed) into "
                         "OUT/videos/*.mp4, linked from summary.md and report.html")
@@ -304,21 +297,6 @@ def _add_bench(sub) -> None:
                    help="complete an interrupted or killed run in DIR (its recorded options; "
                         "only the missing episodes run)")
     b.set_defaults(func=cmd_bench)
-
-
-def _read_faults(path: str) -> list:
-    """The ``--sensor-faults`` file's list (BenchError on an unreadable / malformed one)."""
-    import yaml
-
-    from .bench import BenchError
-    from .params import ParameterError, read_yaml_text
-    try:
-        data = yaml.safe_load(read_yaml_text(Path(path), "--sensor-faults file"))
-    except (ParameterError, yaml.YAMLError) as e:
-        raise BenchError(f"--sensor-faults {path}: {e}") from None
-    if not isinstance(data, list):
-        raise BenchError(f"--sensor-faults {path}: must hold a YAML list of faults")
-    return data
 
 
 def _add_tune_mpc(sub) -> None:

@@ -516,3 +516,38 @@ def test_the_tramline_decides_on_path_and_safe_completion():
     assert 0.1 < wide["max_path_error_m"] < 20.0 and wide["reached_end"]
     assert wide["on_path"] and wide["safe_completion"]
     assert not narrow["on_path"] and not narrow["safe_completion"]
+
+
+def test_an_env_config_reaches_every_episode_and_is_checked_first(tmp_path, capsys):
+    """`bench --env-config YAML`: a partial EnvConfig for every episode, recorded in the
+    manifest and part of what --resume must match. A lower cost limit makes the same
+    driver episodes spend more time above it; a wrong field or value is refused by name
+    before any episode runs; faults given twice are refused."""
+    base = ["bench", "--suite", "smoke", "--quick", "--controllers", "driver", "--workers",
+            "1", "--no-progress"]
+    cfg = tmp_path / "env.yaml"
+    cfg.write_text("cost: {ltr_limit: 0.2}\nestimator: {offset_correction: suspension}\n")
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    assert main(base + ["--out", str(tmp_path / "b"), "--env-config", str(cfg)]) == 0
+    a, b = _rows(tmp_path / "a" / "episodes.csv"), _rows(tmp_path / "b" / "episodes.csv")
+    above = [sum(float(r["time_above_limit_s"]) for r in rows) for rows in (a, b)]
+    assert above[1] > above[0], above
+    man = json.loads((tmp_path / "b" / "manifest.json").read_text())
+    assert man["arguments"]["env_config"] == {"cost": {"ltr_limit": 0.2},
+                                              "estimator": {"offset_correction": "suspension"}}
+    assert main(["bench", "--resume", str(tmp_path / "b"), "--no-progress"]) == 0
+    capsys.readouterr()
+    cfg.write_text("estimator: {offset_correction: bellows}\n")
+    assert main(base + ["--out", str(tmp_path / "c"), "--env-config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "estimator.offset_correction = 'bellows'" in err
+    assert not (tmp_path / "c" / "episodes.csv").exists()
+    cfg.write_text("- just a list\n")
+    assert main(base + ["--out", str(tmp_path / "c"), "--env-config", str(cfg)]) == 2
+    assert "must hold a YAML mapping" in capsys.readouterr().err
+    faults = tmp_path / "faults.yaml"
+    faults.write_text("- {kind: nan, channels: [yaw_rate_radps], start_s: 1.0, duration_s: 0.5}\n")
+    cfg.write_text("sensors: {faults: [{kind: nan, channels: [roll_rad], start_s: 1.0}]}\n")
+    assert main(base + ["--out", str(tmp_path / "c"), "--env-config", str(cfg),
+                        "--sensor-faults", str(faults)]) == 2
+    assert "sensor faults given twice" in capsys.readouterr().err

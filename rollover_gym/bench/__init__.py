@@ -40,11 +40,13 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
           out_dir="out/bench", quick=False, estimator=None, progress=True,
           plots=True, resume=False, episode_timeout_s=None,
           step_timeout_s=None, video=False, tramline_m=TRAMLINE_M,
-          sensor_faults=None) -> tuple[list[dict], Path]:
+          sensor_faults=None, env_config=None) -> tuple[list[dict], Path]:
     """Run the benchmark and write episodes.csv, summary.md, report.html, plots/ and
     manifest.json (and videos/ with ``video``: each accident scenario x controller, the
     first seed, :mod:`.video`). ``sensor_faults``: a list of fault mappings
     (:class:`~rollover_gym.sim.faults.SensorFault`) fed to every episode's estimator.
+    ``env_config``: a partial :class:`~rollover_gym.envs.config.EnvConfig` (a mapping)
+    merged onto the defaults for every episode (checked first, recorded in the manifest).
 
     Every finished episode is appended to ``episodes.partial.jsonl`` as it ends. Ctrl-C
     stops the workers at once, writes ``episodes.csv``/``summary.md`` of the finished
@@ -64,15 +66,19 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
         except VideoError as e:
             raise BenchError(str(e)) from None
     faults = check_sensor_faults(sensor_faults)
+    env_config = check_env_config(env_config, faults)
     t0 = time.perf_counter()
-    jobs = make_jobs(suites, controllers, seeds, estimator, quick,
-                     config={"sensors": {"faults": faults}} if faults else None,
+    config = dict(env_config)
+    if faults:
+        config["sensors"] = {**config.get("sensors", {}), "faults": faults}
+    jobs = make_jobs(suites, controllers, seeds, estimator, quick, config=config or None,
                      episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
                      video=video, tramline_m=tramline_m)
     args = dict(suites=list(suites), controllers=controllers, seeds=[int(x) for x in seeds],
                 workers=workers, backend=backend, quick=quick, estimator=estimator,
                 episode_timeout_s=episode_timeout_s, step_timeout_s=step_timeout_s,
-                video=bool(video), tramline_m=float(tramline_m), sensor_faults=faults)
+                video=bool(video), tramline_m=float(tramline_m), sensor_faults=faults,
+                env_config=env_config)
     if resume:
         finished = {job_key(r): r for r in resume_state(out, args)}
     else:
@@ -89,6 +95,25 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
     write_report(out, rows)
     (out / PARTIAL).unlink()
     return rows, out
+
+
+def check_env_config(env_config, faults: list) -> dict:
+    """The partial environment config as a plain mapping, built once onto the defaults so
+    that a wrong field or value is named before any episode runs."""
+    from ..envs.config import load_config
+    from ..params import ParameterError
+    if not env_config:
+        return {}
+    if not isinstance(env_config, dict):
+        raise BenchError(f"env config must be a mapping of config sections, got {env_config!r}")
+    try:
+        load_config(env_config)
+    except (ParameterError, TypeError) as e:
+        raise BenchError(f"env config: {e}") from None
+    if faults and (env_config.get("sensors") or {}).get("faults"):
+        raise BenchError("sensor faults given twice: in the env config's sensors.faults and "
+                         "as --sensor-faults; give them once")
+    return json.loads(json.dumps(env_config))        # plain JSON for the manifest
 
 
 def check_sensor_faults(faults) -> list[dict]:

@@ -110,15 +110,17 @@ def resume_state(out: Path, args: dict) -> list[dict]:
     except (OSError, json.JSONDecodeError):
         raise BenchError(f"--resume {str(out)!r}: no readable manifest.json of an earlier "
                          "run there") from None
-    keys = ("suites", "controllers", "seeds", "quick", "estimator", "video", "sensor_faults")
+    keys = ("suites", "controllers", "seeds", "quick", "estimator", "video", "sensor_faults",
+            "env_config")
     old_args = old.get("arguments", {})
-    defaults = {"video": False, "sensor_faults": []}   # recorded before the option existed
+    # recorded before the option existed
+    defaults = {"video": False, "sensor_faults": [], "env_config": {}}
     diff = [k for k in keys if old_args.get(k, defaults.get(k)) != args.get(k)]
     if diff:
         raise BenchError(f"--resume {str(out)!r}: the run there had other options "
                          f"({', '.join(f'{k}={old_args.get(k)!r}' for k in diff)}); "
                          "resume with the same suites, controllers, seeds, quick, estimator, video, "
-                         "tramline, sensor faults")
+                         "tramline, sensor faults, env config")
     return read_partial(out)
 
 
