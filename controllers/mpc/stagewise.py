@@ -126,11 +126,9 @@ class StagewiseMPCModel(MPCModel):
                 la, lo = la + q["bias"][0], lo + q["bias"][1]
                 las.append(la)
                 los.append(lo)
-                t_la, t_lo = self.tightening(q, x["v"])
-                for e in (la + t_la, -la + t_la, lo + t_lo, -lo + t_lo):
-                    add(e - x["s"], -ca.inf, self.limit)
-                for e in (la + lo, la - lo, -la + lo, -la - lo):
-                    add(e + t_la + t_lo - x["s"], -ca.inf, self.diagonal_limit)
+                rows = self.ltr_rows(la, lo, *self.tightening(q, x["v"]), x["s"])
+                for i, e in enumerate(rows):     # 4 axis rows, then the 4 diagonal ones
+                    add(e, -ca.inf, self.limit if i < 4 else self.diagonal_limit)
                 J += (q["w_path"][0] * (x["ey"] ** 2 + 10.0 * x["epsi"] ** 2)
                       + w.slack * (x["s"] ** 2 + x["s"]))
                 J += self._path_keeping_rows(k, x, q, veh, add)
