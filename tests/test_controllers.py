@@ -321,8 +321,9 @@ def test_tune_mpc_optuna_search_resumes_after_a_kill(tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'tune.db'}"
     argv = ["tune-mpc", "--suite", "smoke", "--quick", "--sampler", "optuna", "--storage", db,
             "--workers", "1", "--no-progress", "--out", str(tmp_path / "t.md")]
+    err_log = open(tmp_path / "sweep.err", "w")
     proc = subprocess.Popen([sys.executable, "-m", "rollover_gym.cli", *argv, "--trials", "8"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=err_log)
     finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     t_end = time.monotonic() + 300
     done_before = 0
@@ -337,7 +338,8 @@ def test_tune_mpc_optuna_search_resumes_after_a_kill(tmp_path, capsys):
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
-    assert done_before >= 1
+        err_log.close()
+    assert done_before >= 1, (proc.returncode, (tmp_path / "sweep.err").read_text()[-2000:])
     assert main(argv + ["--trials", "2"]) == 0
     out = capsys.readouterr().out
     assert "| trial | MPC configuration |" in out and "mpc(horizon_s=" in out
