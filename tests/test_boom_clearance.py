@@ -8,6 +8,7 @@ import pytest
 
 import rollover_gym  # noqa: F401
 from controllers import MPCController
+from controllers.base import run_episode
 from controllers.mpc.boom_clearance import (BOOM_LAG_TAU_S, CLEARANCE_MIN_M,
                                             BoomLagObserver, lag_step)
 from test_mpc_solvers import _active_problem, _solve
@@ -65,3 +66,34 @@ def test_boom_clearance_stops_the_strike_of_the_path_keeping_mpc():
                               "acc_field_uturn_downhill_cross30")
     assert not (last["boom_strike"] or last["tip_up"] or last["rollover"])
     assert worst <= 0.8
+
+
+def test_the_boom_guard_bounds_the_boom_command():
+    """Below boom_guard_m of tip clearance the plan's boom command may not go below the
+    height now; below CLEARANCE_MIN_M it must rise by the deficit (within the machine's
+    range); above the guard, with a folded boom or the guard off, the bounds are as built."""
+    from controllers.mpc.boom_clearance import guard_bounds
+    idx = {"boom_tip_left_m": 0, "boom_tip_right_m": 1, "boom_folded": 2}
+    lbz, ubz = np.zeros(6), np.full(6, 3.0)
+    hc = np.array([2, 3, 4])
+
+    def floor(tips, folded=0.0, guard=1.0, h_now=1.5):
+        return guard_bounds(lbz, ubz, hc, np.array([*tips, folded]), idx, h_now, guard)
+    assert floor((1.2, 1.5)) is lbz                     # the lower tip above the guard
+    assert np.all(floor((0.6, 1.5))[hc] == 1.5)         # hold: never lower
+    np.testing.assert_allclose(floor((1.5, 0.1))[hc], 1.5 + CLEARANCE_MIN_M - 0.1)
+    assert np.all(floor((0.0, 0.0), h_now=2.9)[hc] == 3.0)   # within the range
+    assert floor((0.1, 0.1), folded=1.0) is lbz
+    assert floor((0.1, 0.1), guard=0.0) is lbz
+    assert np.all(floor((0.6, 1.5))[[0, 1, 5]] == 0.0)   # only the boom command moves
+
+
+def test_the_default_mpc_keeps_the_boom_off_the_30pct_slope():
+    """acc_field_uturn_downhill_cross30 on the recalibrated maps: without the guard
+    (boom_guard_m=0) the MPC lowered the boom to cut |LTR| while the lower tip fell 1.26 m
+    in 1 s, struck and reached 0.86; with it (the default): no strike, 0.62."""
+    env = gym.make(rollover_gym.ENV_ID, scenario="acc_field_uturn_downhill_cross30")
+    trace = run_episode(env, MPCController(env), seed=0)
+    env.close()
+    assert not any(t["boom_strike"] or t["tip_up"] or t["rollover"] for t in trace)
+    assert max(t["ltr_abs_max"] for t in trace) <= 0.75

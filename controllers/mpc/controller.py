@@ -9,30 +9,25 @@ safety-filter mode), penalise input rates; soft constraints |LTR| <= limit + s, 
 penalised linearly and quadratically (do-mpc style), so the problem is always feasible.
 With the constraints inactive and the path terms off the optimum is the reference.
 
-Safety-filter mode (``wrap=controller``): the reference at the first step is the wrapped
-controller's action, so the filter changes it only as much as the constraint requires.
+Safety-filter mode (``wrap=controller``): the first step's reference is the wrapped
+controller's action, changed only as much as the constraint requires.
 
 Solver: ipopt (exact Hessian, warm-started from the shifted primal and dual solution;
 the default, see docs/controllers.md for the comparison), ``solver="fatrop"`` (the same
 problem stage-wise, :mod:`.stagewise`, solved by a Riccati recursion; faster, see
 docs/benchmarks.md) or ``solver="sqp"`` (CasADi ``sqpmethod``; ``max_iter=1`` is a
 real-time iteration). ``compiled=True`` evaluates the NLP's functions from C compiled
-once per machine and problem (:mod:`.compiled`). On failure: the
-shifted previous plan (at most ``max_plan_reuse`` steps in a row), then a **safe stop**:
-the speed command ramps down at the machine's braking limit (3 m/s^2), the boom goes
-to ``safe_boom_height_m`` (never raised by the stop), the steering is the driver's (who
-follows the path). Never an exception out of
-``act``; counted in ``stats()["fallbacks"]`` and ``stats()["safe_stop_steps"]``.
+once per machine and problem (:mod:`.compiled`). On failure: the shifted previous plan
+(at most ``max_plan_reuse`` steps in a row), then a **safe stop**: the speed command ramps
+down at 3 m/s^2, the boom goes to ``safe_boom_height_m`` (never raised by the stop), the
+steering is the driver's. Never an exception out of ``act``; counted in
+``stats()["fallbacks"]`` and ``stats()["safe_stop_steps"]``. The boom guard: below
+``boom_guard_m`` of tip clearance the boom is never lowered (:func:`.boom_clearance.guard_bounds`).
 
-When even standing still with the boom down cannot satisfy the constraint (the rest floor,
-:mod:`.recovery`), the MPC stops on the path instead of trading path error for slack:
-brake, the driver's steering, boom to ``safe_boom_height_m``; ``stats()["infeasible_steps"]``
-and ``step_info()["infeasible"]`` say so.
+When even standing still cannot satisfy the constraint (the rest floor, :mod:`.recovery`),
+the MPC stops on the path (``stats()["infeasible_steps"]``, ``step_info()["infeasible"]``).
 
-Inputs are sanitised before they reach CasADi: a non-finite observation entry or
-``info`` value (``ltr_la``, ``ltr_lo``, ``driver_action``) is replaced by its last finite
-value (counted in ``stats()["sanitised_steps"]``), so one NaN cannot poison the
-offset-free estimate or the warm start.
+Inputs are sanitised before CasADi (a non-finite entry: its last finite value, counted).
 """
 
 import numpy as np
@@ -40,7 +35,7 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
-from .boom_clearance import BoomLagObserver, clearance_parameters
+from .boom_clearance import BOOM_GUARD_M, BoomLagObserver, clearance_parameters, guard_bounds
 from .feedback import OffsetFeedback
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
@@ -77,6 +72,7 @@ class MPCController(TimedController):
     path_keeping        -      path corridor, terminal set, preview at the plan's speeds
     corridor_m          m      that corridor's half-width |e_y| (weight ``corridor``)
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
+    boom_guard_m        m      below this tip clearance the boom is never lowered (0: off)
     spread_mode         -      tightening by the offset's ``"spread"`` or ``"excess"`` (.feedback)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
@@ -93,7 +89,8 @@ class MPCController(TimedController):
                  max_plan_reuse: int = 5, wrap=None, compiled: bool = False,
                  roughness_scale: float = 1.0, bias_mode: str = "one_sided",
                  path_keeping: bool = False, corridor_m: float = 0.3,
-                 boom_clearance: bool = False, spread_mode: str = "spread"):
+                 boom_clearance: bool = False, spread_mode: str = "spread",
+                 boom_guard_m: float = BOOM_GUARD_M):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -103,11 +100,11 @@ class MPCController(TimedController):
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
-            spread_mode=spread_mode)
+            spread_mode=spread_mode, boom_guard_m=boom_guard_m)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
-        self.corridor_m, self.path_keeping, self.boom_clearance = (
-            float(corridor_m), bool(path_keeping), bool(boom_clearance))
+        self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
+            float(corridor_m), bool(path_keeping), bool(boom_clearance), float(boom_guard_m))
         self.boom_lag, self.stall = BoomLagObserver(ctx.dt_s), StallGuard(ctx.dt_s)
         self.yaw_gain = YawGainObserver(ctx.dt_s, self.mp.wheelbase_m)
         self.limit, self.diagonal_limit = ctx.ltr_limit - margin, 1.0 - margin
@@ -128,6 +125,7 @@ class MPCController(TimedController):
                                self.diagonal_limit, terrain_preview, self.path_keeping,
                                self.boom_clearance)
         self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
+        self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter)
@@ -270,7 +268,7 @@ class MPCController(TimedController):
             lam, solver = {}, self._solver_cold
         else:
             (z0, lam), solver = self._warm, self._solver
-        z0 = np.clip(z0, self._lbz, self._ubz)
+        z0 = np.clip(z0, self._lb_now, self._ubz)
         try:
             try:
                 z = self._attempt(solver, z0, P, lam)
@@ -293,7 +291,7 @@ class MPCController(TimedController):
 
     def _attempt(self, solver, z0, P, lam) -> np.ndarray:
         """One solve; the plan, or RuntimeError naming the status (the warm start kept)."""
-        sol = solver(x0=z0, p=P, lbx=self._lbz, ubx=self._ubz, lbg=self._lbg,
+        sol = solver(x0=z0, p=P, lbx=self._lb_now, ubx=self._ubz, lbg=self._lbg,
                      ubg=self._ubg, **lam)
         st = solver.stats()
         self.last_status = str(st.get("return_status", ""))
@@ -380,6 +378,8 @@ class MPCController(TimedController):
 
     def _plan_action(self, obs, info):
         P, _ = self._params(obs, info)
+        self._lb_now = guard_bounds(self._lbz, self._ubz, self._X.slices["hc"], obs, self._idx,
+                                    P[self._P.slices["x0"]][2], self.boom_guard_m)
         if self.recovery.update(self._rest_floor_excess(P)):
             self._warm = None           # a plan made for moving on; solve cold afterwards
             self.last_plan = (None, P)

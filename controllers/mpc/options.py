@@ -17,7 +17,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
-                  boom_clearance=False, spread_mode="spread",
+                  boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -42,6 +42,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
     check_range("mpc.roughness_scale", roughness_scale, 0.0, 10.0)
     check_range("mpc.corridor_m", corridor_m, 0.05, 50.0)
+    check_range("mpc.boom_guard_m", boom_guard_m, 0.0, 10.0)
     if spread_mode not in SPREAD_MODES:
         raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
                              f"{list(SPREAD_MODES)}")
