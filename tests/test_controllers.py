@@ -311,6 +311,7 @@ def test_tune_mpc_optuna_search_resumes_after_a_kill(tmp_path, capsys):
     (the trial cut by the kill stays RUNNING in the storage, visible, not rerun)."""
     pytest.importorskip("optuna")
     import signal
+    import sqlite3
     import subprocess
     import sys
     import time
@@ -330,10 +331,14 @@ def test_tune_mpc_optuna_search_resumes_after_a_kill(tmp_path, capsys):
     try:
         while time.monotonic() < t_end and proc.poll() is None and done_before < 1:
             time.sleep(1.0)
+            # read the storage with sqlite3, not optuna: optuna.load_study creates and
+            # migrates the schema on connecting, and racing the sweep's own creation made
+            # the sweep die on a duplicate alembic version row (seen in CI, 2026-12-17)
             try:
-                trials = optuna.load_study(study_name="tune-mpc", storage=db).trials
-                done_before = sum(t.state in finished for t in trials)
-            except Exception:          # the study is not created yet (or is being written)
+                with sqlite3.connect(f"file:{tmp_path / 'tune.db'}?mode=ro", uri=True) as c:
+                    done_before = c.execute("SELECT COUNT(*) FROM trials WHERE state IN "
+                                            "('COMPLETE', 'PRUNED')").fetchone()[0]
+            except sqlite3.Error:      # the storage is not created yet (or is being written)
                 pass
     finally:
         proc.send_signal(signal.SIGKILL)
