@@ -219,6 +219,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         if "bellows" in z:
             track = self._track if self._track else p.T_l + p.T_r
             susp_roll, susp_pitch = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
+            self._susp_roll = susp_roll           # also read by _correct_height
             return roll - susp_roll + p.lean_tyre * ltr_prev, pitch - susp_pitch
         return roll + p.lean_body * ltr_prev, pitch
 
@@ -305,11 +306,13 @@ class LTREstimator(ObserverMixin, PredictionMixin):
     def _correct_height(self, z, p: VehicleParams, la: float, alpha_r: float, dt: float,
                         trusted: bool) -> None:
         """One sample of the online H correction: the model's LTR_La against the
-        suspension's (:func:`~estimator.offset.suspension_ltr`), same track as the bank."""
-        track = self._track if self._track else p.T_l + p.T_r
-        roll_susp, _ = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
-        self.height.update(la, suspension_ltr(roll_susp, p.lean_body, p.lean_tyre, alpha_r),
-                           dt, trusted)
+        suspension's (:func:`~estimator.offset.suspension_ltr`), on the bellows' roll
+        that :meth:`_bank_angles` read for this sample (the seed variant reads it here)."""
+        if self.variant != "corrected":
+            track = self._track if self._track else p.T_l + p.T_r
+            self._susp_roll, _ = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
+        self.height.update(la, suspension_ltr(self._susp_roll, p.lean_body, p.lean_tyre,
+                                              alpha_r), dt, trusted)
 
     def _hold(self, faults: tuple = ()) -> Estimate:
         """The answer to a rejected measurement in ``on_invalid="hold"`` mode: the last
