@@ -57,6 +57,10 @@ class BoomMixin:
         within the slant range. Holding the boom on phi_ref while the chassis sways on its
         suspension moves q_0 against the chassis roll, so little torque reaches the boom.
         """
+        if self._kernel is not None:        # the same in C (rollover_gym.sim.compiled)
+            self._slant_anchor, self._slant_anchor_rate = self._kernel.slant_anchor(
+                self._boom_roll_ref, self._slant_anchor)
+            return
         m = self.mp
         st = self._pb_link_state(self.robot, self._boom_centre_link, computeLinkVelocity=1)
         R = rotmat(st[5])
@@ -79,18 +83,21 @@ class BoomMixin:
         first-order lag of ``boom_levelling_time_constant_s`` (see :meth:`_slant_torque`).
         """
         self._level_count += 1
-        active = self._slant_mode == "active"
         if self._level_count >= self._level_every:
             self._level_count = 0
-            self._boom_reading = self._sample_boom_heights()
-            if active:
-                h_l, h_r = self._boom_reading
-                e = math.atan2(h_l - h_r, self._sensor_span_m)
-                self._boom_roll_desired = self._boom_roll_now() - e
-        if active:
+            self._sample_levelling()
+        if self._slant_mode == "active":
             self._boom_roll_ref += ((self._boom_roll_desired - self._boom_roll_ref)
                                     * self.dt / self.mp.boom_levelling_time_constant_s)
             self._move_slant_anchor()
+
+    def _sample_levelling(self) -> None:
+        """One sample of the boom-height sensors and, active, the desired boom roll."""
+        self._boom_reading = self._sample_boom_heights()
+        if self._slant_mode == "active":
+            h_l, h_r = self._boom_reading
+            e = math.atan2(h_l - h_r, self._sensor_span_m)
+            self._boom_roll_desired = self._boom_roll_now() - e
 
     # The levelling's and the truth's link frames are read without PyBullet's forward
     # kinematics (computeForwardKinematics=1 rewrites the colliders' transforms, which

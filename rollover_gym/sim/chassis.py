@@ -24,6 +24,8 @@ HOLD_TUNED_HZ = 240                # both explicit, stable as tuned at 240 Hz (h
 STEER_OMEGA = 2 * math.pi * 8.0    # steering PD: 8 Hz, zeta 0.7 on the wheel's kingpin inertia
 STEER_W2 = STEER_OMEGA ** 2        # (omega dt = 0.21); the tyre forces act below the kingpin,
 STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
+# the boom lift's position servo (PyBullet POSITION_CONTROL on the lift and level joints)
+BOOM_SERVO = {"forces": [5e5, 5e5], "positionGains": [0.3, 0.3], "velocityGains": [1.0, 1.0]}
 
 
 def holding_gains(omega_radps: float, sim_hz: int) -> tuple[float, float]:
@@ -75,6 +77,7 @@ class ChassisMixin:
         self.m_liquid_links = m_rigid + m_slosh + DUMMY_MASS_KG
         self._liquid_target = m.liquid_cog_z_m(self.tank_fill)
         self.total_mass_kg = m.total_mass_kg(self.tank_fill)
+        self._kernel_dirty = True          # the compiled substep's constants (.compiled)
 
     def _configure_joints(self) -> None:
         cfg, m, p = self.config, self.mp, self._client
@@ -112,6 +115,7 @@ class ChassisMixin:
         unsprung = m.wheel_mass_kg * G_MPS2
         self.bellows_preload_n = np.array([0.5 * front - unsprung, 0.5 * front - unsprung,
                                            0.5 * rear - unsprung, 0.5 * rear - unsprung])
+        self._kernel_dirty = True
         self._actuate_positions(force_update=True)
 
     def _actuate_positions(self, force_update: bool = False) -> None:
@@ -126,8 +130,7 @@ class ChassisMixin:
             th = m.boom_arm_angle_rad(self.boom_height_m)
             ids = [self.joint["boom_lift"], self.joint["boom_level"]]
             self._pb_joint_control(self.robot, ids, pb.POSITION_CONTROL,
-                                   targetPositions=[th, -th], forces=[5e5, 5e5],
-                                   positionGains=[0.3, 0.3], velocityGains=[1.0, 1.0])
+                                   targetPositions=[th, -th], **BOOM_SERVO)
 
     def _actuators(self, cmd: Command) -> None:
         """Rate-limited steering and boom, first-order hydrostatic speed loop."""

@@ -3,7 +3,8 @@
 The class is composed of one mixin per physical room, each in its own module:
 :mod:`.world` (PyBullet plumbing, collision gating), :mod:`.tyres` (ray-cast tyres),
 :mod:`.chassis` (bellows, slosh, folds, steering, drive), :mod:`.boom` (slant joint and
-levelling), :mod:`.sensors` and :mod:`.truth`. This module holds the lifecycle
+levelling), :mod:`.sensors` and :mod:`.truth`; :mod:`.compiled` runs the physics step's
+arithmetic in C (the Python methods are its reference). This module holds the lifecycle
 (reset, step) and the physics step's order.
 """
 
@@ -18,6 +19,7 @@ from pybullet_utils.bullet_client import BulletClient
 from ..params import G_MPS2, ParameterError, check_range
 from .boom import BoomMixin
 from .chassis import ChassisMixin
+from .compiled import KernelMixin
 from .config import REVERSE_SPEED_MAX_MPS, Command, SimConfig
 from .quiet import quiet_c_output
 from .sensors import SensorMixin
@@ -38,7 +40,8 @@ MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory b
 SETTLE_DAMPING_PER_S = 5.0
 
 
-class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, TruthMixin):
+class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, TruthMixin,
+                 KernelMixin):
     """One simulated sprayer on one terrain, with its own PyBullet client.
 
     Use::
@@ -82,6 +85,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self.mp = cfg.machine
         self._build_world(cfg)
         self._index_model()
+        self._make_kernel()
         self._init_state()
         # a disturbance's horizontal force on the chassis, square to the heading [N, + left]
         # (rollover_gym.sim.disturbances), held until changed
@@ -152,11 +156,13 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         p.changeDynamics(self.robot, -1, linearDamping=SETTLE_DAMPING_PER_S,
                          angularDamping=SETTLE_DAMPING_PER_S)
         hold = Command(0.0, 0.0, self.boom_height_m)
-        for i in range(int(round(cfg.settle_s * cfg.sim_hz))):
-            self._sub_i = i % self.n_sub
-            self._substep(hold)
-            self.t_s += self.dt
-            if self._sub_i == self.n_sub - 1:
+        total, i = int(round(cfg.settle_s * cfg.sim_hz)), 0
+        while i < total:               # period by period, the gating at each period's end
+            first = i % self.n_sub
+            last = min(self.n_sub, first + total - i)
+            self._run_substeps(hold, first, last)
+            i += last - first
+            if last == self.n_sub:
                 self._update_collision_gating()
         p.changeDynamics(self.robot, -1, linearDamping=0.0, angularDamping=0.0)
 
@@ -231,10 +237,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
     def step(self, cmd: Command) -> Truth:
         """Advance one control period with ``cmd`` held; returns the truth at its end."""
         self.check_command(cmd)
-        for i in range(self.n_sub):
-            self._sub_i = i
-            self._substep(cmd)
-            self.t_s += self.dt
+        self._run_substeps(cmd, 0, self.n_sub)
         self._consume_liquid()
         self._gate_count += 1
         if self._gate_count >= self._gate_every:
@@ -245,8 +248,11 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
 
     def _substep(self, cmd: Command) -> None:
         self._actuators(cmd)
-        self._apply_tyre_forces()
-        self._spring_forces()
+        if self._kernel is None:        # the Python reference (rollover_gym.sim.compiled)
+            self._apply_tyre_forces()
+            self._spring_forces()
+        else:
+            self._compiled_forces()
         if self.lateral_force_n:
             self._push_chassis(self.lateral_force_n)
         self._pb_step()
