@@ -79,10 +79,16 @@ class TruthMixin:
         R = rotmat(quat)
         r = R @ self._chassis_com_local
         origin = np.asarray(com) - r
-        v_axle = np.asarray(v_com) + np.cross(w, -r)
-        if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(v_axle))):
+        # v_axle = v_com + w x (-r), the cross product written out (bit for bit np.cross's
+        # products and differences, without its ~10 us of array handling)
+        wx, wy, wz = w
+        rx, ry, rz = -r
+        v_axle = np.array((v_com[0] + (wy * rz - wz * ry), v_com[1] + (wz * rx - wx * rz),
+                           v_com[2] + (wx * ry - wy * rx)))
+        if not all(map(math.isfinite, (*origin, *v_axle))):
             raise SimulationDivergedError(f"non-finite chassis state at t = {self.t_s:.3f} s")
-        speed, rate = float(np.linalg.norm(v_axle)), float(np.linalg.norm(w))
+        speed = math.sqrt(v_axle[0] ** 2 + v_axle[1] ** 2 + v_axle[2] ** 2)   # the bounds'
+        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
         if speed > DIVERGED_SPEED_MPS or rate > DIVERGED_RATE_RADPS:
             raise SimulationDivergedError(
                 f"the simulation diverged at t = {self.t_s:.3f} s: chassis speed {speed:.1f} "
