@@ -1,5 +1,6 @@
 """Controller spec strings -> controllers: the built-in names, ``mpc(key=value,...)``,
-``sb3(RUN_DIR)`` and ``package.module:Class`` plug-ins (what ``rollover-gym bench
+``speed_limiter(...)`` / ``ppo(boom_guard_m=...)``, ``sb3(RUN_DIR)`` and
+``package.module:Class`` plug-ins (what ``rollover-gym bench
 --controllers`` takes)."""
 
 from __future__ import annotations
@@ -112,6 +113,40 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
     return name, kw
 
 
+# the numeric parameters of the other built-ins with parameters (name(key=value,...))
+SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
+                                       "boom_guard_m": float},
+                     "ppo": {"boom_guard_m": float}}
+
+
+def parse_simple_spec(spec: str) -> tuple[str, dict]:
+    """``speed_limiter(margin=0.1,boom_guard_m=0)`` / ``ppo(boom_guard_m=0)`` -> (name,
+    kwargs), each value a number of the parameter's type, the names checked."""
+    name, _, rest = spec.partition("(")
+    allowed = SIMPLE_PARAMETERS.get(name)
+    if allowed is None or not rest.endswith(")"):
+        raise ControllerSpecError(f"controller {spec!r}: expected name(key=value,...) for one "
+                                  f"of {sorted(SIMPLE_PARAMETERS) + ['mpc', 'mpc_filter']}")
+    kw = {}
+    for item in filter(None, rest[:-1].split(",")):
+        k, eq, v = (x.strip() for x in item.partition("="))
+        if not eq or k not in allowed:
+            raise ControllerSpecError(f"controller {spec!r}: {item!r}; allowed: "
+                                      f"{sorted(allowed)} (key=value)")
+        try:
+            val = float(v)
+            if allowed[k] is int and not val.is_integer():
+                raise ValueError
+        except ValueError:
+            raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
+                                      f"{'an integer' if allowed[k] is int else 'a number'}") from None
+        kw[k] = int(val) if allowed[k] is int else val
+    if not 0.0 <= kw.get("boom_guard_m", 0.0) <= 10.0:
+        raise ControllerSpecError(f"controller {spec!r}: boom_guard_m = {kw['boom_guard_m']} "
+                                  "is outside [0, 10] m")
+    return name, kw
+
+
 def sb3_spec_paths(spec: str) -> tuple[Path, Path | None]:
     """``sb3(RUN_DIR)`` or ``sb3(model.zip)`` -> (model zip, obs_norm.npz or None): a policy
     trained by ``train.train`` / ``train.imitation`` (its run directory)."""
@@ -133,11 +168,14 @@ def check_controller(spec: str) -> None:
             raise ControllerSpecError(f"controller {spec!r}: stable-baselines3 is not installed "
                              "(pip install 'rollover_gym[train]')")
         return
+    if "(" in spec and spec.partition("(")[0] in SIMPLE_PARAMETERS:
+        parse_simple_spec(spec)
+        return
     if "(" in spec:
+        if spec.partition("(")[0] not in ("mpc", "mpc_filter"):
+            raise ControllerSpecError(f"controller {spec!r}: parameters are for mpc, "
+                                      f"mpc_filter and {', '.join(SIMPLE_PARAMETERS)} only")
         name, kw = parse_mpc_spec(spec)
-        if name not in ("mpc", "mpc_filter"):
-            raise ControllerSpecError(f"controller {spec!r}: parameters are for mpc / "
-                                      "mpc_filter only")
         from rollover_gym.envs.config import CostConfig
         from rollover_gym.params import MachineParams
 
@@ -164,6 +202,12 @@ def make_controller(spec: str, env):
     if spec.startswith("sb3("):
         from .sb3 import SB3Controller
         return SB3Controller(env, *sb3_spec_paths(spec))
+    if "(" in spec and spec.partition("(")[0] in SIMPLE_PARAMETERS:
+        name, kw = parse_simple_spec(spec)
+        if name == "speed_limiter":
+            return SpeedLimiter(env, **kw)
+        from .sb3 import SB3Controller
+        return SB3Controller.from_pretrained(env, "ppo", **kw)
     if "(" in spec:
         name, kw = parse_mpc_spec(spec)
         wrap = DriverOnly(env) if name == "mpc_filter" else None

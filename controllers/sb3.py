@@ -11,6 +11,7 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
+from .boom_guard import BOOM_GUARD_M, guarded_boom_action
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -78,8 +79,12 @@ class SB3Controller(TimedController):
     env's (residual = correction added to ``info["driver_action"]``).
     """
 
-    def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual"):
+    def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
+                 boom_guard_m: float = BOOM_GUARD_M):
         super().__init__(env)
+        if not 0.0 <= boom_guard_m <= 10.0:
+            raise ValueError(f"boom_guard_m = {boom_guard_m!r} is outside [0, 10] m")
+        self.boom_guard_m = float(boom_guard_m)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -122,11 +127,12 @@ class SB3Controller(TimedController):
         self.trained_action_mode = trained_action_mode
 
     @classmethod
-    def from_pretrained(cls, env, name: str = "ppo") -> "SB3Controller":
+    def from_pretrained(cls, env, name: str = "ppo",
+                        boom_guard_m: float = BOOM_GUARD_M) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``)."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
-        return cls(env, p, norm if norm.is_file() else None, "residual")
+        return cls(env, p, norm if norm.is_file() else None, "residual", boom_guard_m)
 
     def _act(self, obs, info):
         o = np.asarray(obs, dtype=np.float32)
@@ -138,4 +144,9 @@ class SB3Controller(TimedController):
         a, _ = self.model.predict(o, deterministic=True)
         a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
         driver = np.asarray(info["driver_action"], dtype=np.float64)
+        if self.boom_guard_m > 0.0:       # the shield: the policy's boom through the guard
+            absolute = ActionMap.convert(a, driver, self.trained_action_mode, "absolute")
+            absolute[2] = guarded_boom_action(absolute[2], obs, self.ctx.obs_index, self.ctx,
+                                              self.boom_guard_m)
+            return ActionMap.convert(absolute, driver, "absolute", self.ctx.action_mode)
         return ActionMap.convert(a, driver, self.trained_action_mode, self.ctx.action_mode)

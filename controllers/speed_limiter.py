@@ -11,7 +11,8 @@ the admissible speed is the largest u <= the driver's with |LTR_La(u)| <= target
 (bisection), for the worst curvature ahead (the path preview and the current steering),
 further capped by the estimator's predicted LTR (``ltr_pred_max``): when it exceeds the
 target, u_adm = u sqrt((target - LTR_bank)/(LTR_pred - LTR_bank)) (the turn's share of
-the load transfer grows with u^2). Steering and boom stay the driver's.
+the load transfer grows with u^2). Steering and boom stay the driver's (the boom guard,
+:mod:`controllers.boom_guard`, on request).
 """
 
 from __future__ import annotations
@@ -24,13 +25,23 @@ from estimator import models as M
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
+from .boom_guard import guarded_boom_action
 
 
 class SpeedLimiter(TimedController):
-    """Speed cap from the predicted LTR; ``margin`` below the cost's LTR limit."""
+    """Speed cap from the predicted LTR; ``margin`` below the cost's LTR limit;
+    ``boom_guard_m`` the boom guard's threshold [m], off (0: the driver's boom) by default:
+    on the accident suite and 20 held-out accidents (2026-12-17) it removed none of the
+    speed limiter's boom strikes (each came with a wheel lift on bumps or a slope) and the
+    raised boom tipped one held-out accident up (``speed_limiter(boom_guard_m=1)``:
+    docs/controllers.md)."""
 
-    def __init__(self, env, margin: float = 0.12, iterations: int = 18):
+    def __init__(self, env, margin: float = 0.12, iterations: int = 18,
+                 boom_guard_m: float = 0.0):
         super().__init__(env)
+        if not 0.0 <= boom_guard_m <= 10.0:
+            raise ValueError(f"boom_guard_m = {boom_guard_m!r} is outside [0, 10] m")
+        self.boom_guard_m = float(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
             raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "
@@ -92,4 +103,6 @@ class SpeedLimiter(TimedController):
         self.min_v_adm = min(self.min_v_adm, v_adm)
         a = driver.copy()
         a[0] = acts.norm_speed(min(v_drv, v_adm))
+        a[2] = guarded_boom_action(a[2], obs, ix, self.ctx, self.boom_guard_m)
         return ActionMap.from_absolute(a, driver, self.ctx.action_mode)
+

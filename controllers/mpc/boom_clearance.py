@@ -22,15 +22,13 @@ from __future__ import annotations
 
 import numpy as np
 
+# the clearance kept and the boom guard's threshold (on by default,
+# ``MPCController(boom_guard_m=...)``): the rule shared by every preventer
+# (controllers/boom_guard.py)
+from ..boom_guard import CLEARANCE_MIN_M, boom_floor_m
+
 BOOM_LAG_TAU_S = 0.5      # the boom's roll behind the ground's (fitted, module docstring)
-CLEARANCE_MIN_M = 0.3     # the lower tip's clearance the plan keeps (a strike: <= 0)
 INACTIVE_CLEARANCE_M = 100.0   # c_0 of a folded boom: the rows never bind
-# the boom guard (on by default, ``MPCController(boom_guard_m=...)``): below this clearance
-# of the lower tip the plan never lowers the boom. The lower tip fell 1.26 m in 1 s in the
-# MPC's U-turn across 30 % (acc_field_uturn_downhill_cross30) while the plan lowered the
-# boom to cut |LTR|; with the guard at 1.0 m: no strike, max |LTR| 0.62 (0.86 and a strike
-# without), the campaign unchanged (docs/controllers.md)
-BOOM_GUARD_M = 1.0
 
 
 class BoomLagObserver:
@@ -78,15 +76,14 @@ def clearance_parameters(obs, index: dict, observer: BoomLagObserver, enabled: b
 
 def guard_bounds(lbz: np.ndarray, ubz: np.ndarray, hc_index, obs, index: dict, h_now: float,
                  guard_m: float) -> np.ndarray:
-    """The plan's lower bounds with the boom guard: while the lower tip is less than
-    ``guard_m`` above the ground (the tip sensors now), the boom command stays at or
-    above the height now, raised by the tip's deficit below CLEARANCE_MIN_M; otherwise (or
-    a folded boom, or ``guard_m`` = 0) the bounds unchanged. A reactive hard bound on a
-    control, so always feasible; the clearance rows (``boom_clearance=True``) anticipate."""
-    c0 = min(float(obs[index["boom_tip_left_m"]]), float(obs[index["boom_tip_right_m"]]))
-    if obs[index["boom_folded"]] > 0.5 or not c0 < guard_m:
+    """The plan's lower bounds with the boom guard (:func:`~controllers.boom_guard.boom_floor_m`:
+    while the lower tip is less than ``guard_m`` above the ground, the boom command stays
+    at or above the height now, raised by the tip's deficit below CLEARANCE_MIN_M);
+    otherwise the bounds unchanged. A hard bound on a control, so always feasible; the
+    clearance rows (``boom_clearance=True``) anticipate."""
+    floor = boom_floor_m(obs, index, h_now, guard_m)
+    if floor is None:
         return lbz
     out = lbz.copy()
-    floor = h_now + max(0.0, CLEARANCE_MIN_M - c0)
     out[hc_index] = np.minimum(np.maximum(out[hc_index], floor), ubz[hc_index])
     return out

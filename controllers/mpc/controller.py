@@ -35,7 +35,9 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
-from .boom_clearance import BOOM_GUARD_M, BoomLagObserver, clearance_parameters, guard_bounds
+from ..boom_guard import BOOM_GUARD_M, stop_boom_height_m
+from .inputs import SanitiseMixin
+from .boom_clearance import BoomLagObserver, clearance_parameters, guard_bounds
 from .feedback import OffsetFeedback
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
@@ -48,7 +50,7 @@ from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
 
 
-class MPCController(TimedController):
+class MPCController(SanitiseMixin, TimedController):
     """Receding-horizon rollover preventer, ``MPCController(env, horizon_s=3.0, dt_s=0.15)``.
 
     ==================  =====  =========================================================
@@ -305,42 +307,13 @@ class MPCController(TimedController):
         self._warm = (self._X.shifted(z), {"lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]})
         return z
 
-    _INFO_KEYS = ("ltr_la", "ltr_lo", "driver_action")
-
-    def _remember(self, obs, info) -> None:
-        """Keep the last finite value of every input the MPC reads."""
-        obs = np.asarray(obs, dtype=float)
-        if "obs" not in self._last_good:
-            self._last_good["obs"] = np.where(np.isfinite(obs), obs, 0.0)
-        good = self._last_good["obs"]
-        ok = np.isfinite(obs)
-        good[ok] = obs[ok]
-        for k in self._INFO_KEYS:
-            v = np.asarray(info.get(k, np.nan), dtype=float)
-            if np.all(np.isfinite(v)):
-                self._last_good[k] = v
-
-    def _sanitise(self, obs, info):
-        """obs and info with every non-finite input replaced by its last finite value."""
-        obs = np.asarray(obs, dtype=float)
-        bad = not np.all(np.isfinite(obs))
-        self._remember(obs, info)
-        clean = dict(info)
-        for k in self._INFO_KEYS:
-            v = np.asarray(info.get(k, np.nan), dtype=float)
-            if not np.all(np.isfinite(v)):
-                bad = True
-                fallback = np.zeros(3) if k == "driver_action" else 0.0
-                clean[k] = self._last_good.get(k, fallback)
-        if bad:
-            self.sanitised_steps += 1
-        return (self._last_good["obs"].copy() if bad else obs), clean
-
     def _safe_stop(self, info, decel_mps2: float | None = None) -> tuple[float, float, float]:
         """(speed, steering, boom) commands of a stop on the path: brake from the last
         command (at the machine's limit unless ``decel_mps2``), steer as the reference (the
         driver's on the path), lower the boom to the safe height (a boom below it stays
-        where it was when the stop began: held, not chasing the noisy reading). Counted in
+        where it was when the stop began: held, not chasing the noisy reading), no lower
+        than the lower tip's clearance allows (:func:`~controllers.boom_guard.stop_boom_height_m`;
+        ``boom_guard_m=0``: regardless of it). Counted in
         ``safe_stop_steps`` when braking at the limit."""
         m = self.mp
         if decel_mps2 is None:
@@ -349,11 +322,15 @@ class MPCController(TimedController):
         vc = max(0.0, self._last_v_cmd - decel_mps2 * self.ctx.dt_s)
         ref = np.asarray(info.get("driver_action", np.zeros(3)), dtype=float)
         dc = self.ctx.actions.steer_rad(float(np.clip(ref[1], -1.0, 1.0)))
-        if self._stop_boom_m is None:
-            ix, obs = self._idx, self._last_good.get("obs")
-            h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
-                     if obs is not None else self.safe_boom_height_m)
-            self._stop_boom_m = min(h_now, self.safe_boom_height_m)
+        ix, obs = self._idx, self._last_good.get("obs")
+        h_now = (m.boom_height_from_cylinder_m(float(obs[ix["cylinder_output_m"]]))
+                 if obs is not None else self.safe_boom_height_m)
+        if obs is None or self.boom_guard_m <= 0.0:
+            if self._stop_boom_m is None:
+                self._stop_boom_m = min(h_now, self.safe_boom_height_m)
+        else:      # lowered only as far as the lower tip's clearance allows (boom_guard)
+            self._stop_boom_m = stop_boom_height_m(self._stop_boom_m, obs, ix, h_now,
+                                                   self.safe_boom_height_m, m.boom_height_max_m)
         return vc, dc, self._stop_boom_m
 
     def _rest_floor_excess(self, P) -> float:
