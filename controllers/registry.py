@@ -86,7 +86,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
                  "path_keeping", "boom_clearance")
         try:
-            if k in ("solver", "qpsol", "bias_mode", "spread_mode"):
+            if k in ("solver", "qpsol", "bias_mode", "spread_mode", "steering"):
                 val = v.strip()
             elif k in flags:
                 if v.strip().lower() not in ("true", "false"):

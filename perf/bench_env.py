@@ -1,7 +1,10 @@
 """Env throughput at 20 Hz control: one env, AsyncVectorEnv x 2 (Gymnasium's worker and
 :func:`rollover_gym.vector.low_latency_worker`), the ceiling of 2 cores (two independent
 processes stepping at the same time), and Gymnasium's ``benchmark_step``.
-Run: ``python perf/bench_env.py [--steps 2000]``."""
+Run: ``python perf/bench_env.py [--steps 2000]``; ``--alternate K``: K rounds of one env,
+the batched and the low-latency vector env and the 2-process ceiling back to back, each
+ratio taken within its round (this VM's clock drifts by +-30 % over minutes), median and
+range printed (issue 15.4)."""
 
 from __future__ import annotations
 
@@ -127,10 +130,39 @@ def lockstep_round_trip_ms(work_s: float, n: int = 2, rounds: int = 500) -> floa
     return 1e3 * dt
 
 
+def alternate(rounds: int, steps: int) -> None:
+    """Ratios over one env measured within each of ``rounds`` back-to-back rounds."""
+    cases = {"BatchedVectorEnv 8 envs / 2 workers, info_keys=('cost',)":
+             lambda: batched(steps, 8, info_keys=("cost",)),
+             "BatchedVectorEnv 4 envs / 2 workers, info_keys=('cost',)":
+             lambda: batched(steps, 4, info_keys=("cost",)),
+             "AsyncVectorEnv x 2, low_latency_worker": lambda: vector(steps, low_latency=True),
+             "ceiling: 2 independent processes": lambda: two_independent(steps // 2)}
+    ratios: dict[str, list[float]] = {k: [] for k in cases}
+    for i in range(rounds):
+        one = single(steps)
+        line = [f"round {i + 1}: one env {one:5.0f}"]
+        for name, run in cases.items():
+            r = run() / one
+            ratios[name].append(r)
+            line.append(f"x{r:.2f}")
+        print("  ".join(line), flush=True)
+    for name, rs in ratios.items():
+        print(f"{name:58s} median x{np.median(rs):.2f}  (range x{min(rs):.2f}-x{max(rs):.2f}, "
+              f"{sum(r >= 1.8 for r in rs)}/{len(rs)} rounds >= x1.8)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=1000, help="< one episode (1186 steps)")
+    ap.add_argument("--alternate", type=int, default=0, metavar="K",
+                    help="K alternated rounds of the vector envs against one env, then stop")
     args = ap.parse_args()
+    if args.alternate:
+        print(f"# bench_env --alternate {args.alternate}  {time.strftime('%Y-%m-%d %H:%M')}  "
+              f"{platform.machine()}  scenario {SCENARIO}, {args.steps} steps per measure")
+        alternate(args.alternate, args.steps)
+        return
     print(f"# bench_env  {time.strftime('%Y-%m-%d')}  {platform.machine()}  python "
           f"{platform.python_version()}  scenario {SCENARIO}, 20 Hz control, best of 3")
     s = max(single(args.steps) for _ in range(3))

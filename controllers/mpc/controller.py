@@ -48,9 +48,10 @@ from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
+from .steering import SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering
 
 
-class MPCController(SanitiseMixin, TimedController):
+class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
     """Receding-horizon rollover preventer, ``MPCController(env, horizon_s=3.0, dt_s=0.15)``.
 
     ==================  =====  =========================================================
@@ -76,6 +77,9 @@ class MPCController(SanitiseMixin, TimedController):
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
     boom_guard_m        m      below this tip clearance the boom is never lowered (0: off)
     spread_mode         -      tightening by the offset's ``"spread"`` or ``"excess"`` (.feedback)
+    steering            -      ``"free"`` or ``"speed_first"``: the driver's steering unless
+                               slowing cannot keep the constraint (.steering)
+    swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -92,7 +96,8 @@ class MPCController(SanitiseMixin, TimedController):
                  roughness_scale: float = 1.0, bias_mode: str = "one_sided",
                  path_keeping: bool = False, corridor_m: float = 0.3,
                  boom_clearance: bool = False, spread_mode: str = "spread",
-                 boom_guard_m: float = BOOM_GUARD_M):
+                 boom_guard_m: float = BOOM_GUARD_M, steering: str = "free",
+                 swerve_slack: float = SWERVE_SLACK):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -102,7 +107,8 @@ class MPCController(SanitiseMixin, TimedController):
             tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
-            spread_mode=spread_mode, boom_guard_m=boom_guard_m)
+            spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
+            swerve_slack=swerve_slack)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -128,6 +134,8 @@ class MPCController(SanitiseMixin, TimedController):
                                self.boom_clearance)
         self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
+        self._ub_now = self._ubz         # ... and upper (the pinned steering's, .steering)
+        self.steering, self.swerve_slack = steering, float(swerve_slack)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter)
@@ -160,6 +168,8 @@ class MPCController(SanitiseMixin, TimedController):
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
         self._failed_in_row = 0
         self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
+        self.swerve_steps = 0
+        self._lb_now, self._ub_now = self._lbz, self._ubz   # (not the last episode's)
         self._last_good = {}
         # warm the solver on the initial state (not timed, not counted): the first timed
         # step then starts from a converged plan instead of a cold guess
@@ -192,7 +202,7 @@ class MPCController(SanitiseMixin, TimedController):
         v0 = min(max(0.0, float(obs[ix["speed_mps"]])), m.speed_max_mps)
         if self.path_preview:
             v_hi = max(v0, v_cmd, 0.5)
-            warm = self._warm is not None and self.path_keeping
+            warm = self._warm is not None and (self.path_keeping or self.steering != "free")
             ahead = positions_ahead(N, dt, v_hi, self._warm[0][self._X.slices["v"]] if warm else None)
             kappa, v_plan = env.path_preview(ahead)
             kappa_term = (sharpest_bend_beyond(env, ahead[-1] + dt * v_hi, v_hi)
@@ -200,6 +210,9 @@ class MPCController(SanitiseMixin, TimedController):
             # the driver's steering plus the feed-forward change of the path curvature
             dff = np.arctan(m.wheelbase_m * kappa)
             d_ref = np.clip(d_cmd + dff - dff[0], -m.steer_max_rad, m.steer_max_rad)
+            if self.steering != "free":         # the driver's lead (.steering)
+                d_ref = anticipated_steering(env, ahead, d_cmd, v_hi, m.wheelbase_m,
+                                             m.steer_max_rad)
             v_ref = np.minimum(v_plan, v_max)
             v_ref[0] = v_cmd
             v_ref[:] = v_cmd if self.wrap is not None else v_ref   # (the wrapped one's speed)
@@ -270,7 +283,7 @@ class MPCController(SanitiseMixin, TimedController):
             lam, solver = {}, self._solver_cold
         else:
             (z0, lam), solver = self._warm, self._solver
-        z0 = np.clip(z0, self._lb_now, self._ubz)
+        z0 = np.clip(z0, self._lb_now, self._ub_now)
         try:
             try:
                 z = self._attempt(solver, z0, P, lam)
@@ -293,7 +306,7 @@ class MPCController(SanitiseMixin, TimedController):
 
     def _attempt(self, solver, z0, P, lam) -> np.ndarray:
         """One solve; the plan, or RuntimeError naming the status (the warm start kept)."""
-        sol = solver(x0=z0, p=P, lbx=self._lb_now, ubx=self._ubz, lbg=self._lbg,
+        sol = solver(x0=z0, p=P, lbx=self._lb_now, ubx=self._ub_now, lbg=self._lbg,
                      ubg=self._ubg, **lam)
         st = solver.stats()
         self.last_status = str(st.get("return_status", ""))
@@ -361,7 +374,7 @@ class MPCController(SanitiseMixin, TimedController):
             self._warm = None           # a plan made for moving on; solve cold afterwards
             self.last_plan = (None, P)
             return self._command(*self._safe_stop(info, RECOVERY_DECEL_MPS2), info)
-        z = self._solve(P)
+        z = self._solve_prioritised(P)
         self.last_plan = (z, P)
         if z is not None:
             self._stop_boom_m = None
@@ -370,6 +383,7 @@ class MPCController(SanitiseMixin, TimedController):
             vc, dc, hc = self._safe_stop(info)
         else:
             vc, dc, hc = (z[X.slices[n]][0] for n in ("vc", "dc", "hc"))
+            dc = P[self._P.slices["d_ref"]][0] if self.pinned else dc   # (.steering)
             if z[X.slices["s"]].max() > 1e-4 or z[X.slices["vc"]][0] < P[self._P.slices["v_ref"]][0] - 0.05:
                 self.constraint_active_steps += 1
         return self._command(vc, dc, hc, info)
@@ -396,7 +410,8 @@ class MPCController(SanitiseMixin, TimedController):
                    cold_retries=int(self.cold_retries),
                    infeasible_steps=int(self.recovery.steps),
                    infeasible_entries=int(self.recovery.entries),
-                   stall_releases=int(self.stall.releases))
+                   stall_releases=int(self.stall.releases),
+                   swerve_steps=int(self.swerve_steps))
         return out
 
     def step_info(self) -> dict:

@@ -10,6 +10,7 @@ from rollover_gym.params import ParameterError, check_range
 from .feedback import BIAS_MODES, SPREAD_MODES
 from .model import MPCWeights
 from .solvers import check_linear_solver, check_solver_choice
+from .steering import STEERING_MODES
 
 
 def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
@@ -18,6 +19,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
+                  steering="free", swerve_slack=0.01,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -43,9 +45,13 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.roughness_scale", roughness_scale, 0.0, 10.0)
     check_range("mpc.corridor_m", corridor_m, 0.05, 50.0)
     check_range("mpc.boom_guard_m", boom_guard_m, 0.0, 10.0)
+    check_range("mpc.swerve_slack", swerve_slack, 0.0, 0.3)
     if spread_mode not in SPREAD_MODES:
         raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
                              f"{list(SPREAD_MODES)}")
+    if steering not in STEERING_MODES:
+        raise ParameterError(f"mpc.steering = {steering!r} is unknown; allowed: "
+                             f"{list(STEERING_MODES)}")
     if bias_mode not in BIAS_MODES:
         raise ParameterError(f"mpc.bias_mode = {bias_mode!r} is unknown; allowed: "
                              f"{list(BIAS_MODES)}")

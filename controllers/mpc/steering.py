@@ -1,0 +1,128 @@
+"""Which of the MPC's inputs it may use first (issue 16.4: "slow down early rather than
+swerve"): ``MPCController(steering=...)``.
+
+* ``"free"``: speed, steering and boom are decided together in one NLP (the MPC of issues
+  5-13). Where the |LTR| constraint binds, a smaller steering angle is usually the cheaper
+  move than braking, so the plan widens the bend: on 50 held-out accidents the MPC
+  reached the end of 35 but kept the 1 m tramline in 5, where the oracle (the driver's
+  steering under a constant speed cap) completed 24 safely.
+* ``"speed_first"``: two priorities, lexicographic. First the NLP is solved with the
+  steering commands pinned to the driver's (``d_ref``: the driver's steering now plus
+  the feed-forward of the previewed curvature): only speed and boom move. Only if that
+  plan cannot keep the |LTR| constraint (its LTR slack above :data:`SWERVE_SLACK`, or
+  the solve fails) is the NLP solved again with the steering free, from the same warm
+  start. The steering then leaves the driver's only as far as safety requires, and is
+  back on the driver's at the first step where slowing suffices.
+
+The path preview of ``speed_first`` is taken at the last plan's speeds (as with path
+keeping, :func:`.path_keeping.positions_ahead`): a plan that slows reaches the bend later,
+and with the steering pinned, a bend previewed too early would be steered into too early.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
+
+from .model import STEER_LAG_S
+
+STEERING_MODES = ("free", "speed_first")
+# the LTR slack (a fraction of the wheel load: the constraint's excess) above which a plan
+# with the driver's steering counts as unable to keep the constraint, and the steering is
+# freed; below it the excess is left to the slack's penalty (the constraint is the
+# limit minus the margin, 0.15 below the cost's limit)
+SWERVE_SLACK = 0.01
+# fatrop's interior point needs lb < ub: the pinned steering gets this band [rad]
+PIN_BAND_RAD = {"fatrop": 1e-5}
+OPEN_CORRIDOR_M = 1e3      # a path corridor that never binds
+
+
+def anticipated_steering(env, ahead_m, d_cmd_rad: float, v_hi_mps: float, wheelbase_m: float,
+                         steer_max_rad: float) -> np.ndarray:
+    """The driver's steering over the plan's points ``ahead_m`` [m along the path]: his
+    steering now plus the feed-forward change of the curvature he steers by, PREVIEW_
+    ANTICIPATION x his look-ahead beyond each point (pure pursuit turns in before a bend;
+    the estimator's preview uses the same lead). Without the lead the pinned plan steered
+    ~1 s later than the driver did, so it braked too late for the 90 deg bend at 25 km/h."""
+    early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
+    kappa, _ = env.path_preview(np.asarray(ahead_m, dtype=float) + early_m)
+    dff = np.arctan(wheelbase_m * kappa)
+    return np.clip(d_cmd_rad + dff - dff[0], -steer_max_rad, steer_max_rad)
+
+
+def feasible_steering_plan(d_ref, d0_rad: float, dt_s: float, lag_s: float,
+                           rate_radps: float) -> np.ndarray:
+    """The steering commands closest to ``d_ref`` that the prediction's steering loop can
+    follow within its rate bound: the state obeys d' = (dc - d) / lag (.model), so the
+    rate bound |d'| <= rate holds iff |dc - d| <= rate x lag. A raw ``d_ref`` (a bend's
+    feed-forward steps 0.4 rad within one step) makes the pinned NLP infeasible."""
+    reach = rate_radps * lag_s * (1.0 - 1e-6)
+    d, out = float(d0_rad), np.empty(len(d_ref))
+    for k, r in enumerate(np.asarray(d_ref, dtype=float)):
+        out[k] = min(max(r, d - reach), d + reach)
+        d += dt_s * (out[k] - d) / lag_s
+    return out
+
+
+def pinned_steering_bounds(lbz: np.ndarray, ubz: np.ndarray, dc_index, d_plan,
+                           solver: str) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) bounds with the steering commands ``dc`` pinned to ``d_plan`` (within
+    their box; ipopt treats lb = ub as a fixed variable, fatrop gets a band)."""
+    lb, ub = lbz.copy(), ubz.copy()
+    band = PIN_BAND_RAD.get(solver, 0.0)
+    d = np.clip(np.asarray(d_plan, dtype=float), lbz[dc_index] + band, ubz[dc_index] - band)
+    lb[dc_index], ub[dc_index] = d - band, d + band
+    return lb, ub
+
+
+def keeps_constraint(z, s_index, threshold: float = SWERVE_SLACK) -> bool:
+    """Whether the plan ``z`` (None: the solve failed) keeps the |LTR| constraint within
+    ``threshold`` of slack at every predicted point."""
+    return z is not None and float(np.max(z[s_index])) <= threshold
+
+
+def without_path_terms(P: np.ndarray, slices: dict) -> np.ndarray:
+    """The parameters with the path weight 0 and the corridor open: with the steering
+    pinned, speed is the only input that changes the predicted path error, and a path
+    term would reward slowing for it (with path keeping the pinned plan crawled: 1 of 9
+    accidents reached the end, 8 on the tramline)."""
+    P = P.copy()
+    P[slices["w_path"]] = 0.0
+    P[slices["corridor"]] = OPEN_CORRIDOR_M
+    return P
+
+
+class SteeringPriorityMixin:
+    """``_solve_prioritised(P)`` for ``MPCController``: one solve (``"free"``) or the two
+    priorities of ``"speed_first"`` (module docstring). Counts ``swerve_steps``; sets
+    ``pinned`` (this step's plan kept the driver's steering: its command is the driver's,
+    ``d_ref[0]``, which the machine's own steering loop rate-limits)."""
+
+    steering = "free"
+    swerve_slack = SWERVE_SLACK
+    swerve_steps = 0
+    pinned = False
+
+    def _solve_prioritised(self, P):
+        X, sl = self._X, self._P.slices
+        self._ub_now, self.pinned = self._ubz, False
+        if self.steering == "free":
+            return self._solve(P)
+        warm, failed_in_row, fallbacks, lb_free = (self._warm, self._failed_in_row,
+                                                   self.fallbacks, self._lb_now)
+        d_plan = feasible_steering_plan(P[sl["d_ref"]], P[sl["x0"]][1], self.dt,
+                                        STEER_LAG_S, self.mp.steer_rate_radps)
+        self._lb_now, self._ub_now = pinned_steering_bounds(
+            lb_free, self._ubz, X.slices["dc"], d_plan, self.solver_name)
+        z = self._solve(without_path_terms(P, sl))
+        if self.fallbacks == fallbacks and keeps_constraint(z, X.slices["s"],
+                                                            self.swerve_slack):
+            self.pinned = True
+            return z
+        # a failed pinned solve is not a fallback (nor is its reused plan a plan): the
+        # free solve below decides, from the same warm start
+        self.fallbacks, self._failed_in_row, self._warm = fallbacks, failed_in_row, warm
+        self._lb_now, self._ub_now = lb_free, self._ubz
+        self.swerve_steps += 1
+        return self._solve(P)
