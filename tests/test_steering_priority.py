@@ -82,3 +82,69 @@ def test_speed_first_steers_as_the_driver_until_slowing_cannot_do():
     assert len(pinned_ok) > stats["swerve_steps"]
     assert not (last["tip_up"] or last["rollover"] or last["boom_strike"]) and worst <= 0.8
     env.close()
+
+
+class _FakeMPC:
+    """The mixin's contract with MPCController, without a solver: ``_solve`` records the
+    parameters and bounds it was called with and returns a plan with a chosen slack."""
+
+    from controllers.mpc.steering import SteeringPriorityMixin as _Mixin
+
+    def __init__(self, steering, slacks, pin_margin=0.0, fail_first=False):
+        from controllers.mpc.model import Layout
+        self.steering, self.pin_margin, self.swerve_slack = steering, pin_margin, SWERVE_SLACK
+        self._X = Layout(dc=3, s=3)
+        self._P = Layout(x0=5, d_ref=3, w_path=1, corridor=3, tighten=2)
+        self._lbz, self._ubz = np.full(6, -0.6), np.full(6, 0.6)
+        self._lb_now = self._lbz
+        self._warm, self._failed_in_row, self.fallbacks, self.swerve_steps = "warm", 0, 0, 0
+        self.solver_name, self.dt, self.slacks, self.fail_first = "ipopt", 0.15, slacks, fail_first
+        self.mp = type("M", (), {"steer_rate_radps": 0.35})()
+        self.calls = []
+
+    def _solve(self, P):
+        self.calls.append((P.copy(), self._lb_now.copy(), self._ub_now.copy(), self._warm))
+        self._warm = "shifted"
+        if self.fail_first and len(self.calls) == 1:
+            self.fallbacks += 1
+            return np.zeros(6)              # a reused plan: not a plan of this step
+        z = np.zeros(6)
+        z[3:] = self.slacks[len(self.calls) - 1]
+        return z
+
+    def solve(self, P):
+        return self._Mixin._solve_prioritised(self, P)
+
+
+def _params():
+    P = np.zeros(16)
+    P[5:8] = [0.0, 0.0, 0.3]        # d_ref: a bend begins
+    P[8], P[9:12], P[12:14] = 0.5, 0.3, [0.02, 0.03]
+    return P
+
+
+def test_free_steering_is_one_solve_with_the_plain_bounds():
+    m = _FakeMPC("free", [0.0])
+    m.solve(_params())
+    assert len(m.calls) == 1 and np.array_equal(m.calls[0][2], m._ubz) and not m.pinned
+
+
+def test_the_pinned_solve_has_no_path_terms_and_the_margin():
+    m = _FakeMPC("speed_first", [0.05 + SWERVE_SLACK], pin_margin=0.05)
+    m.solve(_params())
+    (P, lb, ub, _), = m.calls                          # kept: within margin + swerve_slack
+    assert m.pinned and m.swerve_steps == 0
+    assert P[8] == 0.0 and np.all(P[9:12] >= 1e2)      # w_path 0, corridor open
+    assert P[12:14] == pytest.approx([0.07, 0.08])     # tightening + pin_margin
+    assert np.array_equal(lb[:3], ub[:3]) and ub[2] < 0.3   # pinned, rate-feasible
+
+
+def test_a_pinned_plan_beyond_the_slack_or_failed_gives_way_to_the_free_solve():
+    for fail in (False, True):
+        m = _FakeMPC("speed_first", [0.2, 0.0], fail_first=fail)
+        P = _params()
+        m.solve(P)
+        assert len(m.calls) == 2 and not m.pinned and m.swerve_steps == 1
+        P2, lb2, ub2, warm2 = m.calls[1]
+        assert np.array_equal(P2, P) and np.array_equal(ub2, m._ubz)   # the free problem
+        assert warm2 == "warm" and m.fallbacks == 0     # same warm start, not a fallback

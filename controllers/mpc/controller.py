@@ -80,6 +80,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
     steering            -      ``"free"`` or ``"speed_first"``: the driver's steering unless
                                slowing cannot keep the constraint (.steering)
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
+    pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -97,7 +98,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
                  path_keeping: bool = False, corridor_m: float = 0.3,
                  boom_clearance: bool = False, spread_mode: str = "spread",
                  boom_guard_m: float = BOOM_GUARD_M, steering: str = "free",
-                 swerve_slack: float = SWERVE_SLACK):
+                 swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -108,7 +109,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
             spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
-            swerve_slack=swerve_slack)
+            swerve_slack=swerve_slack, pin_margin=pin_margin)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -136,6 +137,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._ub_now = self._ubz         # ... and upper (the pinned steering's, .steering)
         self.steering, self.swerve_slack = steering, float(swerve_slack)
+        self.pin_margin = float(pin_margin)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter)

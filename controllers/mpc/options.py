@@ -19,7 +19,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
-                  steering="free", swerve_slack=0.01,
+                  steering="free", swerve_slack=0.01, pin_margin=0.0,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -46,6 +46,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.corridor_m", corridor_m, 0.05, 50.0)
     check_range("mpc.boom_guard_m", boom_guard_m, 0.0, 10.0)
     check_range("mpc.swerve_slack", swerve_slack, 0.0, 0.3)
+    check_range("mpc.pin_margin", pin_margin, 0.0, 0.3)
     if spread_mode not in SPREAD_MODES:
         raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
                              f"{list(SPREAD_MODES)}")

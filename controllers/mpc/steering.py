@@ -12,7 +12,11 @@ swerve"): ``MPCController(steering=...)``.
   plan cannot keep the |LTR| constraint (its LTR slack above :data:`SWERVE_SLACK`, or
   the solve fails) is the NLP solved again with the steering free, from the same warm
   start. The steering then leaves the driver's only as far as safety requires, and is
-  back on the driver's at the first step where slowing suffices.
+  back on the driver's at the first step where slowing suffices. ``pin_margin``: the
+  pinned solve plans to a constraint tightened by it (and is kept while its slack is
+  within ``pin_margin + swerve_slack``, i.e. the constraint itself is kept): a buffer
+  against planning at the constraint's edge, where the next measured state leaves no
+  pinned plan and the free solve takes over late.
 
 The path preview of ``speed_first`` is taken at the last plan's speeds (as with path
 keeping, :func:`.path_keeping.positions_ahead`): a plan that slows reaches the bend later,
@@ -101,6 +105,7 @@ class SteeringPriorityMixin:
 
     steering = "free"
     swerve_slack = SWERVE_SLACK
+    pin_margin = 0.0
     swerve_steps = 0
     pinned = False
 
@@ -115,9 +120,11 @@ class SteeringPriorityMixin:
                                         STEER_LAG_S, self.mp.steer_rate_radps)
         self._lb_now, self._ub_now = pinned_steering_bounds(
             lb_free, self._ubz, X.slices["dc"], d_plan, self.solver_name)
-        z = self._solve(without_path_terms(P, sl))
+        Pp = without_path_terms(P, sl)
+        Pp[sl["tighten"]] += self.pin_margin
+        z = self._solve(Pp)
         if self.fallbacks == fallbacks and keeps_constraint(z, X.slices["s"],
-                                                            self.swerve_slack):
+                                                            self.swerve_slack + self.pin_margin):
             self.pinned = True
             return z
         # a failed pinned solve is not a fallback (nor is its reused plan a plan): the
