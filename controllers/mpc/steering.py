@@ -7,8 +7,9 @@ swerve"): ``MPCController(steering=...)``.
   reached the end of 35 but kept the 1 m tramline in 5, where the oracle (the driver's
   steering under a constant speed cap) completed 24 safely.
 * ``"speed_first"``: two priorities, lexicographic. First the NLP is solved with the
-  steering commands pinned to the driver's (``d_ref``: the driver's steering now plus
-  the feed-forward of the previewed curvature): only speed and boom move. Only if that
+  steering commands pinned to the driver's line (his steering now plus the feed-forward
+  of the curvature he steers by, :func:`anticipated_steering`, made rate-feasible by
+  :func:`feasible_steering_plan`): only speed and boom move. Only if that
   plan cannot keep the |LTR| constraint (its LTR slack above :data:`SWERVE_SLACK`, or
   the solve fails) is the NLP solved again with the steering free, from the same warm
   start. The steering then leaves the driver's only as far as safety requires, and is
@@ -47,8 +48,9 @@ def anticipated_steering(env, ahead_m, d_cmd_rad: float, v_hi_mps: float, wheelb
     """The driver's steering over the plan's points ``ahead_m`` [m along the path]: his
     steering now plus the feed-forward change of the curvature he steers by, PREVIEW_
     ANTICIPATION x his look-ahead beyond each point (pure pursuit turns in before a bend;
-    the estimator's preview uses the same lead). Without the lead the pinned plan steered
-    ~1 s later than the driver did, so it braked too late for the 90 deg bend at 25 km/h."""
+    the estimator's preview uses the same lead). Without it the pinned plan steered ~1 s
+    later than the driver did on the 90 deg bend at 25 km/h (the bend's error 6.6 m; with
+    it 6.1 m: the lead alone does not make the plan brake early, docs/controllers.md)."""
     early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
     kappa, _ = env.path_preview(np.asarray(ahead_m, dtype=float) + early_m)
     dff = np.arctan(wheelbase_m * kappa)
