@@ -68,7 +68,7 @@ def held_out_section(rows: list[dict], man: dict) -> list[str]:
            "(`rollover_gym/scenarios/generate.py`). `oracle safe → safe`: of the scenarios "
            "the oracle completes safely, how many the controller completes safely too; "
            "`time vs oracle`: mean over the episodes both reached the end of.", "",
-           "| controller | suite | episodes | tip-ups | rollovers | boom strikes | max \|LTR\| "
+           "| controller | suite | episodes | tip-ups | rollovers | boom strikes | max \\|LTR\\| "
            "<= 0.85 | safe completions | oracle safe → safe | time vs oracle (n) |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     gap = []
