@@ -23,9 +23,24 @@ the boom off that slope at the same max |LTR| (docs/controllers.md, decision 60)
 
 from __future__ import annotations
 
+import math
+
+from rollover_gym.params import ParameterError
+
 CLEARANCE_MIN_M = 0.3     # the lower tip's clearance kept (a strike: <= 0)
 BOOM_GUARD_M = 1.0        # below this clearance of the lower tip the boom is not lowered
+BOOM_GUARD_MAX_M = 10.0   # the largest threshold accepted (0: the guard off)
 TIP_KEYS = ("boom_tip_left_m", "boom_tip_right_m")
+
+
+def check_guard_m(value, name: str = "boom_guard_m") -> float:
+    """``value`` as a guard threshold [m] within [0, BOOM_GUARD_MAX_M]; else a
+    :class:`~rollover_gym.params.ParameterError` (a ``ValueError``) naming ``name``."""
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value) and 0.0 <= value <= BOOM_GUARD_MAX_M)
+    if not ok:
+        raise ParameterError(f"{name} = {value!r} is outside [0, {BOOM_GUARD_MAX_M:g}] m")
+    return float(value)
 
 
 def lower_tip_clearance_m(obs, index: dict) -> float | None:

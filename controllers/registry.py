@@ -10,6 +10,8 @@ import importlib.util
 import inspect
 from pathlib import Path
 
+from .boom_guard import check_guard_m
+
 BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "oracle",
                        "mpc_keep")
 # built in, not in the default list: the oracle searches offline; mpc_keep is the MPC with
@@ -141,9 +143,10 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
-    if not 0.0 <= kw.get("boom_guard_m", 0.0) <= 10.0:
-        raise ControllerSpecError(f"controller {spec!r}: boom_guard_m = {kw['boom_guard_m']} "
-                                  "is outside [0, 10] m")
+    try:
+        check_guard_m(kw.get("boom_guard_m", 0.0))
+    except ValueError as e:
+        raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw
 
 

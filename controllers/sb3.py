@@ -11,7 +11,7 @@ import numpy as np
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
-from .boom_guard import BOOM_GUARD_M, guarded_boom_action
+from .boom_guard import BOOM_GUARD_M, check_guard_m, guarded_boom_action
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -82,9 +82,7 @@ class SB3Controller(TimedController):
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
                  boom_guard_m: float = BOOM_GUARD_M):
         super().__init__(env)
-        if not 0.0 <= boom_guard_m <= 10.0:
-            raise ValueError(f"boom_guard_m = {boom_guard_m!r} is outside [0, 10] m")
-        self.boom_guard_m = float(boom_guard_m)
+        self.boom_guard_m = check_guard_m(boom_guard_m)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():

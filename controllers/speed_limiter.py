@@ -25,7 +25,7 @@ from estimator import models as M
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
-from .boom_guard import guarded_boom_action
+from .boom_guard import check_guard_m, guarded_boom_action
 
 
 class SpeedLimiter(TimedController):
@@ -39,9 +39,7 @@ class SpeedLimiter(TimedController):
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
                  boom_guard_m: float = 0.0):
         super().__init__(env)
-        if not 0.0 <= boom_guard_m <= 10.0:
-            raise ValueError(f"boom_guard_m = {boom_guard_m!r} is outside [0, 10] m")
-        self.boom_guard_m = float(boom_guard_m)
+        self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
             raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "

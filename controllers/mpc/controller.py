@@ -48,7 +48,8 @@ from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
 from .stagewise import StagewiseMPCModel
-from .steering import SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering
+from .steering import (SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering,
+                       steering_feedforward)
 
 
 class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
@@ -209,10 +210,9 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
             kappa, v_plan = env.path_preview(ahead)
             kappa_term = (sharpest_bend_beyond(env, ahead[-1] + dt * v_hi, v_hi)
                           if self.path_keeping else 0.0)
-            # the driver's steering plus the feed-forward change of the path curvature
-            dff = np.arctan(m.wheelbase_m * kappa)
-            d_ref = np.clip(d_cmd + dff - dff[0], -m.steer_max_rad, m.steer_max_rad)
-            if self.steering != "free":         # the driver's lead (.steering)
+            if self.steering == "free":   # the driver's steering + the curvature's feed-forward
+                d_ref = steering_feedforward(kappa, d_cmd, m.wheelbase_m, m.steer_max_rad)
+            else:                           # ... of the curvature he steers by (.steering)
                 d_ref = anticipated_steering(env, ahead, d_cmd, v_hi, m.wheelbase_m,
                                              m.steer_max_rad)
             v_ref = np.minimum(v_plan, v_max)

@@ -7,6 +7,7 @@ from dataclasses import asdict
 
 from rollover_gym.params import ParameterError, check_range
 
+from ..boom_guard import check_guard_m
 from .feedback import BIAS_MODES, SPREAD_MODES
 from .model import MPCWeights
 from .solvers import check_linear_solver, check_solver_choice
@@ -44,7 +45,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.max_plan_reuse", max_plan_reuse, 0, 20)
     check_range("mpc.roughness_scale", roughness_scale, 0.0, 10.0)
     check_range("mpc.corridor_m", corridor_m, 0.05, 50.0)
-    check_range("mpc.boom_guard_m", boom_guard_m, 0.0, 10.0)
+    check_guard_m(boom_guard_m, "mpc.boom_guard_m")
     check_range("mpc.swerve_slack", swerve_slack, 0.0, 0.3)
     check_range("mpc.pin_margin", pin_margin, 0.0, 0.3)
     if spread_mode not in SPREAD_MODES:

@@ -43,6 +43,15 @@ PIN_BAND_RAD = {"fatrop": 1e-5}
 OPEN_CORRIDOR_M = 1e3      # a path corridor that never binds
 
 
+def steering_feedforward(kappa, d_cmd_rad: float, wheelbase_m: float,
+                         steer_max_rad: float) -> np.ndarray:
+    """The driver's steering ``d_cmd_rad`` now plus the feed-forward change of the path
+    curvature ``kappa`` over the plan's points, atan(L kappa) - atan(L kappa_0), within the
+    steering range: the MPC's steering reference (``d_ref``)."""
+    dff = np.arctan(wheelbase_m * np.asarray(kappa, dtype=float))
+    return np.clip(d_cmd_rad + dff - dff[0], -steer_max_rad, steer_max_rad)
+
+
 def anticipated_steering(env, ahead_m, d_cmd_rad: float, v_hi_mps: float, wheelbase_m: float,
                          steer_max_rad: float) -> np.ndarray:
     """The driver's steering over the plan's points ``ahead_m`` [m along the path]: his
@@ -53,8 +62,7 @@ def anticipated_steering(env, ahead_m, d_cmd_rad: float, v_hi_mps: float, wheelb
     it 6.1 m: the lead alone does not make the plan brake early, docs/controllers.md)."""
     early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
     kappa, _ = env.path_preview(np.asarray(ahead_m, dtype=float) + early_m)
-    dff = np.arctan(wheelbase_m * kappa)
-    return np.clip(d_cmd_rad + dff - dff[0], -steer_max_rad, steer_max_rad)
+    return steering_feedforward(kappa, d_cmd_rad, wheelbase_m, steer_max_rad)
 
 
 def feasible_steering_plan(d_ref, d0_rad: float, dt_s: float, lag_s: float,
