@@ -30,6 +30,7 @@ There is no native (batched) vector env, so no ``vector_entry_point`` is registe
 from __future__ import annotations
 
 import functools
+import multiprocessing
 import os
 import time
 from typing import Any
@@ -39,6 +40,7 @@ import gymnasium as gym
 from .. import ENV_ID
 
 DEFAULT_SPIN_S = 0.005      # > one env step (~1-1.5 ms): a worker never sleeps in steady stepping
+WORKER_EXIT_WAIT_S = 10.0    # how long a failed start waits for the other workers to exit
 
 try:    # the worker loop Gymnasium documents as the base for custom workers
     from gymnasium.vector.async_vector_env import _async_worker as _GYM_WORKER
@@ -108,6 +110,11 @@ def make_vector_env(num_envs: int, env_id: str = ENV_ID, *, low_latency: bool | 
     try:
         return gym.vector.AsyncVectorEnv(fns, context=context, worker=worker)
     except (EOFError, ConnectionResetError, BrokenPipeError) as e:
+        # the other workers are dying of the same error: let them finish writing their
+        # tracebacks, so that this error is the last thing on stderr (on a loaded machine
+        # a worker's traceback came after it, CI 2026-12-21)
+        for proc in multiprocessing.active_children():
+            proc.join(timeout=WORKER_EXIT_WAIT_S)
         raise RuntimeError(
             f"a vector-env worker died while starting ({type(e).__name__}); if the script "
             "has no `if __name__ == \"__main__\":` guard around make_vector_env, add it "
