@@ -1,7 +1,7 @@
 """INRAE-style active device: cap the speed to the maximal admissible one.
 
 ("Vehicle rollover prevention by speed limitation", notes.md.) From the estimator's
-quasi-static roll model (the same equations, ``estimator.models``), the steady-state
+quasi-static roll model (the same equations, :mod:`controllers.speed_profile`), the steady-state
 load transfer at speed u on curvature kappa and bank alpha_r is
 
     forcing = u^2 kappa cos(alpha_r) + g sin(alpha_r),  phi = roll_static_phi(forcing, ...),
@@ -21,11 +21,11 @@ import math
 
 import numpy as np
 
-from estimator import models as M
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
+from .speed_profile import admissible_speed, steady_turn_ltr
 
 
 class SpeedLimiter(TimedController):
@@ -54,26 +54,10 @@ class SpeedLimiter(TimedController):
         self.last_v_adm = self.min_v_adm = math.inf
 
     def _ltr(self, p, u, kappa, alpha):
-        r = u * kappa                      # steady turn on the curvature: psi_d = u kappa
-        forcing = M.roll_forcing(math, u, 0.0, r, 0.0, 0.0, alpha)
-        phi = M.roll_static_phi(math, forcing, r, alpha, p.H, p.m, p.k_r)
-        total, diff = M.roll_normal_forces(math, phi, 0.0, 0.0, u, r, alpha, p.H, p.m, p.k_r,
-                                           p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
-        return abs(diff / total)
+        return steady_turn_ltr(math, p, u, kappa, alpha)
 
     def admissible_speed(self, p, v_max: float, kappa: float, alpha: float) -> float:
-        if self._ltr(p, v_max, kappa, alpha) <= self.limit:
-            return v_max
-        lo, hi = 0.0, v_max
-        if self._ltr(p, 0.0, kappa, alpha) > self.limit:
-            return 0.0                       # the slope alone is beyond the target: stop
-        for _ in range(self.iterations):
-            mid = 0.5 * (lo + hi)
-            if self._ltr(p, mid, kappa, alpha) <= self.limit:
-                lo = mid
-            else:
-                hi = mid
-        return lo
+        return admissible_speed(p, v_max, kappa, alpha, self.limit, self.iterations)
 
     def _act(self, obs, info):
         env, acts = self.env.unwrapped, self.ctx.actions

@@ -47,12 +47,13 @@ from .options import check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
+from .speed_cap import SpeedProfileMixin
 from .stagewise import StagewiseMPCModel
 from .steering import (SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering,
                        steering_feedforward)
 
 
-class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
+class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, TimedController):
     """Receding-horizon rollover preventer, ``MPCController(env, horizon_s=3.0, dt_s=0.15)``.
 
     ==================  =====  =========================================================
@@ -82,6 +83,8 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
                                slowing cannot keep the constraint (.steering)
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
+    speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
+    profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -99,7 +102,8 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
                  path_keeping: bool = False, corridor_m: float = 0.3,
                  boom_clearance: bool = False, spread_mode: str = "spread",
                  boom_guard_m: float = BOOM_GUARD_M, steering: str = "free",
-                 swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0):
+                 swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
+                 speed_profile: float = 0.0, profile_margin: float = 0.0):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine
@@ -110,7 +114,8 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
             max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
             spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
-            swerve_slack=swerve_slack, pin_margin=pin_margin)
+            swerve_slack=swerve_slack, pin_margin=pin_margin, speed_profile=speed_profile,
+            profile_margin=profile_margin)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -119,10 +124,10 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
         self.yaw_gain = YawGainObserver(ctx.dt_s, self.mp.wheelbase_m)
         self.limit, self.diagonal_limit = ctx.ltr_limit - margin, 1.0 - margin
         self.N, self.dt = max(2, int(round(horizon_s / dt_s))), dt_s
-        self.solver_name, self.qpsol = solver, qpsol
-        self.ipopt_options, self.compiled = dict(ipopt_options or {}), bool(compiled)
-        self.terrain_preview, self.path_preview = terrain_preview, path_preview
-        self.disturbance_feedback = disturbance_feedback
+        self.solver_name, self.qpsol, self.compiled = solver, qpsol, bool(compiled)
+        self.ipopt_options = dict(ipopt_options or {})
+        self.terrain_preview, self.path_preview, self.disturbance_feedback = (
+            terrain_preview, path_preview, disturbance_feedback)
         self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode, spread_mode)
         self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
                                           angle_noise_std(env))
@@ -136,18 +141,16 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
                                self.boom_clearance)
         self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
-        self._ub_now = self._ubz         # ... and upper (the pinned steering's, .steering)
+        self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
         self.steering, self.swerve_slack = steering, float(swerve_slack)
-        self.pin_margin = float(pin_margin)
+        self.pin_margin, self.speed_profile, self.profile_margin = (
+            float(pin_margin), float(speed_profile), float(profile_margin))
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter)
-        self._warm, self.last_plan = None, (None, None)
-        self.last_status = ""
-        self._iters: list[int] = []
-        self.constraint_active_steps = 0
-        self.recovery = InfeasibleRecovery(ctx.dt_s)
-        self._stop_boom_m: float | None = None    # the boom height a stop holds
+        self._warm, self.last_plan, self.last_status = None, (None, None), ""
+        self._iters, self.constraint_active_steps = [], 0
+        self.recovery, self._stop_boom_m = InfeasibleRecovery(ctx.dt_s), None   # (a stop's boom)
 
     def _make_solvers(self, max_iter: int) -> None:
         self._solver, self._solver_cold = make_solvers(
@@ -163,9 +166,8 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
         if self.wrap is not None:
             self.wrap.reset(seed=seed, env_info=env_info)
         self._iters, self._warm, self.last_status, self.last_plan = [], None, "", (None, None)
-        self.constraint_active_steps = 0
+        self.constraint_active_steps, self._stop_boom_m = 0, None
         self.recovery = InfeasibleRecovery(self.ctx.dt_s)
-        self._stop_boom_m = None
         for monitor in self._monitors:
             monitor.reset()
         self._last_v_cmd = float(env_info["speed_mps"]) if env_info else 0.0
@@ -222,7 +224,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
             h_ref[0] = h_cmd
         else:
             kappa = np.full(N, float(obs[ix["curvature_now_1pm"]]))
-            kappa_term = kappa[-1]
+            kappa_term, ahead, v_hi = kappa[-1], None, v0      # (no preview: no speed caps)
             d_ref, v_ref, h_ref = np.full(N, d_cmd), np.full(N, v_cmd), np.full(N, h_cmd)
         fill, x = float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]])
         p = env.vehicle_params(fill, x)
@@ -254,6 +256,7 @@ class MPCController(SteeringPriorityMixin, SanitiseMixin, TimedController):
             P[sl] = vals[k]
         if self.disturbance_feedback:
             P[self._P.slices["bias"]], P[self._P.slices["tighten"]] = self._update_bias(P, info)
+        self._profile_bounds(env, p, ahead, v_hi, P)       # this step's speed caps (.speed_cap)
         return P, v_max
 
     def _update_bias(self, P, info) -> tuple[np.ndarray, np.ndarray]:

@@ -20,7 +20,8 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
-                  steering="free", swerve_slack=0.01, pin_margin=0.0,
+                  steering="free", swerve_slack=0.01, pin_margin=0.0, speed_profile=0.0,
+                  profile_margin=0.0,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
@@ -48,6 +49,9 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_guard_m(boom_guard_m, "mpc.boom_guard_m")
     check_range("mpc.swerve_slack", swerve_slack, 0.0, 0.3)
     check_range("mpc.pin_margin", pin_margin, 0.0, 0.3)
+    if speed_profile != 0.0:
+        check_range("mpc.speed_profile", speed_profile, 0.2, 3.0)
+    check_range("mpc.profile_margin", profile_margin, 0.0, 0.5)
     if spread_mode not in SPREAD_MODES:
         raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
                              f"{list(SPREAD_MODES)}")

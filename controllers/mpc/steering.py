@@ -118,10 +118,13 @@ class SteeringPriorityMixin:
     pin_margin = 0.0
     swerve_steps = 0
     pinned = False
+    _ub_plan = None     # this step's upper bounds before the pin (.speed_cap)
 
     def _solve_prioritised(self, P):
         X, sl = self._X, self._P.slices
-        self._ub_now, self.pinned = self._ubz, False
+        ub_plan = getattr(self, "_ub_plan", None)
+        ub_plan = self._ubz if ub_plan is None else ub_plan
+        self._ub_now, self.pinned = ub_plan, False
         if self.steering == "free":
             return self._solve(P)
         warm, failed_in_row, fallbacks, lb_free = (self._warm, self._failed_in_row,
@@ -129,7 +132,7 @@ class SteeringPriorityMixin:
         d_plan = feasible_steering_plan(P[sl["d_ref"]], P[sl["x0"]][1], self.dt,
                                         STEER_LAG_S, self.mp.steer_rate_radps)
         self._lb_now, self._ub_now = pinned_steering_bounds(
-            lb_free, self._ubz, X.slices["dc"], d_plan, self.solver_name)
+            lb_free, ub_plan, X.slices["dc"], d_plan, self.solver_name)
         Pp = without_path_terms(P, sl)
         Pp[sl["tighten"]] += self.pin_margin
         z = self._solve(Pp)
@@ -140,6 +143,6 @@ class SteeringPriorityMixin:
         # a failed pinned solve is not a fallback (nor is its reused plan a plan): the
         # free solve below decides, from the same warm start
         self.fallbacks, self._failed_in_row, self._warm = fallbacks, failed_in_row, warm
-        self._lb_now, self._ub_now = lb_free, self._ubz
+        self._lb_now, self._ub_now = lb_free, ub_plan
         self.swerve_steps += 1
         return self._solve(P)

@@ -1,0 +1,112 @@
+"""The MPC's speed profile, ``MPCController(speed_profile=decel_mps2)`` (issue 16.4:
+"slow down early rather than swerve"; 0: off, the default).
+
+The plan sees 3 s ahead (20 m at 25 km/h); braking from 25 km/h to a bend's speed takes
+longer than that at a comfortable rate, so a plan that keeps the driver's steering
+(``steering="speed_first"``) met the bend at the constraint's edge and swerved late
+(docs/controllers.md). The profile looks as far as braking to a stop needs: at every
+metre ahead the steady-turn admissible speed of the path's curvature (the curvature the
+driver steers by, PREVIEW_ANTICIPATION x his look-ahead early; at the machine the sharper
+of it and the steering now) on the bank measured now turned with the path's heading (the
+terrain preview's planar slope), to the constraint the plan is held to (``limit -
+profile_margin`` minus the offset's tightening, with its bias and roughness term), :func:`controllers.speed_profile.admissible_speeds`; then
+the braking envelope at ``decel_mps2`` (:func:`controllers.speed_profile.braking_envelope`)
+bounds the plan's predicted speeds v_1..v_N. The bound never goes below the speed that
+braking at half the machine's limit reaches from the speed now (:data:`FLOOR_DECEL_SHARE`),
+so the box stays feasible under the model's own braking constraint (v' >= -3 m/s^2, Euler).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estimator import models as M
+from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
+
+from ..speed_profile import admissible_speeds, braking_envelope
+from .roughness import SPEED_SOFTENING_MPS
+
+PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
+FLOOR_DECEL_SHARE = 0.5       # the bound's floor: braking at this share of the machine's limit
+FLOOR_EPS_MPS = 0.05          # ... plus this (fatrop's interior point needs lb < ub)
+
+
+def profile_points(ahead_m, speed_max_mps: float, decel_mps2: float) -> np.ndarray:
+    """The profile's points [m from now]: beyond the plan's last point by the distance
+    braking from the top speed to a stop takes."""
+    reach_m = float(ahead_m[-1]) + speed_max_mps ** 2 / (2.0 * decel_mps2) + PROFILE_STEP_M
+    return np.arange(0.0, reach_m + PROFILE_STEP_M, PROFILE_STEP_M)
+
+
+def path_heading_change(kappa, step_m: float) -> np.ndarray:
+    """The path's heading change [rad, left > 0] from the first point to each, the
+    trapezoidal integral of its curvature ``kappa`` sampled every ``step_m``."""
+    kappa = np.asarray(kappa, dtype=float)
+    return np.concatenate(([0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * step_m)))
+
+
+def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, target_ltr: float,
+               decel_mps2: float, speed_max_mps: float, wheelbase_m: float, bias: float = 0.0,
+               rough: float = 0.0) -> np.ndarray:
+    """The profile's speed bound [m/s] at the distances ``ahead_m`` (module docstring);
+    ``bank_rad`` the measured (roll, pitch) [rad], turned with the path's heading as the
+    MPC's terrain preview does (``estimator.models.bank_after_yaw``: a bend onto a side
+    slope is seen before it), or the roll alone (held)."""
+    points = profile_points(ahead_m, speed_max_mps, decel_mps2)
+    early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
+    kappa, _ = env.path_preview(points + early_m)
+    kappa = np.array(kappa, dtype=float)
+    if np.ndim(bank_rad):
+        alpha = M.bank_after_yaw(np, bank_rad[0], bank_rad[1],
+                                 path_heading_change(kappa, PROFILE_STEP_M))[0]
+    else:
+        alpha = np.full_like(kappa, float(bank_rad))
+    kappa[0] = max(kappa[0], math.tan(steer_rad) / wheelbase_m, key=abs)
+    v_adm = admissible_speeds(p, speed_max_mps, kappa, alpha, target_ltr, bias=bias,
+                              rough=rough, softening_mps=SPEED_SOFTENING_MPS)
+    return braking_envelope(ahead_m, points, v_adm, decel_mps2)
+
+
+def capped_speed_bounds(ubz: np.ndarray, v_index, caps, v0_mps: float, dt_s: float,
+                        brake_decel_mps2: float) -> np.ndarray:
+    """The upper bounds ``ubz`` with the predicted speeds v_1..v_N (``v_index`` over the
+    N + 1 points) at most ``caps`` (at v_1..v_N), never below the speeds that braking at
+    FLOOR_DECEL_SHARE x ``brake_decel_mps2`` from ``v0_mps`` reaches."""
+    ub = ubz.copy()
+    idx = np.arange(ubz.size)[v_index][1:]        # (a slice or an index array)
+    k = np.arange(1, len(idx) + 1)
+    floor = np.maximum(v0_mps - FLOOR_DECEL_SHARE * brake_decel_mps2 * dt_s * k, 0.0)
+    ub[idx] = np.minimum(ubz[idx], np.maximum(np.asarray(caps, dtype=float),
+                                              floor + FLOOR_EPS_MPS))
+    return ub
+
+
+class SpeedProfileMixin:
+    """``_profile_bounds(env, p, ahead, ...)`` for ``MPCController``: this step's upper
+    bounds ``_ub_plan`` (the box, or the box with the profile's speed caps); the last
+    caps in ``speed_caps_mps`` (None: off)."""
+
+    speed_profile = 0.0         # the profile's braking deceleration [m/s^2]; 0: off
+    profile_margin = 0.0        # its LTR target below the MPC's constraint
+    speed_caps_mps = None
+
+    def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
+        """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
+        the offset's bias and the tightening: the profile is taken to the constraint the
+        plan is held to, not to the bare limit, else the pinned plan still meets it)."""
+        self._ub_plan = self._ubz
+        if self.speed_profile <= 0.0 or ahead_m is None:     # off, or no path preview
+            return
+        m, q = self.mp, {k: P[sl] for k, sl in self._P.slices.items()}
+        v0, d0 = float(q["x0"][0]), float(q["x0"][1])
+        at_m = np.append(ahead_m[1:], ahead_m[-1] + self.dt * v_hi_mps)   # v_1 .. v_N
+        target = self.limit - self.profile_margin - float(q["tighten"][0])
+        bank = q["bank"][:2] if self.terrain_preview else float(q["bank"][0])
+        caps = speed_caps(env, p, at_m, v_hi_mps, d0, bank, target,
+                          self.speed_profile, m.speed_max_mps, m.wheelbase_m,
+                          bias=float(q["bias"][0]), rough=float(q["rough"][0]))
+        self.speed_caps_mps = caps
+        self._ub_plan = capped_speed_bounds(self._ubz, self._X.slices["v"], caps, v0,
+                                            self.dt, m.brake_decel_max_mps2)
