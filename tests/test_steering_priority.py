@@ -96,7 +96,7 @@ class _FakeMPC:
         self._X = Layout(dc=3, s=3)
         self._P = Layout(x0=5, d_ref=3, w_path=1, corridor=3, tighten=2)
         self._lbz, self._ubz = np.full(6, -0.6), np.full(6, 0.6)
-        self._lb_now = self._lbz
+        self._lb_now, self._ub_plan = self._lbz, None      # (no speed caps: the box)
         self._warm, self._failed_in_row, self.fallbacks, self.swerve_steps = "warm", 0, 0, 0
         self.solver_name, self.dt, self.slacks, self.fail_first = "ipopt", 0.15, slacks, fail_first
         self.mp = type("M", (), {"steer_rate_radps": 0.35})()

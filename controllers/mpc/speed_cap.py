@@ -99,7 +99,7 @@ class SpeedProfileMixin:
         self._ub_plan = self._ubz
         if self.speed_profile <= 0.0 or ahead_m is None:     # off, or no path preview
             return
-        m, q = self.mp, {k: P[sl] for k, sl in self._P.slices.items()}
+        m, q = self.mp, self._P.split(P)
         v0, d0 = float(q["x0"][0]), float(q["x0"][1])
         at_m = np.append(ahead_m[1:], ahead_m[-1] + self.dt * v_hi_mps)   # v_1 .. v_N
         target = self.limit - self.profile_margin - float(q["tighten"][0])

@@ -122,8 +122,7 @@ class SteeringPriorityMixin:
 
     def _solve_prioritised(self, P):
         X, sl = self._X, self._P.slices
-        ub_plan = getattr(self, "_ub_plan", None)
-        ub_plan = self._ubz if ub_plan is None else ub_plan
+        ub_plan = self._ubz if self._ub_plan is None else self._ub_plan
         self._ub_now, self.pinned = ub_plan, False
         if self.steering == "free":
             return self._solve(P)
