@@ -17,9 +17,11 @@ BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "o
 # built in, not in the default list: the oracle searches offline; mpc_keep is the MPC with
 # path keeping (docs/controllers.md: measured, not yet the default, decision 56)
 OPT_IN_CONTROLLERS = ("oracle", "mpc_keep")
-# mpc_keep = mpc(path_keeping=true,path=2,boom_clearance=true,spread_mode=excess)
+# mpc_keep = mpc(path_keeping=true,path=2,boom_clearance=true,spread_mode=excess,
+# steering=free,speed_profile=0): the variant as measured (before the MPC's default took the
+# steering priority and the speed profile, decision 64)
 MPC_KEEP_OPTIONS = dict(path_keeping=True, boom_clearance=True, spread_mode="excess",
-                        weights={"path": 2.0})
+                        weights={"path": 2.0}, steering="free", speed_profile=0.0)
 
 
 class ControllerSpecError(ValueError):

@@ -69,12 +69,16 @@ def admissible_speeds(p, v_max: float, kappa, alpha: float, target: float, *,
         return (np.abs(turn_ltr(np, p, u, kappa, alpha) + bias)
                 <= target - rough * u * np.sqrt(u + softening_mps))
     lo, hi = np.zeros_like(kappa), np.full_like(kappa, float(v_max))
+    at_top = ok(hi)                  # as the scalar one: the top speed where it is safe
+    if at_top.all():                 # (a straight: no bisection)
+        return hi
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
         safe = ok(mid)
         lo, hi = np.where(safe, mid, lo), np.where(safe, hi, mid)
     out = np.where(ok(hi), hi, lo)
     out[~ok(np.zeros_like(kappa))] = 0.0
+    out[at_top] = float(v_max)
     return out
 
 

@@ -75,13 +75,16 @@ def _episode(spec, scenario="acc_road_90deg_25kmh_full"):
     return tr[-1], float(d.max()), worst
 
 
-def test_path_keeping_keeps_the_90deg_bend_the_default_widens():
-    """``acc_road_90deg_25kmh_full`` (R 7 m at 25 km/h), seed 0: the default MPC widens the
-    bend to 2.9 m off the path; with path keeping (path weight 2) 1.4 m (measured
-    2026-12-17). Asserted: at most 0.75 x the default's error, the end reached, no event,
-    the true |LTR| within the cost limit 0.8."""
-    last_d, err_d, _ = _episode("mpc")
-    last_k, err_k, worst_k = _episode("mpc(path_keeping=true,path=2)")
+def test_path_keeping_keeps_the_90deg_bend_free_steering_widens():
+    """``acc_road_90deg_25kmh_full`` (R 7 m at 25 km/h), seed 0: the MPC with free steering
+    and no speed profile (the default before decision 64) widens the bend to 2.9 m off the
+    path; with path keeping (path weight 2) 1.4 m (measured 2026-12-17). Asserted: at most
+    0.75 x the free MPC's error, the end reached, no event, the true |LTR| within the cost
+    limit 0.8. (The default MPC keeps this bend by slowing, not by a path term:
+    tests/test_speed_profile.py.)"""
+    free = "steering=free,speed_profile=0"
+    last_d, err_d, _ = _episode(f"mpc({free})")
+    last_k, err_k, worst_k = _episode(f"mpc(path_keeping=true,path=2,{free})")
     assert err_k <= 0.75 * err_d, (err_k, err_d)
     assert last_k["is_success"] and worst_k <= 0.8
     assert not (last_k["tip_up"] or last_k["rollover"] or last_k["boom_strike"])

@@ -11,7 +11,8 @@ import pytest
 import rollover_gym  # noqa: F401
 from controllers import MPCController, SpeedLimiter
 from controllers.mpc import speed_cap
-from controllers.mpc.speed_cap import FLOOR_DECEL_SHARE, capped_speed_bounds, profile_points
+from controllers.mpc.speed_cap import (FLOOR_DECEL_SHARE, SPEED_PROFILE, capped_speed_bounds,
+                                       profile_points)
 from controllers.speed_profile import (admissible_speed, admissible_speeds, braking_envelope,
                                        steady_turn_ltr, turn_ltr)
 from rollover_gym.bench.runner import Job, run_job
@@ -103,17 +104,18 @@ def test_the_speed_profile_is_an_option_checked_by_range():
         MPCController(env, speed_profile=9.0)
     with pytest.raises(ParameterError, match="mpc.profile_margin"):
         MPCController(env, speed_profile=1.0, profile_margin=-0.1)
-    assert MPCController(env).speed_profile == 0.0          # off by default
+    assert MPCController(env).speed_profile == SPEED_PROFILE == 0.6   # the default
+    assert MPCController(env, speed_profile=0.0).speed_profile == 0.0     # off
     env.close()
 
 
 def test_the_profile_brakes_before_the_90_degree_bend_and_keeps_the_tramline():
-    """Closed loop, ``acc_road_90deg_25kmh_full``: the steering pinned to the driver's
-    (``speed_first``) and the profile braking at 1 m/s^2 take the bend on the tramline
-    (2026-12-21: 0.55 m, max |LTR| 0.53, 16.2 s; the oracle 0.87 m, 15.6 s; without the
-    profile 6.1 m, because the pinned plan met the bend at the constraint's edge)."""
-    row = run_job(Job("mpc(steering=speed_first,speed_profile=1)", "accident",
-                      "acc_road_90deg_25kmh_full", 0))
+    """Closed loop, ``acc_road_90deg_25kmh_full``, the default ``mpc``: the steering pinned
+    to the driver's (``speed_first``) and the profile braking at 0.6 m/s^2 take the bend on
+    the tramline (2026-12-21: 0.6 m, 16.5 s; the oracle 0.87 m, 15.6 s; without the
+    profile 6.1 m, because the pinned plan met the bend at the constraint's edge; with
+    free steering and no profile, the default before decision 64, 2.98 m)."""
+    row = run_job(Job("mpc", "accident", "acc_road_90deg_25kmh_full", 0))
     assert not row.get("error")
     assert row["reached_end"] and row["on_path"] and row["safe_completion"]
     assert row["max_abs_ltr_la_true"] <= 0.85 and not row["tip_up"] and not row["boom_strike"]

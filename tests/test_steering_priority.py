@@ -53,8 +53,8 @@ def test_the_steering_mode_is_an_option_checked_by_name():
     env = gym.make(ID, scenario="smoke_uturn")
     with pytest.raises(ParameterError, match="mpc.steering.*speed_first"):
         MPCController(env, steering="swerve")
-    assert make_controller("mpc(steering=speed_first)", env).steering == "speed_first"
-    assert MPCController(env).steering == "free"
+    assert make_controller("mpc(steering=free)", env).steering == "free"
+    assert MPCController(env).steering == "speed_first"        # the default (decision 64)
     env.close()
 
 
@@ -63,9 +63,10 @@ def test_speed_first_steers_as_the_driver_until_slowing_cannot_do():
     kept the driver's steering, the command is the driver's steering (to float precision);
     the steps that swerved are counted, and some do (the bend cannot be taken at the
     limit on the driver's line from where the plan began braking: measured 2026-12-21,
-    docs/controllers.md); the episode is safe (no event, true |LTR| <= the cost limit)."""
+    docs/controllers.md; without the speed profile, which brakes early enough that it
+    rarely has to); the episode is safe (no event, true |LTR| <= the cost limit)."""
     env = gym.make(ID, scenario="acc_road_90deg_25kmh_full")
-    ctl = MPCController(env, steering="speed_first")
+    ctl = MPCController(env, steering="speed_first", speed_profile=0.0)
     pinned_ok = []
 
     def act(c, obs, info):

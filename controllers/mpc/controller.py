@@ -47,7 +47,7 @@ from .options import check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
-from .speed_cap import SpeedProfileMixin
+from .speed_cap import SPEED_PROFILE, SpeedProfileMixin
 from .stagewise import StagewiseMPCModel
 from .steering import (SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering,
                        steering_feedforward)
@@ -101,9 +101,9 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  roughness_scale: float = 1.0, bias_mode: str = "one_sided",
                  path_keeping: bool = False, corridor_m: float = 0.3,
                  boom_clearance: bool = False, spread_mode: str = "spread",
-                 boom_guard_m: float = BOOM_GUARD_M, steering: str = "free",
+                 boom_guard_m: float = BOOM_GUARD_M, steering: str = "speed_first",
                  swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
-                 speed_profile: float = 0.0, profile_margin: float = 0.0):
+                 speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0):
         super().__init__(env)
         ctx = self.ctx
         self.mp = ctx.machine

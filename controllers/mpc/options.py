@@ -10,6 +10,7 @@ from rollover_gym.params import ParameterError, check_range
 from ..boom_guard import check_guard_m
 from .feedback import BIAS_MODES, SPREAD_MODES
 from .model import MPCWeights
+from .speed_cap import SPEED_PROFILE
 from .solvers import check_linear_solver, check_solver_choice
 from .steering import STEERING_MODES
 
@@ -20,7 +21,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
-                  steering="free", swerve_slack=0.01, pin_margin=0.0, speed_profile=0.0,
+                  steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
                   profile_margin=0.0,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""

@@ -31,6 +31,9 @@ from .roughness import SPEED_SOFTENING_MPS
 PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
 FLOOR_DECEL_SHARE = 0.5       # the bound's floor: braking at this share of the machine's limit
 FLOOR_EPS_MPS = 0.05          # ... plus this (fatrop's interior point needs lb < ub)
+# the default braking of the profile [m/s^2]: on the tuning seeds (accident +
+# generated:accident:20:7) 0.6 gave 7/29 safe completions, 1.0 gave 6 (docs/controllers.md)
+SPEED_PROFILE = 0.6
 
 
 def profile_points(ahead_m, speed_max_mps: float, decel_mps2: float) -> np.ndarray:
