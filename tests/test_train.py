@@ -45,6 +45,36 @@ def test_training_distribution_is_disjoint_and_seeded():
                                          if k == "danger")
 
 
+def test_imitation_draws_generated_accidents_below_the_held_out_seeds():
+    """Issue 16.8: ``--generated-share p`` mixes generated accidents into the expert's
+    episodes, from the generator seed 100 + the run's seed, never a held-out seed (>= 1000)
+    nor the MPC's tuning seed 7; share 0 is the training draw itself (old runs unchanged)."""
+    from rollover_gym.scenarios.generate import HELD_OUT_SEED_MIN, NAME_RE
+    from train.distribution import sample_mixed_scenario, training_generator_seed
+    from train.imitation import main as bc_main
+    plain = [sample_training_scenario(np.random.default_rng(s), i)
+             for i, s in enumerate(range(500, 520))]
+    assert [sample_mixed_scenario(s, i, 0, 0.0).raw for i, s in enumerate(range(500, 520))] \
+        == [p.raw for p in plain]
+    mixed = [sample_mixed_scenario(s, i, 2, 0.5) for i, s in enumerate(range(500, 540))]
+    assert [m.raw for m in mixed] == [sample_mixed_scenario(s, i, 2, 0.5).raw
+                                      for i, s in enumerate(range(500, 540))]     # seeded
+    gen = [m for m in mixed if NAME_RE.match(m.name)]
+    assert 8 <= len(gen) <= 32                   # about half (binomial 40, 0.5: 5 sigma)
+    assert {int(NAME_RE.match(m.name).group(1)) for m in gen} == {102}
+    assert all(sample_mixed_scenario(s, 3, 0, 1.0).name == "gen_acc_s100_003"
+               for s in (1, 2))
+    assert training_generator_seed(HELD_OUT_SEED_MIN - 101) == HELD_OUT_SEED_MIN - 1
+    with pytest.raises(ValueError, match="held out"):
+        training_generator_seed(HELD_OUT_SEED_MIN - 100)
+    with pytest.raises(ValueError, match="generated_share"):
+        sample_mixed_scenario(1, 0, 0, 1.5)
+    with pytest.raises(SystemExit):
+        bc_main(["--generated-share", "1.5"])
+    with pytest.raises(SystemExit):               # a seed whose accidents are held out
+        bc_main(["--generated-share", "0.5", "--seed", "950", "--episodes", "1"])
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     over = {"eval_freq": 600, "eval_episodes": 1}

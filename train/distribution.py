@@ -118,3 +118,38 @@ def sample_training_scenario(rng: np.random.Generator, draw: int) -> Scenario:
             if attempt == 19:
                 raise
     raise AssertionError("unreachable")
+
+
+# Generated accidents in training (issue 16.8: the policy trained on the generated
+# distribution, never on its evaluation seeds): the run seed R draws its accidents from
+# the generator seed TRAIN_GENERATED_SEED_BASE + R, which must stay below the held-out
+# seeds (rollover_gym.scenarios.generate.HELD_OUT_SEED_MIN) and above the MPC's tuning
+# seeds (7: generated:accident:20:7).
+TRAIN_GENERATED_SEED_BASE = 100
+_MIX_TAG = 16_008                 # the draw's own stream: share 0 leaves the old draws alone
+
+
+def training_generator_seed(run_seed: int) -> int:
+    """The generator seed of a training run's generated accidents (checked < held out)."""
+    from rollover_gym.scenarios.generate import HELD_OUT_SEED_MIN
+    s = TRAIN_GENERATED_SEED_BASE + int(run_seed)
+    if not TRAIN_GENERATED_SEED_BASE <= s < HELD_OUT_SEED_MIN:
+        raise ValueError(f"run seed {run_seed}: its generated accidents would use generator "
+                         f"seed {s}; allowed run seeds: [0, "
+                         f"{HELD_OUT_SEED_MIN - TRAIN_GENERATED_SEED_BASE}) (seeds >= "
+                         f"{HELD_OUT_SEED_MIN} are held out for evaluation)")
+    return s
+
+
+def sample_mixed_scenario(episode_seed: int, draw: int, run_seed: int,
+                          generated_share: float) -> Scenario:
+    """With probability ``generated_share`` (its own stream of ``episode_seed``) the
+    generated accident ``gen_acc_s<training_generator_seed(run_seed)>_<draw>``, else the
+    training draw :func:`sample_training_scenario` (with share 0: exactly it)."""
+    if not 0.0 <= generated_share <= 1.0:
+        raise ValueError(f"generated_share = {generated_share} must be in [0, 1]")
+    if generated_share > 0.0 and \
+            np.random.default_rng([_MIX_TAG, episode_seed]).random() < generated_share:
+        from rollover_gym.scenarios.generate import generated, scenario_name
+        return generated(scenario_name(training_generator_seed(run_seed), draw))
+    return sample_training_scenario(np.random.default_rng(episode_seed), draw)

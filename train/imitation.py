@@ -4,7 +4,8 @@
 
 The expert is ``MPCController(env, wrap=DriverOnly(env))`` (the safety filter around the
 driver) on the random training scenarios of :mod:`train.distribution` (disjoint from the
-evaluation suites); the learner is the PPO ``MlpPolicy`` of ``hyperparams/ppo.yml`` in
+evaluation suites), with ``--generated-share p`` a share p of them generated accidents
+(``generated:accident`` of a generator seed below the held-out ones, issue 16.8); the learner is the PPO ``MlpPolicy`` of ``hyperparams/ppo.yml`` in
 residual mode, whose mean action is regressed on the expert's residual (MSE, Adam). The
 result is a normal SB3 PPO zip (``final_model.zip``) plus ``obs_norm.npz``, loadable by
 :class:`controllers.sb3.SB3Controller`, and a starting point for PPO fine-tuning
@@ -39,15 +40,14 @@ def _env_obs_names() -> list[str]:
 
 
 def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
-    seed, draw, learner, beta = args
+    seed, draw, learner, beta, run_seed, generated_share = args
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401
     from controllers import DriverOnly, MPCController
 
-    from .distribution import sample_training_scenario
-    rng = np.random.default_rng(seed)
-    sc = sample_training_scenario(rng, draw)
+    from .distribution import sample_mixed_scenario
+    sc = sample_mixed_scenario(seed, draw, run_seed, generated_share)
     env = gym.make(ENV_ID, scenario=sc, action_mode="residual")
     expert = MPCController(env, wrap=DriverOnly(env))
     obs, info = env.reset(seed=seed)
@@ -74,14 +74,21 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
         if term or trunc:
             break
     env.close()
-    return np.array(X, np.float32), np.array(Y, np.float32), {"tip_up": tip, "steps": len(X)}
+    return np.array(X, np.float32), np.array(Y, np.float32), {"tip_up": tip, "steps": len(X),
+                                                                       "scenario": sc.name}
 
 
 def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
-            beta: float = 0.5):
+            beta: float = 0.5, generated_share: float = 0.0):
     """(observations, expert residual actions, per-episode info); with ``learner`` (a run
-    directory) the states are those the learner visits (DAgger, Ross et al. 2011)."""
-    jobs = [(seed * 100_000 + i, i, learner, beta) for i in range(episodes)]
+    directory) the states are those the learner visits (DAgger, Ross et al. 2011); a
+    ``generated_share`` of the episodes are generated accidents of the generator seed
+    ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds)."""
+    if generated_share > 0.0:
+        from .distribution import training_generator_seed
+        training_generator_seed(seed)            # (the error before any worker starts)
+    jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share)
+            for i in range(episodes)]
     if workers > 1:
         import multiprocessing as mp
         with mp.get_context("spawn").Pool(workers) as pool:
@@ -154,22 +161,34 @@ def main(argv=None) -> int:
     ap.add_argument("--dagger-iterations", type=int, default=2,
                     help="DAgger rounds after the first fit (the learner drives, the expert "
                          "labels; data aggregated)")
+    ap.add_argument("--generated-share", type=float, default=0.0,
+                    help="the share of episodes that are generated accidents (generator "
+                         "seed 100 + the round's seed, always below the held-out 1000)")
     args = ap.parse_args(argv)
     if (args.episodes < 1 or args.seed < 0 or args.epochs < 1 or args.workers < 1
             or args.dagger_iterations < 0):
         ap.error("--episodes, --epochs, --workers must be >= 1, --seed and "
                  "--dagger-iterations >= 0")
+    if not 0.0 <= args.generated_share <= 1.0:
+        ap.error(f"--generated-share = {args.generated_share}: allowed [0, 1]")
+    if args.generated_share > 0.0:
+        from .distribution import training_generator_seed
+        try:                        # every round's seed: its accidents never held out
+            training_generator_seed(args.seed + args.dagger_iterations)
+        except ValueError as e:
+            ap.error(str(e))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    X, Y, meta = collect(args.episodes, args.seed, args.workers)
+    share = args.generated_share
+    X, Y, meta = collect(args.episodes, args.seed, args.workers, generated_share=share)
     model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
     _save(out / "iter0", model, mean, var)
     history = [{"iteration": 0, "samples": int(len(X)), "loss_last": losses[-1]}]
     for it in range(args.dagger_iterations):
         # DAgger: the states the latest learner visits, labelled by the expert, aggregated
         X2, Y2, _ = collect(args.episodes, args.seed + 1 + it, args.workers,
-                            learner=str(out / f"iter{it}"))
+                            learner=str(out / f"iter{it}"), generated_share=share)
         X, Y = np.concatenate([X, X2]), np.concatenate([Y, Y2])
         model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
         _save(out / f"iter{it + 1}", model, mean, var)
@@ -180,6 +199,9 @@ def main(argv=None) -> int:
     stats = {"episodes": args.episodes, "samples": int(len(X)),
              "dagger_iterations": args.dagger_iterations, "history": history,
              "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
+             "generated_share": share,
+             "generated_episodes_first_collection": sum(
+                 m["scenario"].startswith("gen_acc_") for m in meta),
              "wall_s": round(t2 - t0, 1), "loss_first": losses[0], "loss_last": losses[-1],
              "residual_std_expert": Y.std(axis=0).tolist()}
     (out / "train_stats.json").write_text(json.dumps(stats, indent=1))
