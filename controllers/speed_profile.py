@@ -28,13 +28,9 @@ BISECTION_ITERATIONS = 18        # v_max / 2^18: < 0.1 mm/s
 
 def turn_ltr(bk, p, u, kappa, alpha):
     """LTR_La (signed, + = left side loaded) of the steady turn (module docstring); ``bk``
-    ``math`` for floats, ``np`` for arrays (broadcast over u, kappa)."""
-    r = u * kappa                      # steady turn on the curvature: psi_d = u kappa
-    forcing = M.roll_forcing(bk, u, 0.0, r, 0.0, 0.0, alpha)
-    phi = M.roll_static_phi(bk, forcing, r, alpha, p.H, p.m, p.k_r)
-    total, diff = M.roll_normal_forces(bk, phi, 0.0, 0.0, u, r, alpha, p.H, p.m, p.k_r,
-                                       p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
-    return diff / total
+    ``math`` for floats, ``np`` for arrays (broadcast over u, kappa):
+    :func:`estimator.models.steady_turn_ltr_la`."""
+    return M.steady_turn_ltr_la(bk, p, u, kappa, alpha)
 
 
 def steady_turn_ltr(bk, p, u, kappa, alpha):

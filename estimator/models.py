@@ -199,6 +199,20 @@ def ltr_longitudinal(total, rear_minus_front):
     return -rear_minus_front / total
 
 
+def steady_turn_ltr_la(bk, p, u, kappa, alpha_r):
+    """LTR_La (signed, + = left side loaded) of the steady turn at speed ``u`` on the
+    curvature ``kappa`` and bank ``alpha_r``: the quasi-static roll model (phi_dd = phi_d =
+    0, psi_d = u kappa) with the parameters ``p`` (a VehicleParams); ``u = 0`` is the
+    machine at rest on the bank. Shared by the speed limiter, the MPC's speed profile
+    and the generator's start check."""
+    r = u * kappa
+    forcing = roll_forcing(bk, u, 0.0, r, 0.0, 0.0, alpha_r)
+    phi = roll_static_phi(bk, forcing, r, alpha_r, p.H, p.m, p.k_r)
+    total, diff = roll_normal_forces(bk, phi, 0.0, 0.0, u, r, alpha_r, p.H, p.m, p.k_r,
+                                     p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
+    return diff / total
+
+
 def bank_after_yaw(bk, alpha_r, alpha_p, dpsi):
     """Bank angles (alpha_r', alpha_p') after the machine yaws by ``dpsi`` (left > 0) on a
     locally planar slope (the MPC's terrain preview, no map needed).

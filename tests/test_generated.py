@@ -107,3 +107,27 @@ def test_a_third_of_the_field_accidents_get_a_terrain_feature_on_their_own_strea
                  danger=d["danger"].split("; ")[0])
         plain["danger"] = plain["danger"].split("; ")[0]
         assert d == plain
+
+
+def test_a_start_the_machine_cannot_stand_at_is_redrawn():
+    """Every generated start is one the machine stands at: static |LTR_La| at rest on the
+    ground plane under its wheels <= START_LTR_MAX (0.6) by the estimator's model. The first
+    draws of gen_acc_s101_008 (0.76: it rolled over in its settle) and gen_acc_s1000_007
+    (0.74: every preventer tipped up) are redrawn under their names, on their own stream;
+    every other held-out scenario of generated:accident:50:1000 is its first draw."""
+    from rollover_gym.scenarios import generate as G
+    for seed, index in ((101, 8), (1000, 7)):
+        first = G._draw(np.random.default_rng([G.GENERATOR_TAG, seed, index]), seed, index)
+        assert G.start_ltr_at_rest(first) > 0.7
+        d = scenario_dict(seed, index)
+        assert d["name"] == first["name"] and d != first
+        assert G.start_ltr_at_rest(d) <= G.START_LTR_MAX
+        assert d == G._draw(np.random.default_rng([G.GENERATOR_TAG, seed, index, 1]),
+                            seed, index) or G.start_ltr_at_rest(
+            G._draw(np.random.default_rng([G.GENERATOR_TAG, seed, index, 1]), seed, index)
+        ) > G.START_LTR_MAX
+    for i in range(50):
+        d = scenario_dict(1000, i)
+        assert G.start_ltr_at_rest(d) <= G.START_LTR_MAX
+        if i != 7:
+            assert d == G._draw(np.random.default_rng([G.GENERATOR_TAG, 1000, i]), 1000, i)

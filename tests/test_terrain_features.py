@@ -219,3 +219,34 @@ def test_patches_and_inclines_load_from_a_scenario(tmp_path):
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ScenarioError, match=r"features\[0\].*needs a grade_pct"):
         load(str(path))
+
+
+def test_a_boom_placed_in_the_ground_starts_levelled_or_the_start_is_refused():
+    """The machine is placed on the plane of its four contact points with the slant at 0.
+    On a 29 % side slope with 18 cm bumps (the first draw of gen_acc_s101_008) that plane
+    is flatter than the ground under the 18 m wings: a tip started 1.3 m in the ground, the
+    contact solver threw the machine over in its settle and the simulation diverged at
+    t = 0.4 s (measured 2026-12-21). Now the slant starts levelled to the ground line between
+    the tips: both clear, no strike, and the machine stands (no event in 1 s at rest). Where
+    no slant within its range clears the ground (a 1 m ridge under the whole boom line at
+    0.5 m), the start is refused with the field to change."""
+    terrain = TerrainConfig(kind="field", size_m=200.0, seed=2827, surface="natural_soil",
+                            cross_slope_pct=-29.44363652672066, bump_amplitude_m=0.1778907769,
+                            bump_wavelength_m=5.610400929957271)
+    sim = SprayerSim(SimConfig(terrain=terrain, sensors=SensorConfig(noise=False),
+                               tank_fill=0.806, boom_folded=False, boom_height_m=1.5765,
+                               x_m=-40.0), seed=0)
+    t0 = sim.truth()
+    assert np.all(t0.boom_tip_clearance_m > 0.5) and not t0.boom_strike
+    assert abs(t0.boom_slant_rad) > 0.1                 # levelled, not at the chassis' 0
+    for _ in range(20):
+        t = sim.step(Command(0.0, 0.0, sim.boom_height_m))
+    assert not (t.boom_strike or t.tip_up or t.rollover) and np.all(t.boom_tip_clearance_m > 0)
+    sim.close()
+    ridge = dict(kind="ridge", x_m=-41.2, y_m=0.0, height_m=1.0, width_m=3.0,
+                 heading_deg=90.0, length_m=60.0)
+    with pytest.raises(ValueError, match=r"boom at 0.50 m cannot clear.*boom_height_m"):
+        SprayerSim(SimConfig(terrain=TerrainConfig(kind="field", size_m=200.0, seed=3,
+                                                   bump_amplitude_m=0.0, features=[ridge]),
+                             sensors=SensorConfig(noise=False), tank_fill=0.5,
+                             boom_folded=False, boom_height_m=0.5, x_m=-40.0), seed=0)

@@ -45,6 +45,7 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
 
     import rollover_gym  # noqa: F401
     from controllers import DriverOnly, MPCController
+    from rollover_gym.sim.truth import SimulationDivergedError
 
     from .distribution import sample_mixed_scenario
     sc = sample_mixed_scenario(seed, draw, run_seed, generated_share)
@@ -60,22 +61,26 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
         pol.reset(seed=seed, env_info=info)
     mix = np.random.default_rng(seed + 7)
     X, Y = [], []
-    tip = False
-    while True:
-        a = expert.act(obs, info)
-        X.append(obs)
-        Y.append(a)
-        if pol is not None:
-            a_l = pol.act(obs, info)
-            if mix.random() >= beta:
-                a = a_l
-        obs, _, term, trunc, info = env.step(a)
-        tip |= bool(info["tip_up"])
-        if term or trunc:
-            break
+    tip = diverged = False
+    try:
+        while True:
+            a = expert.act(obs, info)
+            X.append(obs)
+            Y.append(a)
+            if pol is not None:
+                a_l = pol.act(obs, info)
+                if mix.random() >= beta:
+                    a = a_l
+            obs, _, term, trunc, info = env.step(a)
+            tip |= bool(info["tip_up"])
+            if term or trunc:
+                break
+    except SimulationDivergedError:     # its states are not the machine's: the episode is
+        diverged, X, Y = True, [], []   # dropped (counted), the run goes on
+    n_obs, n_act = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
-    return np.array(X, np.float32), np.array(Y, np.float32), {"tip_up": tip, "steps": len(X),
-                                                                       "scenario": sc.name}
+    return (np.array(X, np.float32).reshape(-1, n_obs), np.array(Y, np.float32).reshape(-1, n_act),
+            {"tip_up": tip, "steps": len(X), "scenario": sc.name, "diverged": diverged})
 
 
 def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
@@ -182,13 +187,15 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     share = args.generated_share
     X, Y, meta = collect(args.episodes, args.seed, args.workers, generated_share=share)
+    diverged = sum(m["diverged"] for m in meta)
     model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
     _save(out / "iter0", model, mean, var)
     history = [{"iteration": 0, "samples": int(len(X)), "loss_last": losses[-1]}]
     for it in range(args.dagger_iterations):
         # DAgger: the states the latest learner visits, labelled by the expert, aggregated
-        X2, Y2, _ = collect(args.episodes, args.seed + 1 + it, args.workers,
-                            learner=str(out / f"iter{it}"), generated_share=share)
+        X2, Y2, meta2 = collect(args.episodes, args.seed + 1 + it, args.workers,
+                                learner=str(out / f"iter{it}"), generated_share=share)
+        diverged += sum(m["diverged"] for m in meta2)
         X, Y = np.concatenate([X, X2]), np.concatenate([Y, Y2])
         model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
         _save(out / f"iter{it + 1}", model, mean, var)
@@ -199,7 +206,7 @@ def main(argv=None) -> int:
     stats = {"episodes": args.episodes, "samples": int(len(X)),
              "dagger_iterations": args.dagger_iterations, "history": history,
              "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
-             "generated_share": share,
+             "generated_share": share, "diverged_episodes_dropped": diverged,
              "generated_episodes_first_collection": sum(
                  m["scenario"].startswith("gen_acc_") for m in meta),
              "wall_s": round(t2 - t0, 1), "loss_first": losses[0], "loss_last": losses[-1],

@@ -39,6 +39,7 @@ below it, tested).
 
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
@@ -164,9 +165,60 @@ def _field_family(rng, fam: str, sign: float, terrain_seed: int) -> dict:
                 mech=["lateral", "boom_height"])
 
 
+# The start must be a place the machine stands at: its static |LTR_La| at rest on the
+# ground plane under its wheels at most this (the MPC's constraint at rest is 0.65 = the
+# cost limit 0.8 - its margin 0.15; a start beyond it makes the accident one about the
+# start, not the danger ahead). Measured (2026-12-21): gen_acc_s101_008, 29 % with 18 cm
+# bumps, 0.76 by this model: the machine rolled over in its settle and the simulation
+# diverged; gen_acc_s1000_007 0.74: every preventer tipped up there. The next largest of
+# the 50 held-out (seed 1000) 0.52, of the 20 tuning (seed 7) 0.55.
+START_LTR_MAX = 0.6
+START_ATTEMPTS = 20
+
+
 def scenario_dict(seed: int, index: int) -> dict:
-    """The YAML mapping of ``gen_acc_s<seed>_<index>`` (validated by ``parse``)."""
-    rng = np.random.default_rng([GENERATOR_TAG, int(seed), int(index)])
+    """The YAML mapping of ``gen_acc_s<seed>_<index>`` (validated by ``parse``): the first
+    draw whose start the machine stands at (:data:`START_LTR_MAX`); the first draw's
+    stream is ``[GENERATOR_TAG, seed, index]``, a redraw k's ``[..., k]``."""
+    for attempt in range(START_ATTEMPTS):
+        key = [GENERATOR_TAG, int(seed), int(index)] + ([attempt] if attempt else [])
+        d = _draw(np.random.default_rng(key), int(seed), int(index))
+        if start_ltr_at_rest(d) <= START_LTR_MAX:
+            return d
+    raise RuntimeError(f"{scenario_name(seed, index)}: no start the machine stands at in "
+                       f"{START_ATTEMPTS} draws")
+
+
+def start_ltr_at_rest(d: dict) -> float:
+    """|LTR_La| of the machine at rest at the start of the scenario mapping ``d``: the
+    estimator's quasi-static roll model (``estimator.models.steady_turn_ltr_la`` at u = 0,
+    its calibrated parameters of the tank fill and boom) on the bank of the plane through
+    the ground under the wheels where the simulator places the machine
+    (``rollover_gym.sim.world.contact_plane``)."""
+    import math
+
+    from estimator import models as M
+    from ..params import MachineParams
+    from ..sim.terrain import Terrain
+    from ..sim.world import contact_plane, wheel_corners_xy
+    from . import parse
+    sc, mp = parse(d, f"<generated {d['name']}>"), MachineParams()
+    _, bx, by = contact_plane(Terrain(sc.terrain), wheel_corners_xy(mp), sc.x_m, sc.y_m,
+                              sc.heading_rad)
+    c, s = math.cos(sc.heading_rad), math.sin(sc.heading_rad)
+    bank_rad = math.atan(-s * bx + c * by)        # the ground's rise to the machine's left
+    p = _param_maps().at(sc.tank_fill, sc.boom_folded, mp.cylinder_output_m(sc.boom_height_m))
+    return abs(M.steady_turn_ltr_la(math, p, 0.0, 0.0, bank_rad))
+
+
+@functools.lru_cache(maxsize=1)
+def _param_maps():
+    from estimator.params import ParamMaps
+    return ParamMaps.load()
+
+
+def _draw(rng, seed: int, index: int) -> dict:
+    """One draw of the scenario ``gen_acc_s<seed>_<index>`` from ``rng``."""
     fam = FAMILIES[int(rng.integers(len(FAMILIES)))]
     sign = float(rng.choice([-1.0, 1.0]))
     terrain_seed = 2000 + (int(seed) * 7919 + int(index)) % 1000

@@ -132,6 +132,40 @@ class BoomMixin:
             return d
         return np.clip(sc.boom_height.apply(d, self._boom_rng), 0.0, BOOM_SENSOR_RANGE_M)
 
+    def _start_boom_clear(self) -> None:
+        """A boom placed in the ground starts levelled (after the placement, before the
+        settle). The machine is placed on the plane of its four contact points with the
+        slant at 0; on a rough side slope that plane can be several degrees flatter than
+        the ground under the 18 m wings (gen_acc_s101_008: 29 % with 18 cm bumps, a tip
+        1.3 m in the ground), and the contact solver then throws the machine over and
+        diverges. Only where a tip is in the ground (so every other start is unchanged):
+        the slant turns the boom to the ground line between its tips, within the slant
+        range (the active levelling's end position; its anchor with it); two passes, the
+        pivot being above the tips. Raises ``ValueError`` where the boom still cannot clear
+        the ground (the start is not one a machine could stand at)."""
+        if self.config.boom_folded:
+            return
+        m, p = self.mp, self._client
+        clear = self.boom_tip_clearance_m()
+        if float(np.min(clear)) >= 0.0:
+            return
+        j, span = self.joint["boom_roll"], m.boom_width_m                # tip to tip
+        q = float(p.getJointState(self.robot, j)[0])
+        for _ in range(2):
+            q += math.atan2(float(clear[1] - clear[0]), span)       # + raises the left tip
+            q = min(m.boom_slant_range_rad, max(-m.boom_slant_range_rad, q))
+            p.resetJointState(self.robot, j, q, 0.0)
+            self._update_collision_gating()                          # (forward kinematics)
+            clear = self.boom_tip_clearance_m()
+        self._slant_anchor = q
+        if float(np.min(clear)) < 0.0:
+            raise ValueError(
+                f"the boom at {self.boom_height_m:.2f} m cannot clear the ground at the start "
+                f"(x_m = {self.config.x_m:.1f}, y_m = {self.config.y_m:.1f}): a tip "
+                f"{-float(np.min(clear)):.2f} m in the ground with the slant at its range "
+                f"({math.degrees(m.boom_slant_range_rad):.0f} deg); raise boom_height_m, fold "
+                f"the boom or start elsewhere")
+
     def boom_tip_clearance_m(self) -> np.ndarray:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
         straight below it [m] (negative: the tip is in the ground)."""

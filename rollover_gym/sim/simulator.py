@@ -26,9 +26,9 @@ from .sensors import SensorMixin
 from .terrain import Terrain
 from .truth import Truth, TruthMixin, ltr
 from .tyres import LOW_SPEED_MPS, TyreCoefficients, TyreMixin
-from .urdf import (CORNERS, boom_height_sensor_points, machine_urdf_path, wheel_inertia,
+from .urdf import (boom_height_sensor_points, machine_urdf_path, wheel_inertia,
                    wing_sections)
-from .world import WorldMixin
+from .world import WorldMixin, wheel_corners_xy
 
 MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)
 # velocity damping of every link while settling [1/s]: the machine is placed with even
@@ -95,6 +95,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self._configure_joints()
         self._read_base(finite_difference=False)
         self._update_collision_gating()
+        self._start_boom_clear()
         # joint states for the levelling: read only (setting joint torques here would add
         # them to the first physics step's: PyBullet accumulates TORQUE_CONTROL forces)
         self._spring_q = [s_[0] for s_ in self._pb_joint_states(self.robot, self.spring_joints)]
@@ -206,9 +207,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self.substep_ltr_la = np.zeros(self.n_sub)
         self.substep_ltr_lo = np.zeros(self.n_sub)
         self._sub_i = 0
-        sgn_y = np.array([1.0 if c[1] == "l" else -1.0 for c in CORNERS])
-        self._corner_xy = np.array([[m.wheelbase_m if c[0] == "f" else 0.0, 0.5 * m.track_m * s]
-                                    for c, s in zip(CORNERS, sgn_y)])
+        self._corner_xy = wheel_corners_xy(m)
 
     def _tyre_coefficients(self, sf) -> TyreCoefficients:
         m = self.mp

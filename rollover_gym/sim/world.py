@@ -20,6 +20,26 @@ GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the gr
 GATE_PERIOD_S = 0.1                # collision-gating check period (>= one control period)
 
 
+
+def wheel_corners_xy(m: MachineParams) -> np.ndarray:
+    """(4, 2) the wheels' contact points [m] in the frame of the rear axle's centre, in
+    the order of ``CORNERS`` (x forward, y left)."""
+    return np.array([[m.wheelbase_m if c[0] == "f" else 0.0,
+                      0.5 * m.track_m * (1.0 if c[1] == "l" else -1.0)] for c in CORNERS])
+
+
+def contact_plane(terrain, corner_xy, x_m: float, y_m: float, heading_rad: float):
+    """(a, b_x, b_y) of the plane z = a + b_x x + b_y y through the ground under the
+    wheels (least squares over the 4 contact points ``corner_xy`` [m, body frame of the
+    rear axle's centre] of a machine at (x_m, y_m, heading_rad)): where the machine is
+    placed, and the start check of the generated scenarios."""
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    wx = x_m + c * corner_xy[:, 0] - s * corner_xy[:, 1]
+    wy = y_m + s * corner_xy[:, 0] + c * corner_xy[:, 1]
+    wz = terrain.height_m(wx, wy)
+    A = np.c_[np.ones(4), wx, wy]
+    return np.linalg.lstsq(A, wz, rcond=None)[0]
+
 class WorldMixin:
     """The PyBullet side of :class:`SprayerSim`."""
 
@@ -87,12 +107,8 @@ class WorldMixin:
         """Put the machine on the terrain at (x, y, heading), aligned with the ground plane."""
         cfg, m, p = self.config, self.mp, self._client
         c, s = math.cos(cfg.heading_rad), math.sin(cfg.heading_rad)
-        wx = cfg.x_m + c * self._corner_xy[:, 0] - s * self._corner_xy[:, 1]
-        wy = cfg.y_m + s * self._corner_xy[:, 0] + c * self._corner_xy[:, 1]
-        wz = self.terrain.height_m(wx, wy)
-        # plane through the 4 contact points (least squares): z = a + b x + c y
-        A = np.c_[np.ones(4), wx, wy]
-        a, bx, by = np.linalg.lstsq(A, wz, rcond=None)[0]
+        a, bx, by = contact_plane(self.terrain, self._corner_xy, cfg.x_m, cfg.y_m,
+                                  cfg.heading_rad)
         n = np.array([-bx, -by, 1.0])
         n /= np.linalg.norm(n)
         fwd = np.array([c, s, bx * c + by * s])
