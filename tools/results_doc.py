@@ -65,7 +65,9 @@ def held_out_section(rows: list[dict], man: dict) -> list[str]:
            f"{','.join(ctrls)}` on {man['date']} ({man['machine']['cpus']} CPUs, seeds "
            f"{man['seeds']}, {man['jobs']} episodes in {man['duration_s']:.0f} s). The "
            "generated suite's seeds (>= 1000) are never used for training or tuning "
-           "(`rollover_gym/scenarios/generate.py`). `oracle safe → safe`: of the scenarios "
+           "(`rollover_gym/scenarios/generate.py`; a draw whose start the machine cannot "
+           "stand at is redrawn under its name, docs/scenarios.md). `oracle safe → safe`: "
+           "of the scenarios "
            "the oracle completes safely, how many the controller completes safely too; "
            "`time vs oracle`: mean over the episodes both reached the end of.", "",
            "| controller | suite | episodes | tip-ups | rollovers | boom strikes | max \\|LTR\\| "
