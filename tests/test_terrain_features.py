@@ -250,3 +250,8 @@ def test_a_boom_placed_in_the_ground_starts_levelled_or_the_start_is_refused():
                                                    bump_amplitude_m=0.0, features=[ridge]),
                              sensors=SensorConfig(noise=False), tank_fill=0.5,
                              boom_folded=False, boom_height_m=0.5, x_m=-40.0), seed=0)
+    # a locked slant cannot be levelled (its lock would spring it back): refused
+    with pytest.raises(ValueError, match=r"slant locked.*boom_height_m"):
+        SprayerSim(SimConfig(terrain=terrain, sensors=SensorConfig(noise=False),
+                             boom_levelling="locked", tank_fill=0.806, boom_folded=False,
+                             boom_height_m=1.5765, x_m=-40.0), seed=0)

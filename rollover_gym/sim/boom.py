@@ -149,22 +149,23 @@ class BoomMixin:
         clear = self.boom_tip_clearance_m()
         if float(np.min(clear)) >= 0.0:
             return
-        j, span = self.joint["boom_roll"], m.boom_width_m                # tip to tip
-        q = float(p.getJointState(self.robot, j)[0])
-        for _ in range(2):
-            q += math.atan2(float(clear[1] - clear[0]), span)       # + raises the left tip
-            q = min(m.boom_slant_range_rad, max(-m.boom_slant_range_rad, q))
-            p.resetJointState(self.robot, j, q, 0.0)
-            self._update_collision_gating()                          # (forward kinematics)
-            clear = self.boom_tip_clearance_m()
-        self._slant_anchor = q
+        if self._slant_mode != "locked":        # (a locked slant would spring back to 0)
+            j, span = self.joint["boom_roll"], m.boom_width_m             # tip to tip
+            q = float(p.getJointState(self.robot, j)[0])
+            for _ in range(2):
+                q += math.atan2(float(clear[1] - clear[0]), span)    # + raises the left tip
+                q = min(m.boom_slant_range_rad, max(-m.boom_slant_range_rad, q))
+                p.resetJointState(self.robot, j, q, 0.0)
+                self._update_collision_gating()                       # (forward kinematics)
+                clear = self.boom_tip_clearance_m()
+            self._slant_anchor = q
         if float(np.min(clear)) < 0.0:
             raise ValueError(
                 f"the boom at {self.boom_height_m:.2f} m cannot clear the ground at the start "
                 f"(x_m = {self.config.x_m:.1f}, y_m = {self.config.y_m:.1f}): a tip "
-                f"{-float(np.min(clear)):.2f} m in the ground with the slant at its range "
-                f"({math.degrees(m.boom_slant_range_rad):.0f} deg); raise boom_height_m, fold "
-                f"the boom or start elsewhere")
+                f"{-float(np.min(clear)):.2f} m in the ground with the slant "
+                f"{self._slant_mode} (range {math.degrees(m.boom_slant_range_rad):.0f} deg); "
+                f"raise boom_height_m, fold the boom or start elsewhere")
 
     def boom_tip_clearance_m(self) -> np.ndarray:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
