@@ -26,16 +26,10 @@ from estimator import models as M
 BISECTION_ITERATIONS = 18        # v_max / 2^18: < 0.1 mm/s
 
 
-def turn_ltr(bk, p, u, kappa, alpha):
-    """LTR_La (signed, + = left side loaded) of the steady turn (module docstring); ``bk``
-    ``math`` for floats, ``np`` for arrays (broadcast over u, kappa):
-    :func:`estimator.models.steady_turn_ltr_la`."""
-    return M.steady_turn_ltr_la(bk, p, u, kappa, alpha)
-
-
 def steady_turn_ltr(bk, p, u, kappa, alpha):
-    """|LTR_La| of the steady turn, :func:`turn_ltr`."""
-    return abs(turn_ltr(bk, p, u, kappa, alpha))
+    """|LTR_La| of the steady turn (:func:`estimator.models.steady_turn_ltr_la`; ``bk``
+    ``math`` for floats, ``np`` for arrays)."""
+    return abs(M.steady_turn_ltr_la(bk, p, u, kappa, alpha))
 
 
 def admissible_speed(p, v_max: float, kappa: float, alpha: float, target: float,
@@ -62,7 +56,7 @@ def admissible_speeds(p, v_max: float, kappa, alpha: float, target: float, *,
     kappa = np.asarray(kappa, dtype=float)
 
     def ok(u):
-        return (np.abs(turn_ltr(np, p, u, kappa, alpha) + bias)
+        return (np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias)
                 <= target - rough * u * np.sqrt(u + softening_mps))
     lo, hi = np.zeros_like(kappa), np.full_like(kappa, float(v_max))
     at_top = ok(hi)                  # as the scalar one: the top speed where it is safe

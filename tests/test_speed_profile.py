@@ -14,7 +14,8 @@ from controllers.mpc import speed_cap
 from controllers.mpc.speed_cap import (FLOOR_DECEL_SHARE, SPEED_PROFILE, capped_speed_bounds,
                                        profile_points)
 from controllers.speed_profile import (admissible_speed, admissible_speeds, braking_envelope,
-                                       steady_turn_ltr, turn_ltr)
+                                       steady_turn_ltr)
+from estimator.models import steady_turn_ltr_la as turn_ltr
 from rollover_gym.bench.runner import Job, run_job
 from rollover_gym.params import ParameterError
 

@@ -180,11 +180,19 @@ def scenario_dict(seed: int, index: int) -> dict:
     """The YAML mapping of ``gen_acc_s<seed>_<index>`` (validated by ``parse``): the first
     draw whose start the machine stands at (:data:`START_LTR_MAX`); the first draw's
     stream is ``[GENERATOR_TAG, seed, index]``, a redraw k's ``[..., k]``."""
+    return _standing_draw(seed, index)[0]
+
+
+def _standing_draw(seed: int, index: int):
+    """(mapping, parsed Scenario) of :func:`scenario_dict` (parsed once: the start check
+    and :func:`generated` share it)."""
+    from . import parse
     for attempt in range(START_ATTEMPTS):
         key = [GENERATOR_TAG, int(seed), int(index)] + ([attempt] if attempt else [])
         d = _draw(np.random.default_rng(key), int(seed), int(index))
-        if start_ltr_at_rest(d) <= START_LTR_MAX:
-            return d
+        sc = parse(d, f"<generated {d['name']}>")
+        if _start_ltr(sc) <= START_LTR_MAX:
+            return d, sc
     raise RuntimeError(f"{scenario_name(seed, index)}: no start the machine stands at in "
                        f"{START_ATTEMPTS} draws")
 
@@ -195,14 +203,19 @@ def start_ltr_at_rest(d: dict) -> float:
     its calibrated parameters of the tank fill and boom) on the bank of the plane through
     the ground under the wheels where the simulator places the machine
     (``rollover_gym.sim.world.contact_plane``)."""
+    from . import parse
+    return _start_ltr(parse(d, f"<generated {d['name']}>"))
+
+
+def _start_ltr(sc) -> float:
+    """:func:`start_ltr_at_rest` of a parsed Scenario."""
     import math
 
     from estimator import models as M
     from ..params import MachineParams
     from ..sim.terrain import Terrain
     from ..sim.world import contact_plane, wheel_corners_xy
-    from . import parse
-    sc, mp = parse(d, f"<generated {d['name']}>"), MachineParams()
+    mp = MachineParams()
     _, bx, by = contact_plane(Terrain(sc.terrain), wheel_corners_xy(mp), sc.x_m, sc.y_m,
                               sc.heading_rad)
     c, s = math.cos(sc.heading_rad), math.sin(sc.heading_rad)
@@ -313,9 +326,7 @@ def generated(name: str):
     m = NAME_RE.match(name)
     if m is None:
         return None
-    from . import parse
-    seed, index = int(m.group(1)), int(m.group(2))
-    return parse(scenario_dict(seed, index), f"<generated {name}>")
+    return _standing_draw(int(m.group(1)), int(m.group(2)))[1]
 
 
 def write_generated(n: int, seed: int, out=None) -> list[str]:
