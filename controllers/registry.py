@@ -101,7 +101,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         except ValueError:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not a "
                              f"{'boolean' if k in flags else 'number'}") from None
-        if k == "max_iter":
+        if k in ("max_iter", "pin_max_iter"):
             val = int(val)
         (weights if k in MPCWeights.__dataclass_fields__ else kw)[k] = val
     if weights:

@@ -103,8 +103,11 @@ class _FakeMPC:
         self.mp = type("M", (), {"steer_rate_radps": 0.35})()
         self.calls = []
 
-    def _solve(self, P):
+    _solver_pinned = "pinned solver"
+
+    def _solve(self, P, warm_solver=None):
         self.calls.append((P.copy(), self._lb_now.copy(), self._ub_now.copy(), self._warm))
+        self.solvers_used = getattr(self, "solvers_used", []) + [warm_solver]
         self._warm = "shifted"
         if self.fail_first and len(self.calls) == 1:
             self.fallbacks += 1
@@ -149,3 +152,32 @@ def test_a_pinned_plan_beyond_the_slack_or_failed_gives_way_to_the_free_solve():
         P2, lb2, ub2, warm2 = m.calls[1]
         assert np.array_equal(P2, P) and np.array_equal(ub2, m._ubz)   # the free problem
         assert warm2 == "warm" and m.fallbacks == 0     # same warm start, not a fallback
+        assert m.solvers_used == ["pinned solver", None]   # the pinned cap, then the warm one
+
+
+def test_the_pinned_solve_has_its_own_iteration_cap():
+    """``pin_max_iter`` caps the pinned warm solve only (its own solver instance; the
+    default cap is the solver's ``max_iter``: one instance): on the smoke U-turn with a
+    cap of 2 iterations every warm pinned solve stops at 2 or gives way to the free one,
+    which swerves on more steps than with the default; checked by name and range."""
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ParameterError, match="mpc.pin_max_iter"):
+        MPCController(env, pin_max_iter=0)
+    plain = MPCController(env)
+    assert plain._solver_pinned is plain._solver
+    free = MPCController(env, steering="free", pin_max_iter=5)
+    assert free._solver_pinned is free._solver                  # (no pinned solve)
+    capped = make_controller("mpc(pin_max_iter=2)", env)
+    assert capped._solver_pinned is not capped._solver
+    counts = []
+
+    def act(c, obs, info):
+        n = len(c._iters)
+        a = c.act(obs, info)
+        counts.append((c.pinned, c._iters[n:]))
+        return a
+    run_episode(env, capped, seed=0, act=act)
+    run_episode(env, plain, seed=0)
+    assert all(its[0] <= 2 for pinned, its in counts if pinned)   # kept within the cap
+    assert capped.stats()["swerve_steps"] > plain.stats()["swerve_steps"]
+    env.close()

@@ -49,8 +49,8 @@ from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
 from .solvers import make_solvers
 from .speed_cap import SPEED_PROFILE, SpeedProfileMixin
 from .stagewise import StagewiseMPCModel
-from .steering import (SWERVE_SLACK, SteeringPriorityMixin, anticipated_steering,
-                       steering_feedforward)
+from .steering import (PIN_MAX_ITER, SWERVE_SLACK, SteeringPriorityMixin,
+                       anticipated_steering, steering_feedforward)
 
 
 class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, TimedController):
@@ -83,6 +83,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                                slowing cannot keep the constraint (.steering)
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
+    pin_max_iter        -      speed_first: the pinned warm solve's iteration cap (1..1000;
+                               it runs min(pin_max_iter, max_iter))
     speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
@@ -103,10 +105,10 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  boom_clearance: bool = False, spread_mode: str = "spread",
                  boom_guard_m: float = BOOM_GUARD_M, steering: str = "speed_first",
                  swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
-                 speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0):
+                 speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
+                 pin_max_iter: int = PIN_MAX_ITER):
         super().__init__(env)
-        ctx = self.ctx
-        self.mp = ctx.machine
+        ctx, self.mp = self.ctx, self.ctx.machine
         self.weights = self.check_options(
             ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
             weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
@@ -115,7 +117,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
             spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
             swerve_slack=swerve_slack, pin_margin=pin_margin, speed_profile=speed_profile,
-            profile_margin=profile_margin)
+            profile_margin=profile_margin, pin_max_iter=pin_max_iter)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -147,15 +149,16 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
             float(pin_margin), float(speed_profile), float(profile_margin))
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
-        self._make_solvers(max_iter)
+        self._make_solvers(max_iter, pin_max_iter)
         self._warm, self.last_plan, self.last_status = None, (None, None), ""
         self._iters, self.constraint_active_steps = [], 0
         self.recovery, self._stop_boom_m = InfeasibleRecovery(ctx.dt_s), None   # (a stop's boom)
 
-    def _make_solvers(self, max_iter: int) -> None:
+    def _make_solvers(self, max_iter: int, pin_max_iter: int) -> None:
         self._solver, self._solver_cold = make_solvers(
             self.model, self.solver_name, self.qpsol, max_iter, self.ipopt_options,
             self.compiled)
+        self._solver_pinned = self._pinned_solver(max_iter, pin_max_iter)   # (.steering)
 
     # every option's range (the table above), without building the solver: the bench
     # checks a spec with it before any episode runs; returns the weights
@@ -278,16 +281,16 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         z[X.slices["hc"]] = q["h_ref"]
         return z
 
-    def _solve(self, P):
-        """Solve from the warm start; returns the plan z or None (and counts a fallback).
-        fatrop retries a failed warm solve once, cold from the same guess (its warm
-        instance fails more often than ipopt's: 9 against 1 fallbacks on the accident
-        suite without the retry), counted in ``stats()["cold_retries"]``."""
+    def _solve(self, P, warm_solver=None):
+        """Solve from the warm start (by ``warm_solver``, default the warm one); the plan z
+        or None (and counts a fallback). fatrop retries a failed warm solve once, cold from
+        the same guess (its warm instance fails more often than ipopt's: 9 against 1
+        fallbacks on the accidents without it), counted in ``stats()["cold_retries"]``."""
         if self._warm is None or not self._warm[1]:
             z0 = self._initial_guess(P) if self._warm is None else self._warm[0]
             lam, solver = {}, self._solver_cold
         else:
-            (z0, lam), solver = self._warm, self._solver
+            (z0, lam), solver = self._warm, warm_solver or self._solver
         z0 = np.clip(z0, self._lb_now, self._ub_now)
         try:
             try:
@@ -411,12 +414,10 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         out.update(iter_p50=float(np.percentile(it, 50)), iter_max=int(it.max()),
                    constraint_active_steps=int(self.constraint_active_steps),
                    safe_stop_steps=int(self.safe_stop_steps),
-                   sanitised_steps=int(self.sanitised_steps),
-                   cold_retries=int(self.cold_retries),
+                   sanitised_steps=int(self.sanitised_steps), cold_retries=int(self.cold_retries),
                    infeasible_steps=int(self.recovery.steps),
                    infeasible_entries=int(self.recovery.entries),
-                   stall_releases=int(self.stall.releases),
-                   swerve_steps=int(self.swerve_steps))
+                   stall_releases=int(self.stall.releases), swerve_steps=int(self.swerve_steps))
         return out
 
     def step_info(self) -> dict:

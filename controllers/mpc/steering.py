@@ -31,6 +31,7 @@ import numpy as np
 from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
 
 from .model import STEER_LAG_S
+from .solvers import make_solvers
 
 STEERING_MODES = ("free", "speed_first")
 # the LTR slack (a fraction of the wheel load: the constraint's excess) above which a plan
@@ -38,6 +39,11 @@ STEERING_MODES = ("free", "speed_first")
 # freed; below it the excess is left to the slack's penalty (the constraint is the
 # limit minus the margin, 0.15 below the cost's limit)
 SWERVE_SLACK = 0.01
+# the pinned warm solve's iteration cap: a pinned problem that needs more is one the
+# driver's line keeps barely or not (on the swerve accident the pinned solves that kept the
+# constraint took 7 iterations median, 13 at p95; those that could not, 24 and 43), and
+# the free solve decides (MPCController(pin_max_iter=...))
+PIN_MAX_ITER = 100
 # fatrop's interior point needs lb < ub: the pinned steering gets this band [rad]
 PIN_BAND_RAD = {"fatrop": 1e-5}
 OPEN_CORRIDOR_M = 1e3      # a path corridor that never binds
@@ -119,6 +125,15 @@ class SteeringPriorityMixin:
     swerve_steps = 0
     pinned = False
     _ub_plan = None     # this step's upper bounds before the pin (.speed_cap)
+    _solver_pinned = None   # the pinned warm solve's solver (its iteration cap; None: warm)
+
+    def _pinned_solver(self, max_iter: int, pin_max_iter: int):
+        """The pinned warm solve's solver: one of its own with ``pin_max_iter`` iterations,
+        or the warm one (free steering, the cap not below ``max_iter``, or sqpmethod)."""
+        if self.steering == "free" or pin_max_iter >= max_iter or self.solver_name == "sqp":
+            return self._solver
+        return make_solvers(self.model, self.solver_name, self.qpsol, pin_max_iter,
+                            self.ipopt_options, self.compiled)[0]
 
     def _solve_prioritised(self, P):
         X, sl = self._X, self._P.slices
@@ -134,7 +149,7 @@ class SteeringPriorityMixin:
             lb_free, ub_plan, X.slices["dc"], d_plan, self.solver_name)
         Pp = without_path_terms(P, sl)
         Pp[sl["tighten"]] += self.pin_margin
-        z = self._solve(Pp)
+        z = self._solve(Pp, self._solver_pinned)
         if self.fallbacks == fallbacks and keeps_constraint(z, X.slices["s"],
                                                             self.swerve_slack + self.pin_margin):
             self.pinned = True
