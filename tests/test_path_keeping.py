@@ -184,3 +184,22 @@ def test_a_crawl_with_room_below_the_limit_is_a_stall_too():
     assert not any(tight.update(0.5, 0.5, 5.0, False, ltr_room=0.1) for _ in range(3 * steps))
     out = [roomy.update(0.5, 0.5, 5.0, False, ltr_room=0.4) for _ in range(steps)]
     assert out[-1] and not any(out[:-1])
+
+
+def test_the_denoised_spread_drops_white_noise_and_keeps_a_drifting_offset():
+    """``spread_mode="denoised"``: sensor noise on the estimate (white, sigma 0.03: a 32 %
+    uphill start's LTR_Lo jitter) tightened the default by 2 sigma = 0.06 with no model
+    error at all; the denoised spread removes the white part (var(diff)/2) and keeps an
+    offset that drifts over the window (a ramp of 0.2 over 2 s: its std 0.058)."""
+    from controllers.mpc.feedback import OffsetFeedback, denoised_spread
+    rng = np.random.default_rng(1)
+    spread, den = (OffsetFeedback(0.05, 0.3, 0.25, "two_sided", m) for m in ("spread", "denoised"))
+    for _ in range(40):
+        est = (0.3 + 0.03 * rng.standard_normal(), 0.0)
+        _, t_spread = spread.update(est, (0.3, 0.0))
+        _, t_den = den.update(est, (0.3, 0.0))
+    assert t_spread[0] > 0.045 and t_den[0] < 0.02
+    ramp = np.linspace(0.0, 0.2, 40)[:, None]
+    assert denoised_spread(ramp)[0] == pytest.approx(np.std(ramp), rel=0.01)
+    noisy_ramp = ramp + 0.01 * rng.standard_normal(ramp.shape)
+    assert denoised_spread(noisy_ramp)[0] == pytest.approx(np.std(ramp), rel=0.1)

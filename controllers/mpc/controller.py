@@ -78,7 +78,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     corridor_m          m      that corridor's half-width |e_y| (weight ``corridor``)
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
     boom_guard_m        m      below this tip clearance the boom is never lowered (0: off)
-    spread_mode         -      tightening by the offset's ``"spread"`` or ``"excess"`` (.feedback)
+    spread_mode         -      tightening by the offset's ``"spread"``, ``"excess"`` or
+                               ``"denoised"`` spread (.feedback)
     steering            -      ``"free"`` or ``"speed_first"``: the driver's steering unless
                                slowing cannot keep the constraint (.steering)
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)

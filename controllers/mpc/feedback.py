@@ -18,6 +18,11 @@ the model, max(0, |est| - |model|), instead of 2 sigma of the raw offset: at a b
 entry the kinematic model leads the machine's yaw and reads more than the estimate, and
 that spread (0.09 -> 0.17 in 0.25 s on the transport U-turn) tightened a model that was
 already the conservative one.
+
+``spread_mode="denoised"`` (opt-in) tightens by 2 x the raw offset's spread less its white
+part (:func:`denoised_spread`): on a 32 % uphill start the estimate's LTR_Lo jitters by
+sigma ~0.03 from the sensors' noise alone, and the default spread tightened by 0.06 a
+constraint that the machine's static load transfer already held at 0.46 of 0.65.
 """
 
 from __future__ import annotations
@@ -25,9 +30,20 @@ from __future__ import annotations
 import numpy as np
 
 BIAS_MODES = ("one_sided", "two_sided")
-SPREAD_MODES = ("spread", "excess")
+SPREAD_MODES = ("spread", "excess", "denoised")
 BIAS_TAU_S = 0.5            # low-pass of the offset
 SPREAD_WINDOW_S = 2.0       # the raw offset's window for the 2 sigma tightening
+
+
+def denoised_spread(resid) -> np.ndarray:
+    """The spread of the offsets ``resid`` (rows: control steps) less their white part:
+    sqrt(max(0, var(r) - var(diff r) / 2)) per column. White noise e of variance s^2 has
+    var(diff e) = 2 s^2, while an offset that drifts over many steps (a model error)
+    hardly changes from one step to the next (the difference-based noise variance of von
+    Neumann, 1941)."""
+    r = np.asarray(resid, dtype=float)
+    noise_var = 0.5 * np.var(np.diff(r, axis=0), axis=0)
+    return np.sqrt(np.maximum(0.0, np.var(r, axis=0) - noise_var))
 
 
 class OffsetFeedback:
@@ -59,6 +75,8 @@ class OffsetFeedback:
             sigma = np.zeros(2)
         elif self.spread_mode == "spread":
             sigma = np.std(r, axis=0)
+        elif self.spread_mode == "denoised":
+            sigma = denoised_spread(r)
         else:
             sigma = np.sqrt(np.mean(r ** 2, axis=0))
         bias = self.bias.copy()
