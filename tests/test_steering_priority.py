@@ -157,14 +157,15 @@ def test_a_pinned_plan_beyond_the_slack_or_failed_gives_way_to_the_free_solve():
 
 def test_the_pinned_solve_has_its_own_iteration_cap():
     """``pin_max_iter`` caps the pinned warm solve only (its own solver instance; the
-    default cap is the solver's ``max_iter``: one instance): on the smoke U-turn with a
+    cap at the solver's ``max_iter`` shares the warm one): on the smoke U-turn with a
     cap of 2 iterations every warm pinned solve stops at 2 or gives way to the free one,
     which swerves on more steps than with the default; checked by name and range."""
     env = gym.make(ID, scenario="smoke_uturn")
     with pytest.raises(ParameterError, match="mpc.pin_max_iter"):
         MPCController(env, pin_max_iter=0)
-    plain = MPCController(env)
+    plain = MPCController(env, pin_max_iter=100)
     assert plain._solver_pinned is plain._solver
+    assert MPCController(env)._solver_pinned is not plain._solver     # the default's cap
     free = MPCController(env, steering="free", pin_max_iter=5)
     assert free._solver_pinned is free._solver                  # (no pinned solve)
     capped = make_controller("mpc(pin_max_iter=2)", env)

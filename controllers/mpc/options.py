@@ -12,7 +12,7 @@ from .feedback import BIAS_MODES, SPREAD_MODES
 from .model import MPCWeights
 from .speed_cap import SPEED_PROFILE
 from .solvers import check_linear_solver, check_solver_choice
-from .steering import STEERING_MODES
+from .steering import PIN_MAX_ITER, STEERING_MODES
 
 
 def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
@@ -22,7 +22,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   bias_mode="one_sided", corridor_m=0.3, path_keeping=False,
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
                   steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
-                  profile_margin=0.0, pin_max_iter=100,
+                  profile_margin=0.0, pin_max_iter=PIN_MAX_ITER,
                   **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)

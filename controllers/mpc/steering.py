@@ -42,8 +42,12 @@ SWERVE_SLACK = 0.01
 # the pinned warm solve's iteration cap: a pinned problem that needs more is one the
 # driver's line keeps barely or not (on the swerve accident the pinned solves that kept the
 # constraint took 7 iterations median, 13 at p95; those that could not, 24 and 43), and
-# the free solve decides (MPCController(pin_max_iter=...))
-PIN_MAX_ITER = 100
+# the free solve decides (MPCController(pin_max_iter=...)). 15 on the tuning seeds
+# (accident + generated:accident:20:7, 2026-12-21): the same 7 safe completions (6 of the
+# oracle's 10), 14 on the tramline, 0 events, time x1.093 of the oracle's (x1.097 without
+# the cap), 16 ends (17); the solver iterations per step at p95 23 against 39 on the swerve
+# accident and 24 against 46 on the slalom (docs/benchmarks.md)
+PIN_MAX_ITER = 15
 # fatrop's interior point needs lb < ub: the pinned steering gets this band [rad]
 PIN_BAND_RAD = {"fatrop": 1e-5}
 OPEN_CORRIDOR_M = 1e3      # a path corridor that never binds
