@@ -8,7 +8,8 @@ Run: python perf/bench_mpc.py [--variants ipopt,fatrop,fatrop+compiled] [--scena
 
 A variant is a solver name (``ipopt``, ``fatrop``, ``sqp``: one real-time iteration) with
 ``+compiled`` for the NLP's functions compiled to C (built once per machine into the cache
-before any episode is timed; the build time is printed)."""
+before any episode is timed; the build time is printed), or an MPC spec as the bench takes
+it, ``mpc(pin_max_iter=100)`` (``--variants`` splits at the commas outside parentheses)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,9 @@ from rollover_gym.scenarios import list_scenarios
 
 
 def variant_options(variant: str) -> dict:
+    if variant.startswith("mpc("):          # a controller spec: mpc(pin_max_iter=100,...)
+        from controllers.registry import parse_mpc_spec
+        return parse_mpc_spec(variant)[1]
     solver, _, flag = variant.partition("+")
     kw = {"solver": solver, "compiled": flag == "compiled"}
     if flag not in ("", "compiled"):
@@ -36,8 +40,16 @@ def variant_options(variant: str) -> dict:
 def run_variant(name: str, kw: dict, rows: dict) -> None:
     env = gym.make(rollover_gym.ENV_ID, scenario=name)
     mpc = MPCController(env, **kw)
-    trace = run_episode(env, mpc, seed=0)
+    per_step = []
+
+    def act(c, obs, info):           # the solver iterations of each control step (all solves)
+        n = len(c._iters)
+        a = c.act(obs, info)
+        per_step.append(sum(c._iters[n:]))
+        return a
+    trace = run_episode(env, mpc, seed=0, act=act)
     env.close()
+    rows.setdefault("step_iters", []).extend(per_step)
     st = mpc.stats()
     ltr = max(max(abs(t["ltr_la_true"]), abs(t["ltr_lo_true"])) for t in trace)
     rows.setdefault("ms", []).extend(mpc.step_times_ms)
@@ -56,7 +68,8 @@ def main() -> None:
     ap.add_argument("--variants", default="ipopt,fatrop,fatrop+compiled")
     ap.add_argument("--scenarios", default="", help="comma-separated (default: accident suite)")
     a = ap.parse_args()
-    variants = [v for v in a.variants.split(",") if v]
+    from controllers.registry import split_specs
+    variants = split_specs(a.variants)
     options = {v: variant_options(v) for v in variants}
     names = [s for s in a.scenarios.split(",") if s] or list_scenarios("accident")
     probe_env = gym.make(rollover_gym.ENV_ID, scenario="smoke_uturn")
@@ -70,20 +83,22 @@ def main() -> None:
     for name in names:
         for v in variants:
             run_variant(name, options[v], rows[v])
-    print(f"{'scenario':36s} {'variant':18s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} "
+    print(f"{'scenario':36s} {'variant':24s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} "
           f"{'iter':>5s} {'fallb':>5s} {'max|LTR|':>8s}")
     for name in names:
         for v in variants:
             p50, p95, mx, it, fb, ltr = rows[v]["per_scenario"][name]
-            print(f"{name:36s} {v:18s} {p50:7.2f} {p95:7.2f} {mx:7.1f} {it:5.0f} {fb:5d} "
+            print(f"{name:36s} {v:24s} {p50:7.2f} {p95:7.2f} {mx:7.1f} {it:5.0f} {fb:5d} "
                   f"{ltr:8.3f}")
     base = np.asarray(rows[variants[0]]["ms"])
-    print(f"\n{'all':18s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'>50ms':>5s} "
-          f"{'iter':>5s} {'fallb':>5s} {'tip-ups':>7s} {'p50 x':>6s} {'p95 x':>6s}")
+    print(f"\n{'all':24s} {'p50 ms':>7s} {'p95 ms':>7s} {'max ms':>7s} {'>50ms':>5s} "
+          f"{'iter':>5s} {'it/step p95':>11s} {'fallb':>5s} {'tip-ups':>7s} {'p50 x':>6s} "
+          f"{'p95 x':>6s}")
     for v in variants:
         t = np.asarray(rows[v]["ms"])
-        print(f"{v:18s} {np.percentile(t, 50):7.2f} {np.percentile(t, 95):7.2f} "
+        print(f"{v:24s} {np.percentile(t, 50):7.2f} {np.percentile(t, 95):7.2f} "
               f"{t.max():7.1f} {(t > 50).sum():5d} {np.median(rows[v]['iters']):5.0f} "
+              f"{np.percentile(rows[v]['step_iters'], 95):11.0f} "
               f"{rows[v]['fallbacks']:5d} {rows[v]['tip_ups']:7d} "
               f"{np.percentile(base, 50) / np.percentile(t, 50):6.2f} "
               f"{np.percentile(base, 95) / np.percentile(t, 95):6.2f}")
