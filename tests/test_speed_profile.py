@@ -68,6 +68,18 @@ def test_the_vectorised_admissible_speeds_are_the_speed_limiters_bisection(param
     assert admissible_speeds(params, 7.0, [0.2], 0.0, 0.6, rough=0.01)[0] < v
 
 
+def test_the_profiles_coarser_bisection_stays_on_the_safe_side(params):
+    """The MPC's profile bisects PROFILE_BISECTION_ITERATIONS times: never above the
+    speed limiter's fine bisection, and within v_max / 2^iterations of it."""
+    kappas = np.array([0.0, 0.02, -0.05, 0.1, 0.2, -0.3, 0.45])
+    for bank in (0.0, 0.1, -0.15):
+        fine = admissible_speeds(params, 7.0, kappas, bank, 0.6, rough=0.005)
+        coarse = admissible_speeds(params, 7.0, kappas, bank, 0.6, rough=0.005,
+                                   iterations=speed_cap.PROFILE_BISECTION_ITERATIONS)
+        assert np.all(coarse <= fine + 1e-12)
+        assert np.all(fine - coarse <= 7.0 / 2 ** speed_cap.PROFILE_BISECTION_ITERATIONS)
+
+
 def test_the_speed_limiter_keeps_its_admissible_speed(params):
     env = gym.make(ID, scenario="smoke_uturn")
     sl = SpeedLimiter(env)

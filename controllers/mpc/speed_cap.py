@@ -34,6 +34,10 @@ FLOOR_EPS_MPS = 0.05          # ... plus this (fatrop's interior point needs lb 
 # the default braking of the profile [m/s^2]: on the tuning seeds (accident +
 # generated:accident:20:7) 0.6 gave 7/29 safe completions, 1.0 gave 6 (docs/controllers.md)
 SPEED_PROFILE = 0.6
+# the profile's bisection steps: v_max / 2^10 (7 mm/s at 7 m/s, on the safe side) is far
+# below what a plan's speed bound needs; 18 (the speed limiter's) cost 21 vectorised
+# evaluations of the steady turn per control step, 16 % of the MPC's act (docs/benchmarks.md)
+PROFILE_BISECTION_ITERATIONS = 10
 
 
 def profile_points(ahead_m, speed_max_mps: float, decel_mps2: float) -> np.ndarray:
@@ -68,7 +72,8 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
         alpha = np.full_like(kappa, float(bank_rad))
     kappa[0] = max(kappa[0], math.tan(steer_rad) / wheelbase_m, key=abs)
     v_adm = admissible_speeds(p, speed_max_mps, kappa, alpha, target_ltr, bias=bias,
-                              rough=rough, softening_mps=SPEED_SOFTENING_MPS)
+                              rough=rough, softening_mps=SPEED_SOFTENING_MPS,
+                              iterations=PROFILE_BISECTION_ITERATIONS)
     return braking_envelope(ahead_m, points, v_adm, decel_mps2)
 
 
