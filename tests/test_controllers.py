@@ -77,7 +77,7 @@ def test_mpc_solver_failure_is_caught_counted_and_safe():
     obs, info = env.reset(seed=0)
     mpc.reset(seed=0, env_info=info)
     a_ok = mpc.act(obs, info)
-    mpc._solver = None                     # any exception inside the solve
+    mpc._solver = mpc._solver_pinned = None    # any exception inside the solve
     a = mpc.act(obs, info)                 # shifted previous plan
     assert mpc.stats()["fallbacks"] == 1 and np.all(np.isfinite(a)) and a.shape == (3,)
     mpc._solver = mpc._solver_cold = None  # the warm-up solve at reset fails too
@@ -153,7 +153,7 @@ def test_mpc_persistent_failure_is_a_real_safe_stop():
     mpc = MPCController(env, max_plan_reuse=3)
     obs, info = env.reset(seed=0)
     mpc.reset(seed=0, env_info=info)
-    mpc._solver = mpc._solver_cold = None
+    mpc._solver = mpc._solver_cold = mpc._solver_pinned = None
     u, m = env.unwrapped, mpc.mp
     v_max = u.cfg.speed_max_kmh / 3.6
     cmds, speeds = [], []

@@ -144,7 +144,7 @@ def test_a_failed_warm_fatrop_solve_is_retried_cold_in_the_same_step():
         def stats(self):
             return {"success": False, "return_status": 1, "iter_count": 100}
 
-    mpc._solver = FailingWarm(mpc._solver)
+    mpc._solver = mpc._solver_pinned = FailingWarm(mpc._solver)   # (both warm instances)
     acts = controller_actions(env, mpc, 0, 10)
     st = mpc.stats()
     assert len(acts) == 10 and FailingWarm.calls >= 9
