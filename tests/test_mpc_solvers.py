@@ -150,3 +150,34 @@ def test_a_failed_warm_fatrop_solve_is_retried_cold_in_the_same_step():
     assert len(acts) == 10 and FailingWarm.calls >= 9
     assert st["cold_retries"] == FailingWarm.calls and st["fallbacks"] == 0
     env.close()
+
+
+def test_a_capped_pinned_fatrop_solve_that_fails_gives_way_without_a_cold_retry():
+    """The pinned warm solve's own (capped) instance: when it fails, the free solve follows
+    from the same warm start (a swerve step, not a fallback) and fatrop's cold retry is
+    spent only on the warm solve it was made for."""
+    from helpers import controller_actions
+    env = gym.make(ID, scenario="smoke_uturn")
+    mpc = MPCController(env, solver="fatrop")
+    assert mpc._solver_pinned is not mpc._solver            # the default's cap: its own
+
+    class FailingPinned:
+        calls = 0
+
+        def __init__(self, real):
+            self.real = real
+
+        def __call__(self, **kw):
+            FailingPinned.calls += 1
+            return self.real(**kw)
+
+        def stats(self):
+            return {"success": False, "return_status": 1, "iter_count": 15}
+
+    mpc._solver_pinned = FailingPinned(mpc._solver_pinned)
+    acts = controller_actions(env, mpc, 0, 10)
+    st = mpc.stats()
+    assert len(acts) == 10 and FailingPinned.calls >= 9
+    assert st["cold_retries"] == 0 and st["fallbacks"] == 0
+    assert st["swerve_steps"] >= FailingPinned.calls       # each failed pin: a free solve
+    env.close()

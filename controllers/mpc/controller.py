@@ -297,8 +297,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
             try:
                 z = self._attempt(solver, z0, P, lam)
             except RuntimeError:
-                if self.solver_name != "fatrop" or solver is self._solver_cold:
-                    raise
+                if self.solver_name != "fatrop" or solver is not self._solver:
+                    raise               # (the cold one, or the capped pinned one: .steering)
                 self.cold_retries += 1
                 z = self._attempt(self._solver_cold, z0, P, {})
             self._failed_in_row = 0

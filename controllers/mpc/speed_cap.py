@@ -1,5 +1,6 @@
 """The MPC's speed profile, ``MPCController(speed_profile=decel_mps2)`` (issue 16.4:
-"slow down early rather than swerve"; 0: off, the default).
+"slow down early rather than swerve"; 0: off; the default :data:`SPEED_PROFILE` since
+decision 64).
 
 The plan sees 3 s ahead (20 m at 25 km/h); braking from 25 km/h to a bend's speed takes
 longer than that at a comfortable rate, so a plan that keeps the driver's steering

@@ -13,7 +13,10 @@ swerve"): ``MPCController(steering=...)``.
   plan cannot keep the |LTR| constraint (its LTR slack above :data:`SWERVE_SLACK`, or
   the solve fails) is the NLP solved again with the steering free, from the same warm
   start. The steering then leaves the driver's only as far as safety requires, and is
-  back on the driver's at the first step where slowing suffices. ``pin_margin``: the
+  back on the driver's at the first step where slowing suffices. The pinned warm solve
+  has its own iteration cap (``pin_max_iter``, :data:`PIN_MAX_ITER`): one that has not
+  converged by then counts as unable (and fatrop does not retry it cold: the free solve
+  follows from the same warm start). ``pin_margin``: the
   pinned solve plans to a constraint tightened by it (and is kept while its slack is
   within ``pin_margin + swerve_slack``, i.e. the constraint itself is kept): a buffer
   against planning at the constraint's edge, where the next measured state leaves no
