@@ -125,30 +125,30 @@ def test_the_bench_spec_takes_the_solver_and_the_compile_flag():
     assert name == "mpc" and kw == {"solver": "fatrop", "compiled": True, "margin": 0.1}
 
 
+class _Failing:
+    """A solver whose result is reported as failed (fatrop's status 1); counts its calls."""
+
+    def __init__(self, real, iter_count: int):
+        self.real, self.iter_count, self.calls = real, iter_count, 0
+
+    def __call__(self, **kw):
+        self.calls += 1
+        return self.real(**kw)
+
+    def stats(self):
+        return {"success": False, "return_status": 1, "iter_count": self.iter_count}
+
+
 def test_a_failed_warm_fatrop_solve_is_retried_cold_in_the_same_step():
     from helpers import controller_actions
     env = gym.make(ID, scenario="smoke_uturn")
     mpc = MPCController(env, solver="fatrop")
-
-    class FailingWarm:
-        """The warm solver's result, reported as failed (fatrop's status 1)."""
-        calls = 0
-
-        def __init__(self, real):
-            self.real = real
-
-        def __call__(self, **kw):
-            FailingWarm.calls += 1
-            return self.real(**kw)
-
-        def stats(self):
-            return {"success": False, "return_status": 1, "iter_count": 100}
-
-    mpc._solver = mpc._solver_pinned = FailingWarm(mpc._solver)   # (both warm instances)
+    failing = _Failing(mpc._solver, 100)
+    mpc._solver = mpc._solver_pinned = failing          # (both warm instances)
     acts = controller_actions(env, mpc, 0, 10)
     st = mpc.stats()
-    assert len(acts) == 10 and FailingWarm.calls >= 9
-    assert st["cold_retries"] == FailingWarm.calls and st["fallbacks"] == 0
+    assert len(acts) == 10 and failing.calls >= 9
+    assert st["cold_retries"] == failing.calls and st["fallbacks"] == 0
     env.close()
 
 
@@ -160,24 +160,10 @@ def test_a_capped_pinned_fatrop_solve_that_fails_gives_way_without_a_cold_retry(
     env = gym.make(ID, scenario="smoke_uturn")
     mpc = MPCController(env, solver="fatrop")
     assert mpc._solver_pinned is not mpc._solver            # the default's cap: its own
-
-    class FailingPinned:
-        calls = 0
-
-        def __init__(self, real):
-            self.real = real
-
-        def __call__(self, **kw):
-            FailingPinned.calls += 1
-            return self.real(**kw)
-
-        def stats(self):
-            return {"success": False, "return_status": 1, "iter_count": 15}
-
-    mpc._solver_pinned = FailingPinned(mpc._solver_pinned)
+    failing = mpc._solver_pinned = _Failing(mpc._solver_pinned, 15)
     acts = controller_actions(env, mpc, 0, 10)
     st = mpc.stats()
-    assert len(acts) == 10 and FailingPinned.calls >= 9
+    assert len(acts) == 10 and failing.calls >= 9
     assert st["cold_retries"] == 0 and st["fallbacks"] == 0
-    assert st["swerve_steps"] >= FailingPinned.calls       # each failed pin: a free solve
+    assert st["swerve_steps"] >= failing.calls             # each failed pin: a free solve
     env.close()
