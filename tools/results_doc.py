@@ -105,7 +105,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.src is None:
         from rollover_gym.bench import bench
-        _, out = bench(out_dir=str(ROOT / "out" / "bench"))
+        _, out = bench(out_dir=str(ROOT / "out" / "bench"), workers=2)   # (the CLI's default)
     else:
         out = Path(args.src)
     rows = _rows(out)
