@@ -75,6 +75,26 @@ def test_imitation_draws_generated_accidents_below_the_held_out_seeds():
         bc_main(["--generated-share", "0.5", "--seed", "950", "--episodes", "1"])
 
 
+def test_keep_calm_replaces_danger_draws_only():
+    """``--keep-calm``: every calm training draw stays what it was; the danger draws are
+    replaced at the share (the same stream as without it, so a danger draw replaced
+    without keep_calm is replaced with it)."""
+    from rollover_gym.scenarios.generate import NAME_RE
+    from train.distribution import is_calm_draw, sample_mixed_scenario
+    seeds = range(700, 800)
+    calm = [s for s in seeds if is_calm_draw(s)]
+    assert 10 <= len(calm) <= 45                    # P_CALM 0.25 of 100 (5 sigma)
+    for i, s in enumerate(seeds):
+        kept = sample_mixed_scenario(s, i, 0, 0.6, keep_calm=True)
+        plain = sample_training_scenario(np.random.default_rng(s), i)
+        if s in calm:
+            assert kept.raw == plain.raw and plain.description.split()[1] == "calm"
+        else:
+            assert kept.raw == sample_mixed_scenario(s, i, 0, 0.6).raw
+    mixed = [sample_mixed_scenario(s, i, 0, 0.6) for i, s in enumerate(seeds)]
+    assert any(NAME_RE.match(m.name) for m, s in zip(mixed, seeds) if s in calm)  # (without)
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     over = {"eval_freq": 600, "eval_episodes": 1}

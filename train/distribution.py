@@ -141,13 +141,24 @@ def training_generator_seed(run_seed: int) -> int:
     return s
 
 
+def is_calm_draw(episode_seed: int) -> bool:
+    """Whether the training draw of ``episode_seed`` is a calm one (the first number of its
+    stream, as :func:`training_scenario_dict` draws it)."""
+    return bool(np.random.default_rng(episode_seed).random() < P_CALM)
+
+
 def sample_mixed_scenario(episode_seed: int, draw: int, run_seed: int,
-                          generated_share: float) -> Scenario:
+                          generated_share: float, keep_calm: bool = False) -> Scenario:
     """With probability ``generated_share`` (its own stream of ``episode_seed``) the
     generated accident ``gen_acc_s<training_generator_seed(run_seed)>_<draw>``, else the
-    training draw :func:`sample_training_scenario` (with share 0: exactly it)."""
+    training draw :func:`sample_training_scenario` (with share 0: exactly it).
+    ``keep_calm``: a calm training draw is never replaced (the generated accidents take
+    the share of the danger draws only, so P_CALM of the episodes stay calm: with half of
+    all draws replaced the cloned policy crawled on the campaign, docs/training.md)."""
     if not 0.0 <= generated_share <= 1.0:
         raise ValueError(f"generated_share = {generated_share} must be in [0, 1]")
+    if keep_calm and is_calm_draw(episode_seed):
+        return sample_training_scenario(np.random.default_rng(episode_seed), draw)
     if generated_share > 0.0 and \
             np.random.default_rng([_MIX_TAG, episode_seed]).random() < generated_share:
         from rollover_gym.scenarios.generate import generated, scenario_name

@@ -40,7 +40,7 @@ def _env_obs_names() -> list[str]:
 
 
 def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
-    seed, draw, learner, beta, run_seed, generated_share = args
+    seed, draw, learner, beta, run_seed, generated_share, keep_calm = args
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401
@@ -48,7 +48,7 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     from rollover_gym.sim.truth import SimulationDivergedError
 
     from .distribution import sample_mixed_scenario
-    sc = sample_mixed_scenario(seed, draw, run_seed, generated_share)
+    sc = sample_mixed_scenario(seed, draw, run_seed, generated_share, keep_calm)
     env = gym.make(ENV_ID, scenario=sc, action_mode="residual")
     expert = MPCController(env, wrap=DriverOnly(env))
     obs, info = env.reset(seed=seed)
@@ -84,15 +84,16 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
 
 
 def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
-            beta: float = 0.5, generated_share: float = 0.0):
+            beta: float = 0.5, generated_share: float = 0.0, keep_calm: bool = False):
     """(observations, expert residual actions, per-episode info); with ``learner`` (a run
     directory) the states are those the learner visits (DAgger, Ross et al. 2011); a
     ``generated_share`` of the episodes are generated accidents of the generator seed
-    ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds)."""
+    ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds);
+    ``keep_calm``: of the danger draws only (``sample_mixed_scenario``)."""
     if generated_share > 0.0:
         from .distribution import training_generator_seed
         training_generator_seed(seed)            # (the error before any worker starts)
-    jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share)
+    jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share, keep_calm)
             for i in range(episodes)]
     if workers > 1:
         import multiprocessing as mp
@@ -169,6 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--generated-share", type=float, default=0.0,
                     help="the share of episodes that are generated accidents (generator "
                          "seed 100 + the round's seed, always below the held-out 1000)")
+    ap.add_argument("--keep-calm", action="store_true", help="they replace danger draws only")
     args = ap.parse_args(argv)
     if (args.episodes < 1 or args.seed < 0 or args.epochs < 1 or args.workers < 1
             or args.dagger_iterations < 0):
@@ -185,8 +187,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    share = args.generated_share
-    X, Y, meta = collect(args.episodes, args.seed, args.workers, generated_share=share)
+    mix = {"generated_share": args.generated_share, "keep_calm": args.keep_calm}
+    X, Y, meta = collect(args.episodes, args.seed, args.workers, **mix)
     diverged = sum(m["diverged"] for m in meta)
     model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
     _save(out / "iter0", model, mean, var)
@@ -194,7 +196,7 @@ def main(argv=None) -> int:
     for it in range(args.dagger_iterations):
         # DAgger: the states the latest learner visits, labelled by the expert, aggregated
         X2, Y2, meta2 = collect(args.episodes, args.seed + 1 + it, args.workers,
-                                learner=str(out / f"iter{it}"), generated_share=share)
+                                learner=str(out / f"iter{it}"), **mix)
         diverged += sum(m["diverged"] for m in meta2)
         X, Y = np.concatenate([X, X2]), np.concatenate([Y, Y2])
         model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
@@ -206,7 +208,7 @@ def main(argv=None) -> int:
     stats = {"episodes": args.episodes, "samples": int(len(X)),
              "dagger_iterations": args.dagger_iterations, "history": history,
              "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
-             "generated_share": share, "diverged_episodes_dropped": diverged,
+             **mix, "diverged_episodes_dropped": diverged,
              "generated_episodes_first_collection": sum(
                  m["scenario"].startswith("gen_acc_") for m in meta),
              "wall_s": round(t2 - t0, 1), "loss_first": losses[0], "loss_last": losses[-1],
