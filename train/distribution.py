@@ -75,9 +75,14 @@ def _terrain(rng: np.random.Generator, calm: bool) -> dict:
     return terrain
 
 
+def _draws_calm(rng: np.random.Generator) -> bool:
+    """The draw's first number: calm (P_CALM) or danger."""
+    return bool(rng.random() < P_CALM)
+
+
 def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
     """One random training scenario as a YAML-like mapping (validated by ``parse``)."""
-    calm = bool(rng.random() < P_CALM)
+    calm = _draws_calm(rng)
     terrain = _terrain(rng, calm)
     asphalt = terrain["surface"] == "asphalt"
     folded = bool(rng.random() < (0.4 if calm else 0.5))
@@ -142,9 +147,9 @@ def training_generator_seed(run_seed: int) -> int:
 
 
 def is_calm_draw(episode_seed: int) -> bool:
-    """Whether the training draw of ``episode_seed`` is a calm one (the first number of its
-    stream, as :func:`training_scenario_dict` draws it)."""
-    return bool(np.random.default_rng(episode_seed).random() < P_CALM)
+    """Whether the training draw of ``episode_seed`` is a calm one (:func:`_draws_calm` on
+    its stream, as :func:`training_scenario_dict` draws it)."""
+    return _draws_calm(np.random.default_rng(episode_seed))
 
 
 def sample_mixed_scenario(episode_seed: int, draw: int, run_seed: int,
