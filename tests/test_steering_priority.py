@@ -165,7 +165,8 @@ def test_the_pinned_solve_has_its_own_iteration_cap():
         MPCController(env, pin_max_iter=0)
     plain = MPCController(env, pin_max_iter=100)
     assert plain._solver_pinned is plain._solver
-    assert MPCController(env)._solver_pinned is not plain._solver     # the default's cap
+    default = MPCController(env)
+    assert default._solver_pinned is not default._solver             # the default's cap
     free = MPCController(env, steering="free", pin_max_iter=5)
     assert free._solver_pinned is free._solver                  # (no pinned solve)
     capped = make_controller("mpc(pin_max_iter=2)", env)
