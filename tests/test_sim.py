@@ -259,6 +259,31 @@ def test_standstill_on_slope_holds():
     sim.close()
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_crawl_released_from_parking_on_a_fall_line_does_not_roll_back(compiled):
+    """Hill hold (chassis.hill_hold_integral): a 0.2 m/s command released from parking on a
+    32 % fall line with a full tank. Without the preset the PI rolled back to -0.65 m/s and
+    1.0 m before its integral caught up; with it the machine moves off forward."""
+    sim = SprayerSim(SimConfig(tank_fill=1.0, sensors=QUIET, settle_s=3.0,
+                               terrain=TerrainConfig(slope_pct=32.0, surface="natural_soil")))
+    sim.compiled_substep = compiled
+    sim.reset()
+    x0 = sim.step(hold(sim)).position_m[0]
+    speeds, xs = [], []
+    for _ in range(100):                                  # 5 s
+        tr = sim.step(Command(0.2, 0.0, sim.boom_height_m))
+        speeds.append(tr.speed_mps)
+        xs.append(tr.position_m[0])
+    # the bellows and tyres settle by a few mm as the drive takes the load from the
+    # parked rims; a roll-back would be tenths of a metre (0.3 m already on 15 %)
+    assert min(speeds) > -0.02
+    assert min(xs) - x0 > -0.01
+    # the command is tracked: 5 s at 0.2 m/s less the drive's lag (tau, accel limit)
+    assert 0.8 < xs[-1] - x0 < 1.1
+    assert speeds[-1] == pytest.approx(0.2, abs=0.02)
+    sim.close()
+
+
 @pytest.mark.parametrize("folded", [False, True])
 def test_the_episode_starts_at_rest_in_equilibrium_on_a_steep_slope(folded):
     """Placed with even deflections, the machine is released out of equilibrium on a

@@ -18,8 +18,9 @@ from rollover_gym.envs.actions import ActionMap
 from rollover_gym.params import G_MPS2, MachineParams
 from rollover_gym.sim import Command
 from rollover_gym.sim.boom import BoomMixin
-from rollover_gym.sim.chassis import (DRIVE_KI, DRIVE_KP, FOLD_OMEGA, HOLD_OMEGA, holding_gains,
-                                      STEER_2ZW, STEER_W2, ChassisMixin)
+from rollover_gym.sim.chassis import (DRIVE_KI, DRIVE_KP, FOLD_OMEGA, HOLD_OMEGA,
+                                      STEER_2ZW, STEER_W2, ChassisMixin, hill_hold_integral,
+                                      holding_gains)
 from rollover_gym.sim.tyres import TyreCoefficients, horizontal_forces, radial_force
 
 TC = TyreCoefficients(long_coeff=10.0, corner_coeff=6.0, mu=0.8, sigma_x_m=0.3,
@@ -197,7 +198,13 @@ def test_drive_force_pi_loop_parking_and_saturation():
     c = _Chassis([0.0] * 14, [0.0] * 14)
     m = c.mp
     c.drive_ref_mps, c._wheel_speed_mps, c._drive_int = 0.0, 0.1, 0.3
-    assert c._drive_force_per_wheel() is None and c._drive_int == 0.0     # parked
+    c._drive_hold_int = 0.7
+    assert c._drive_force_per_wheel() is None and c._drive_int == 0.7     # parked: hill hold
+    # released at zero speed error, the preset integral pushes m g sin(grade) up the grade
+    c._drive_hold_int = c._drive_int = hill_hold_integral(math.sin(math.atan(0.32)))
+    c.drive_ref_mps, c._wheel_speed_mps = 0.05, 0.05
+    assert 4 * c._drive_force_per_wheel() == pytest.approx(
+        c.total_mass_kg * G_MPS2 * math.sin(math.atan(0.32)))
     c.drive_ref_mps, c._wheel_speed_mps, c._drive_int = 3.0, 2.9, 0.0
     f = c._drive_force_per_wheel()
     assert f == pytest.approx(c.total_mass_kg * DRIVE_KP * 0.1 / 4)

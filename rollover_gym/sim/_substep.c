@@ -756,11 +756,11 @@ static PyObject *slant_anchor(Kernel *k, PyObject *const *args, Py_ssize_t nargs
 /* the simulator's state the loop reads and writes (attribute name, value) */
 enum { S_STEER, S_BOOM, S_DRIVE_REF, S_WHEEL_SPEED, S_DRIVE_INT, S_T, S_LAST_STEER, S_LAST_BOOM,
        S_ROLL_DESIRED, S_ROLL_REF, S_ANCHOR, S_ANCHOR_RATE, S_N_RW,
-       S_LATERAL = S_N_RW, S_MASS, S_N };
+       S_LATERAL = S_N_RW, S_MASS, S_DRIVE_HOLD, S_N };
 static const char *STATE_NAMES[S_N] = {
     "steer_rad", "boom_height_m", "drive_ref_mps", "_wheel_speed_mps", "_drive_int", "t_s",
     "_last_steer", "_last_boom", "_boom_roll_desired", "_boom_roll_ref", "_slant_anchor",
-    "_slant_anchor_rate", "lateral_force_n", "total_mass_kg"};
+    "_slant_anchor_rate", "lateral_force_n", "total_mass_kg", "_drive_hold_int"};
 
 typedef struct {
     double x[S_N], tl, tr;
@@ -871,7 +871,7 @@ static int drive_force(Kernel *k, RunState *st, double *f_out)
 {
     double *x = st->x, v = x[S_WHEEL_SPEED], e, f, lim_hi, lim_lo;
     if (x[S_DRIVE_REF] == 0.0 && fabs(v) < 0.3) {
-        x[S_DRIVE_INT] = 0.0;
+        x[S_DRIVE_INT] = x[S_DRIVE_HOLD];           /* hill hold: chassis.hill_hold_integral */
         return 0;
     }
     e = x[S_DRIVE_REF] - v;

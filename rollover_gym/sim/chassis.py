@@ -28,6 +28,15 @@ STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
 BOOM_SERVO = {"forces": [5e5, 5e5], "positionGains": [0.3, 0.3], "velocityGains": [1.0, 1.0]}
 
 
+def hill_hold_integral(heading_axis_z: float) -> float:
+    """The speed loop's integral [m] that holds the machine on its grade at zero speed
+    error: m k_i int = m g sin(grade), with sin(grade) the world-z component of the
+    chassis x axis (the drive's axis; > 0 nose up). A hydrostatic drive holds a fall line
+    when the brake is released (its pump sets the wheel speed); without the preset the
+    PI rolled back 0.65 m/s and 1.0 m on 32 % before its integral caught up."""
+    return G_MPS2 * heading_axis_z / DRIVE_KI
+
+
 def holding_gains(omega_radps: float, sim_hz: int) -> tuple[float, float]:
     """(omega^2, 2 zeta omega) of a holding PD at physics rate ``sim_hz``: the nominal
     frequency at and above :data:`HOLD_TUNED_HZ`, below it scaled with the rate so that
@@ -153,11 +162,13 @@ class ChassisMixin:
         """Hydrostatic drive: a PI speed loop on the mean wheel speed towards the lagged
         command, F = m (k_p e + k_i int e), within the traction / braking limits, shared
         equally by the four wheel motors (parallel motors: equal pressure, equal torque).
-        ``None`` (rims held) when parked: command 0 and below 0.3 m/s."""
+        ``None`` (rims held) when parked: command 0 and below 0.3 m/s. While parked the
+        integral is preset to hold the grade (hill hold, :func:`hill_hold_integral`), so a
+        crawl command released on a fall line does not roll back."""
         m = self.mp
         v = self._wheel_speed_mps
         if self.drive_ref_mps == 0.0 and abs(v) < 0.3:
-            self._drive_int = 0.0
+            self._drive_int = self._drive_hold_int
             return None
         e = self.drive_ref_mps - v
         mass = self.total_mass_kg

@@ -173,6 +173,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self.drive_ref_mps = 0.0       # the drive's lagged speed command [m/s]
         self._wheel_speed_mps = 0.0
         self._drive_int = 0.0
+        self._drive_hold_int = 0.0     # the integral that holds the grade (hill_hold_integral)
         self.boom_height_m = cfg.boom_height_m
         self.tank_fill = cfg.tank_fill
         self._last_steer = self._last_boom = None

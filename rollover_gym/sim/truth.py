@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .chassis import hill_hold_integral
 from .frames import euler_zyx, rotmat
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
@@ -101,6 +102,7 @@ class TruthMixin:
             self.axle_acc_world = (v_axle - self._prev_axle_vel) / (self.n_sub * self.dt)
         self._prev_axle_vel = v_axle
         self._base = (origin, R, v_axle, np.asarray(w))
+        self._drive_hold_int = hill_hold_integral(float(R[2, 0]))   # for the next period
 
     def _truth_speed(self) -> float:
         origin, R, v, w = self._base
