@@ -15,7 +15,6 @@ import json
 import shutil
 from pathlib import Path
 
-from rollover_gym.bench import accident_table
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG = ROOT / "docs" / "figures" / "results"
@@ -129,10 +128,9 @@ def main() -> None:
             f"{man['seeds']}.", "",
             "Per-suite summary (mean ± 95 % confidence interval over the scenarios; "
             "`completion time vs driver` over the episodes both reached the end of):", "",
+            # (summary.md holds the accident suite scenario by scenario already)
             (out / "summary.md").read_text().split("\n", 2)[2].strip(), "",
-            "## Accident suite, scenario by scenario", "",
-            "Worst of max |LTR_La|, max |LTR_Lo| (true) and the event; the LTR limit of the "
-            "cost is 0.8.", ""] + accident_table(rows) + [""]
+            "The LTR limit of the cost is 0.8.", ""]
     if args.held_out:
         held = Path(args.held_out)
         text += held_out_section(_rows(held), json.loads((held / "manifest.json").read_text()))
