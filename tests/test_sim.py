@@ -260,26 +260,31 @@ def test_standstill_on_slope_holds():
 
 
 @pytest.mark.parametrize("compiled", [False, True])
-def test_a_crawl_released_from_parking_on_a_fall_line_does_not_roll_back(compiled):
+@pytest.mark.parametrize("heading_rad", [0.0, math.pi], ids=["uphill", "downhill"])
+def test_a_crawl_released_from_parking_on_a_fall_line_does_not_roll_back(compiled, heading_rad):
     """Hill hold (chassis.hill_hold_integral): a 0.2 m/s command released from parking on a
-    32 % fall line with a full tank. Without the preset the PI rolled back to -0.65 m/s and
-    1.0 m before its integral caught up; with it the machine moves off forward."""
-    sim = SprayerSim(SimConfig(tank_fill=1.0, sensors=QUIET, settle_s=3.0,
+    32 % fall line with a full tank, facing up and down it. Without the preset the PI
+    rolled back to -0.65 m/s and 1.0 m before its integral caught up; a preset from the
+    chassis x axis (pitched 2.4 deg beyond the ground by the bellows) pushed 12 % too hard
+    and the machine facing downhill crept 14 mm backwards, up the hill, at -0.05 m/s. With
+    the ground's heading it moves off forward either way."""
+    sim = SprayerSim(SimConfig(tank_fill=1.0, sensors=QUIET, settle_s=3.0, heading_rad=heading_rad,
                                terrain=TerrainConfig(slope_pct=32.0, surface="natural_soil")))
     sim.compiled_substep = compiled
     sim.reset()
-    x0 = sim.step(hold(sim)).position_m[0]
-    speeds, xs = [], []
+    forward = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    p0 = sim.step(hold(sim)).position_m[:2]
+    speeds, travel = [], []
     for _ in range(100):                                  # 5 s
         tr = sim.step(Command(0.2, 0.0, sim.boom_height_m))
         speeds.append(tr.speed_mps)
-        xs.append(tr.position_m[0])
+        travel.append(float(forward @ (tr.position_m[:2] - p0)))
     # the bellows and tyres settle by a few mm as the drive takes the load from the
-    # parked rims; a roll-back would be tenths of a metre (0.3 m already on 15 %)
-    assert min(speeds) > -0.02
-    assert min(xs) - x0 > -0.01
+    # parked rims; a roll-back would be centimetres to tenths of a metre
+    assert min(speeds) > -0.01
+    assert min(travel) > -0.005
     # the command is tracked: 5 s at 0.2 m/s less the drive's lag (tau, accel limit)
-    assert 0.8 < xs[-1] - x0 < 1.1
+    assert 0.75 < travel[-1] < 1.0
     assert speeds[-1] == pytest.approx(0.2, abs=0.02)
     sim.close()
 

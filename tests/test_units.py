@@ -19,8 +19,8 @@ from rollover_gym.params import G_MPS2, MachineParams
 from rollover_gym.sim import Command
 from rollover_gym.sim.boom import BoomMixin
 from rollover_gym.sim.chassis import (DRIVE_KI, DRIVE_KP, FOLD_OMEGA, HOLD_OMEGA,
-                                      STEER_2ZW, STEER_W2, ChassisMixin, hill_hold_integral,
-                                      holding_gains)
+                                      STEER_2ZW, STEER_W2, ChassisMixin, ground_heading,
+                                      hill_hold_integral, holding_gains)
 from rollover_gym.sim.tyres import TyreCoefficients, horizontal_forces, radial_force
 
 TC = TyreCoefficients(long_coeff=10.0, corner_coeff=6.0, mu=0.8, sigma_x_m=0.3,
@@ -194,6 +194,20 @@ def test_locked_and_passive_slant_torques():
         -m.boom_roll_stiffness_nm_per_rad * over)            # the end stop
 
 
+def test_ground_heading_is_the_rear_to_front_contact_midline():
+    """chassis.ground_heading: the unit vector from the rear axle's contact midpoint to the
+    front's (fl, fr, rl, rr); the hill hold takes gravity along it."""
+    grade = math.atan(0.32)
+    c, s = math.cos(grade), math.sin(grade)
+    # a machine 3.9 m long, 2.25 m track, facing +x up a 32 % fall line
+    pts = [(3.9 * c, 1.125, 3.9 * s), (3.9 * c, -1.125, 3.9 * s), (0.0, 1.125, 0.0),
+           (0.0, -1.125, 0.0)]
+    h = ground_heading(pts)
+    assert h == pytest.approx([c, 0.0, s])
+    assert np.array([0.0, 0.0, -G_MPS2]) @ h == pytest.approx(-G_MPS2 * s)
+    assert ground_heading([(0.0, 0.0, 0.0)] * 4) is None      # before the first contact
+
+
 def test_drive_force_pi_loop_parking_and_saturation():
     c = _Chassis([0.0] * 14, [0.0] * 14)
     m = c.mp
@@ -201,7 +215,8 @@ def test_drive_force_pi_loop_parking_and_saturation():
     c._drive_hold_int = 0.7
     assert c._drive_force_per_wheel() is None and c._drive_int == 0.7     # parked: hill hold
     # released at zero speed error, the preset integral pushes m g sin(grade) up the grade
-    c._drive_hold_int = c._drive_int = hill_hold_integral(math.sin(math.atan(0.32)))
+    # (gravity along a nose-up heading of 32 % is -g sin(grade))
+    c._drive_hold_int = c._drive_int = hill_hold_integral(-G_MPS2 * math.sin(math.atan(0.32)))
     c.drive_ref_mps, c._wheel_speed_mps = 0.05, 0.05
     assert 4 * c._drive_force_per_wheel() == pytest.approx(
         c.total_mass_kg * G_MPS2 * math.sin(math.atan(0.32)))

@@ -28,13 +28,25 @@ STEER_2ZW = 2 * 0.7 * STEER_OMEGA  # so they apply no moment about it
 BOOM_SERVO = {"forces": [5e5, 5e5], "positionGains": [0.3, 0.3], "velocityGains": [1.0, 1.0]}
 
 
-def hill_hold_integral(heading_axis_z: float) -> float:
+def hill_hold_integral(gravity_along_heading_mps2: float) -> float:
     """The speed loop's integral [m] that holds the machine on its grade at zero speed
-    error: m k_i int = m g sin(grade), with sin(grade) the world-z component of the
-    chassis x axis (the drive's axis; > 0 nose up). A hydrostatic drive holds a fall line
-    when the brake is released (its pump sets the wheel speed); without the preset the
-    PI rolled back 0.65 m/s and 1.0 m on 32 % before its integral caught up."""
-    return G_MPS2 * heading_axis_z / DRIVE_KI
+    error: m k_i int = -m (g . h), the pull of gravity along the ground's heading h
+    (:func:`ground_heading`; < 0 nose up). A hydrostatic drive holds a fall line when the
+    brake is released (its pump sets the wheel speed); without the preset the PI rolled
+    back 0.65 m/s and 1.0 m on 32 % before its integral caught up."""
+    return -gravity_along_heading_mps2 / DRIVE_KI
+
+
+def ground_heading(contact_pts) -> np.ndarray | None:
+    """The unit vector from the rear axle's tyre contact midpoint to the front's (corner
+    order fl, fr, rl, rr): the ground's heading under the machine, which the parked tyres
+    hold against. Not the chassis x axis: on 32 % the bellows pitch the chassis 2.4°
+    further downhill than the ground, and a hold by the chassis axis pushed 12 % too hard
+    (57.0 kN against the parked tyres' 50.8 kN). None before the first contact."""
+    p = np.asarray(contact_pts, dtype=float)
+    d = 0.5 * (p[0] + p[1] - p[2] - p[3])
+    n = float(np.linalg.norm(d))
+    return d / n if n > 1e-6 else None
 
 
 def holding_gains(omega_radps: float, sim_hz: int) -> tuple[float, float]:
