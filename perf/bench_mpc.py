@@ -43,9 +43,9 @@ def run_variant(name: str, kw: dict, rows: dict) -> None:
     per_step = []
 
     def act(c, obs, info):           # the solver iterations of each control step (all solves)
-        n = len(c._iters)
+        n = len(c.solver_iterations)
         a = c.act(obs, info)
-        per_step.append(sum(c._iters[n:]))
+        per_step.append(sum(c.solver_iterations[n:]))
         return a
     trace = run_episode(env, mpc, seed=0, act=act)
     env.close()
