@@ -170,6 +170,15 @@ class ChassisMixin:
             self.drive_ref_mps = cmd.speed_mps     # reached: exactly (0 engages parking)
         self._actuate_positions()
 
+    def _update_hill_hold(self, chassis_x_axis) -> None:
+        """The hill hold's integral for the next control period (``_drive_hold_int``, read
+        by the Python path and the C kernel while parked): gravity along the ground's
+        heading, the chassis x axis before the first tyre contact. ``self.gravity`` is the
+        world's, tilted on a platform."""
+        h = ground_heading(self._contact_pts)
+        self._drive_hold_int = hill_hold_integral(
+            float(self.gravity @ (h if h is not None else chassis_x_axis)))
+
     def _drive_force_per_wheel(self) -> float | None:
         """Hydrostatic drive: a PI speed loop on the mean wheel speed towards the lagged
         command, F = m (k_p e + k_i int e), within the traction / braking limits, shared

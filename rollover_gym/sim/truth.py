@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .chassis import ground_heading, hill_hold_integral
 from .frames import euler_zyx, rotmat
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
@@ -102,11 +101,7 @@ class TruthMixin:
             self.axle_acc_world = (v_axle - self._prev_axle_vel) / (self.n_sub * self.dt)
         self._prev_axle_vel = v_axle
         self._base = (origin, R, v_axle, np.asarray(w))
-        # the hill hold for the next period: gravity along the ground's heading (the
-        # chassis x axis before the first tyre contact); self.gravity is tilted on a platform
-        h = ground_heading(self._contact_pts)
-        self._drive_hold_int = hill_hold_integral(
-            float(self.gravity @ (h if h is not None else R[:, 0])))
+        self._update_hill_hold(R[:, 0])         # (ChassisMixin) for the next period
 
     def _truth_speed(self) -> float:
         origin, R, v, w = self._base
