@@ -88,7 +88,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {item!r} is not key=value")
         k = k.strip()
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
-                 "path_keeping", "boom_clearance")
+                 "path_keeping", "boom_clearance", "steered_profile")
         try:
             if k in ("solver", "qpsol", "bias_mode", "spread_mode", "steering"):
                 val = v.strip()

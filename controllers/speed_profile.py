@@ -8,11 +8,27 @@ estimator's quasi-static roll model (``estimator.models``, seed §2.1 with phi_d
     psi_d = u kappa,  forcing = u psi_d cos(alpha_r) + g sin(alpha_r),
     phi = roll_static_phi(forcing, ...),  LTR_La(u) = (F_Le - F_Ri) / (F_Le + F_Ri).
 
-The admissible speed is the largest u <= v_max with |LTR_La(u)| <= target (bisection; 0
-where the bank alone exceeds the target). Braking at ``decel`` from s to a point s_j
+The admissible speed is the largest u <= v_max below which every speed keeps |LTR_La(u)| <=
+target (a scan upwards, then a bisection in the first cell that breaks it; 0 where the bank
+alone exceeds the target). Braking at ``decel`` from s to a point s_j
 beyond it meets the admissible v_j there iff v(s)^2 <= v_j^2 + 2 decel (s_j - s): the
 envelope is the minimum of that over the points ahead (the classic velocity profile of a
 path, backward pass).
+
+The curvature a machine drives is not the path's where its steering cannot follow it: the
+steering moves at most ``rate`` [rad/s], i.e. rate / u per metre at speed u, so a short arc
+(a lane change's 3 m arcs at R 6 m) is driven at a fraction of its curvature at speed and
+never reaches its steady turn. :func:`steered_admissible_speeds` takes the steady turn of
+the curvature the rate-limited steering reaches (:func:`reachable_steering`) at each speed
+of a grid, from the steering now: at a low speed it is the path's, at speed less. Only a
+bend the steering never reaches at that speed (a run of points with |kappa| >= 0.01 1/m,
+either sign, where the steering stays more than 0.02 rad short of the bend's largest demand) is
+relaxed so, and never below the path's own steady turn: a bend whose curvature the steering
+reaches keeps the path's steady turn at every point (relaxing a long bend's entry, where the
+steering has not yet turned in, let the plan enter a U-turn 0.4 m/s faster, brake in it and
+swerve off the tramline, ``acc_field_uturn_transport_speed``; holding each bend to its
+slowest point instead slowed the turns on slopes, whose bank changes along them, until two
+accidents ran out of time).
 """
 
 from __future__ import annotations
@@ -23,7 +39,8 @@ import numpy as np
 
 from estimator import models as M
 
-BISECTION_ITERATIONS = 18        # v_max / 2^18: < 0.1 mm/s
+BISECTION_ITERATIONS = 18        # within a grid cell: 0.25 / 2^18 m/s
+STEERED_GRID_MPS = 0.25          # the speed scan's grid [m/s] (the admissible speeds)
 
 
 def steady_turn_ltr(bk, p, u, kappa, alpha):
@@ -34,42 +51,58 @@ def steady_turn_ltr(bk, p, u, kappa, alpha):
 
 def admissible_speed(p, v_max: float, kappa: float, alpha: float, target: float,
                      iterations: int = BISECTION_ITERATIONS) -> float:
-    """The largest speed [m/s] <= ``v_max`` whose steady turn keeps |LTR_La| <= ``target``
-    (0: the bank alone is beyond it)."""
-    if steady_turn_ltr(math, p, v_max, kappa, alpha) <= target:
-        return v_max
-    if steady_turn_ltr(math, p, 0.0, kappa, alpha) > target:
-        return 0.0
-    lo, hi = 0.0, v_max
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if steady_turn_ltr(math, p, mid, kappa, alpha) <= target else (lo, mid)
-    return lo
+    """The largest speed [m/s] <= ``v_max`` below which every speed's steady turn keeps
+    |LTR_La| <= ``target`` (0: the bank alone is beyond it): :func:`admissible_speeds` at
+    one curvature."""
+    return float(admissible_speeds(p, v_max, [kappa], alpha, target,
+                                   iterations=iterations)[0])
 
 
-def admissible_speeds(p, v_max: float, kappa, alpha: float, target: float, *,
+def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
                       bias: float = 0.0, rough: float = 0.0, softening_mps: float = 0.05,
-                      iterations: int = BISECTION_ITERATIONS) -> np.ndarray:
+                      iterations: int = BISECTION_ITERATIONS,
+                      grid_mps: float = None) -> np.ndarray:
     """:func:`admissible_speed` at every curvature of ``kappa`` at once (numpy), to the
     MPC's constraint where given: |LTR_La(u) + bias| <= target - rough u sqrt(u +
-    softening) (its offset and its roughness tightening, :mod:`controllers.mpc.model`)."""
-    kappa = np.asarray(kappa, dtype=float)
+    softening) (its offset and its roughness tightening, :mod:`controllers.mpc.model`).
 
-    def ok(u):
-        return (np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias)
-                <= target - rough * u * np.sqrt(u + softening_mps))
-    lo, hi = np.zeros_like(kappa), np.full_like(kappa, float(v_max))
-    at_top = ok(hi)                  # as the scalar one: the top speed where it is safe
-    if at_top.all():                 # (a straight: no bisection)
-        return hi
+    The steady turn's |LTR| is not monotone in u beyond the machine's static roll capacity
+    (the quasi-static roll has no root there, :func:`estimator.models.roll_static_phi`:
+    a 6 m bend on a 25 % bank reads 0.70 at 6.2 m/s, 0.20 at 6.5 and 0.52 at 7), so a
+    bisection over [0, v_max] can land beyond a speed that tips (before 2026-12-23 it
+    returned v_max where the top speed read safe). The speeds are scanned upwards on a grid
+    (``grid_mps`` apart, :data:`STEERED_GRID_MPS`) to the first that breaks the constraint,
+    and bisected ``iterations`` times within that cell."""
+    kappa = np.asarray(kappa, dtype=float)
+    alpha = np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape)
+
+    def margin(u):
+        return (target - rough * u * np.sqrt(u + softening_mps)
+                - np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias))
+    u = _speed_grid(v_max, grid_mps)
+    last, n_grid = _last_kept(margin(u[:, None])), u.size
+    lo = u[np.maximum(last, 0)]
+    hi = u[np.minimum(last + 1, n_grid - 1)]
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        safe = ok(mid)
+        safe = margin(mid) >= 0.0
         lo, hi = np.where(safe, mid, lo), np.where(safe, hi, mid)
-    out = np.where(ok(hi), hi, lo)
-    out[~ok(np.zeros_like(kappa))] = 0.0
-    out[at_top] = float(v_max)
+    out = np.where(margin(hi) >= 0.0, hi, lo)
+    out[last == n_grid - 1] = float(v_max)
+    out[last < 0] = 0.0
     return out
+
+
+def _speed_grid(v_max: float, grid_mps: float | None) -> np.ndarray:
+    """The scan's speeds [m/s]: 0 to ``v_max``, at most ``grid_mps`` apart."""
+    step = STEERED_GRID_MPS if grid_mps is None else grid_mps
+    return np.linspace(0.0, float(v_max), max(2, int(math.ceil(v_max / step)) + 1))
+
+
+def _last_kept(margin: np.ndarray) -> np.ndarray:
+    """Per column of a (grid speeds x points) ``margin``: the index of the highest grid
+    speed at and below which every one keeps the constraint (margin >= 0; -1: not u = 0)."""
+    return np.logical_and.accumulate(margin >= 0.0, axis=0).sum(axis=0) - 1
 
 
 def braking_envelope(at_m, points_m, v_adm_mps, decel_mps2: float) -> np.ndarray:
@@ -81,3 +114,81 @@ def braking_envelope(at_m, points_m, v_adm_mps, decel_mps2: float) -> np.ndarray
     reach = np.where(s >= at, np.sqrt(v * v + 2.0 * decel_mps2 * np.maximum(s - at, 0.0)),
                      np.inf)
     return reach.min(axis=1)
+
+
+BEND_CURVATURE = 0.01            # a bend: contiguous points with |kappa| >= this [1/m] (R 100 m)
+REACHED_RAD = 0.02               # the steering reaches a bend within this of its demand [rad]
+
+
+def reachable_steering(demand_rad, steer0_rad: float, speeds_mps, step_m: float,
+                       rate_radps: float) -> np.ndarray:
+    """The steering angle [rad] at each point of ``demand_rad`` (every ``step_m`` [m] from
+    the machine) when the steering follows the demand from ``steer0_rad`` at most
+    ``rate_radps`` fast, i.e. rate x step / u per point at each speed u of ``speeds_mps``
+    (rows; u = 0 reaches the demand at once). Point 0 is the machine: its steering now."""
+    demand = np.asarray(demand_rad, dtype=float)
+    speeds = np.asarray(speeds_mps, dtype=float)
+    with np.errstate(divide="ignore"):
+        reach = np.where(speeds > 0.0, rate_radps * step_m / np.maximum(speeds, 1e-12), np.inf)
+    out = np.empty((speeds.size, demand.size))
+    d = np.full(speeds.size, float(steer0_rad))
+    out[:, 0] = d
+    for j in range(1, demand.size):
+        d = d + np.clip(demand[j] - d, -reach, reach)
+        out[:, j] = d
+    return out
+
+
+def unreached_bends(kappa, steer_rad, demand_rad, bend_curvature: float = BEND_CURVATURE,
+                    reached_rad: float = REACHED_RAD) -> np.ndarray:
+    """(rows of ``steer_rad`` x points) True at the points of a bend (a run of |kappa| >=
+    ``bend_curvature``) in which that row's steering never comes within ``reached_rad`` of
+    the bend's largest demand |atan(L kappa)| (a sign change passes the demand at 0: that
+    is not reaching the bend)."""
+    in_bend = np.abs(np.asarray(kappa, dtype=float)) >= bend_curvature
+    demand = np.abs(np.asarray(demand_rad, dtype=float))
+    out = np.zeros(steer_rad.shape, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, in_bend.astype(np.int8), 0]))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        peak = np.abs(steer_rad[:, start:stop]).max(axis=1, keepdims=True)
+        out[:, start:stop] = peak < demand[start:stop].max() - reached_rad
+    return out
+
+
+def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, steer0_rad: float,
+                              step_m: float, wheelbase_m: float, steer_max_rad: float,
+                              rate_radps: float, bias: float = 0.0, rough: float = 0.0,
+                              softening_mps: float = 0.05,
+                              grid_mps: float | None = None) -> np.ndarray:
+    """The largest speed [m/s] <= ``v_max`` at each point of the path's curvature ``kappa``
+    (every ``step_m`` from the machine; point 0 the sharper of it and the steering now) that
+    keeps the constraint of :func:`admissible_speeds` in the steady turn on the path's
+    curvature, or, in a bend the steering does not reach at that speed
+    (:func:`unreached_bends`), on the curvature it reaches there (:func:`reachable_steering`
+    of atan(L kappa)) where that allows more. The highest speed of a grid (``grid_mps``
+    apart) below which every grid speed keeps it, then the margin's linear interpolation to
+    the next (the steady turn's |LTR| is convex in u: the chord crosses the target below
+    it, on the safe side)."""
+    kappa = np.asarray(kappa, dtype=float)
+    alpha = np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape)[None, :]
+    u = _speed_grid(v_max, grid_mps)[:, None]
+    n_grid = u.shape[0]
+    demand = np.clip(np.arctan(wheelbase_m * kappa), -steer_max_rad, steer_max_rad)
+    steer = reachable_steering(demand, steer0_rad, u[:, 0], step_m, rate_radps)
+    k_path = kappa.copy()
+    k_path[0] = max(float(kappa[0]), math.tan(steer0_rad) / wheelbase_m, key=abs)
+    k_drv = np.tan(steer) / wheelbase_m
+    k_drv[:, 0] = k_path[0]
+    tightened = target - rough * u * np.sqrt(u + softening_mps)
+    margin = tightened - np.abs(M.steady_turn_ltr_la(np, p, u, k_path[None, :], alpha) + bias)
+    relaxed = tightened - np.abs(M.steady_turn_ltr_la(np, p, u, k_drv, alpha) + bias)
+    margin = np.where(unreached_bends(kappa, steer, demand), np.maximum(margin, relaxed), margin)
+    last = _last_kept(margin)                           # the last grid speed kept (-1: none)
+    lo, hi, cols = np.maximum(last, 0), np.minimum(last + 1, n_grid - 1), np.arange(kappa.size)
+    m0, m1 = margin[lo, cols], margin[hi, cols]
+    drop = m0 - m1
+    share = np.clip(np.where(drop > 0.0, m0 / np.where(drop > 0.0, drop, 1.0), 0.0), 0.0, 1.0)
+    out = u[lo, 0] + share * (u[hi, 0] - u[lo, 0])
+    out[last == n_grid - 1] = float(v_max)
+    out[last < 0] = 0.0
+    return out

@@ -10,6 +10,7 @@ import pytest
 
 import rollover_gym  # noqa: F401
 from controllers import MPCController, SpeedLimiter
+from controllers import speed_profile
 from controllers.mpc import speed_cap
 from controllers.mpc.speed_cap import (FLOOR_DECEL_SHARE, SPEED_PROFILE, capped_speed_bounds,
                                        profile_points)
@@ -50,12 +51,22 @@ def test_the_steady_turn_is_the_small_angle_roll_closed_form_at_low_lateral_acce
     assert turn_ltr(math, p, u, kappa, 0.0) * turn_ltr(math, p, u, -kappa, 0.0) < 0.0
 
 
-def test_the_vectorised_admissible_speeds_are_the_speed_limiters_bisection(params):
+def _dense_first_crossing(p, v_max, kappa, bank, target):
+    """Independent reference: the speed just below the first of 70 001 speeds (0.1 mm/s
+    apart) whose steady turn breaks the target."""
+    u = np.linspace(0.0, v_max, 70_001)
+    bad = np.flatnonzero(np.abs(turn_ltr(np, p, u, kappa, bank)) > target)
+    return v_max if bad.size == 0 else (0.0 if bad[0] == 0 else float(u[bad[0] - 1]))
+
+
+def test_the_admissible_speeds_are_the_first_crossing_of_a_dense_scan(params):
     kappas = np.array([0.0, 0.02, -0.05, 0.1, 0.2, -0.3])
     for bank in (0.0, 0.1, -0.15):
         vec = admissible_speeds(params, 7.0, kappas, bank, 0.6)
         one = [admissible_speed(params, 7.0, k, bank, 0.6) for k in kappas]
-        assert vec == pytest.approx(one, abs=1e-4)
+        dense = [_dense_first_crossing(params, 7.0, k, bank, 0.6) for k in kappas]
+        assert vec == pytest.approx(one, abs=1e-9)
+        assert vec == pytest.approx(dense, abs=2e-4)
     # at the admissible speed of a bend the steady |LTR| is the target (it binds) ...
     v = admissible_speed(params, 7.0, 0.2, 0.0, 0.6)
     assert 0.0 < v < 7.0 and steady_turn_ltr(math, params, v, 0.2, 0.0) == pytest.approx(0.6, abs=1e-3)
@@ -66,6 +77,22 @@ def test_the_vectorised_admissible_speeds_are_the_speed_limiters_bisection(param
     assert admissible_speeds(params, 7.0, [0.2], 0.0, 0.6, bias=-0.1)[0] < v
     assert admissible_speeds(params, 7.0, [0.2], 0.0, 0.6, bias=+0.1)[0] > v
     assert admissible_speeds(params, 7.0, [0.2], 0.0, 0.6, rough=0.01)[0] < v
+
+
+def test_beyond_the_roll_capacity_a_safe_reading_at_the_top_speed_is_not_taken(params):
+    """The steady turn's |LTR| is not monotone beyond the machine's static roll capacity
+    (the quasi-static roll has no root): a right bend of R 6 m on a 0.22 rad bank reads
+    above 0.65 at 6.2 m/s but below it again at 6.5 (2026-12-23, the MPC's profile on
+    ``acc_boom_raised_turn_cross25``). The admissible speed stops below the first speed
+    that breaks the target (before: v_max, because the top speed read safe)."""
+    kappa, bank = -1.0 / 6.0, 0.219
+    u = np.linspace(0.0, 7.0, 141)
+    ltr = np.abs(turn_ltr(np, params, u, kappa, bank))
+    first = int(np.flatnonzero(ltr > 0.61)[0])
+    assert np.any(ltr[first:] <= 0.61)                     # the model's non-monotone tail
+    v = admissible_speed(params, 7.0, kappa, bank, 0.61)
+    assert v < u[first] and v == pytest.approx(_dense_first_crossing(params, 7.0, kappa,
+                                                                     bank, 0.61), abs=2e-4)
 
 
 def test_the_profiles_coarser_bisection_stays_on_the_safe_side(params):
@@ -166,3 +193,83 @@ def test_the_profile_turns_the_measured_slope_with_the_paths_heading(params):
     assert np.all(worse <= held + 1e-9) and np.all(held <= better + 1e-9)
     assert worse[-1] < held[-1] - 0.05 and better[-1] > held[-1] + 0.05
     assert np.all(np.diff(held) <= 1e-9) and held[0] > held[-1]         # braking towards it
+
+
+RATE = math.radians(20.0)          # the machine's steering rate (params: steer_rate_radps)
+STEER_MAX = math.radians(35.0)
+
+
+def test_the_reachable_steering_moves_at_the_rate_per_metre_of_each_speed():
+    """A step of the demand from 0 to 0.5 rad: at u = 0 reached at once; at u the
+    steering moves rate / u per metre (20 deg/s at 5 m/s: 0.0698 rad/m, 0.5 rad after 7.2
+    m), never past the demand; a demand back to 0 is followed at the same rate."""
+    demand = np.r_[0.0, np.full(12, 0.5), np.zeros(3)]
+    speeds = np.array([0.0, 2.5, 5.0])
+    d = speed_profile.reachable_steering(demand, 0.0, speeds, 1.0, RATE)
+    assert np.array_equal(d[0], demand) and np.all(d[:, 0] == 0.0)
+    per_m = RATE / 5.0
+    assert d[2, 1:8] == pytest.approx(per_m * np.arange(1, 8))
+    assert d[2, 8] == pytest.approx(0.5) and np.all(d <= 0.5 + 1e-12)
+    assert d[1, 4] == pytest.approx(0.5)                   # 0.1396 rad/m: 4 m
+    assert d[2, 13] == pytest.approx(0.5 - per_m) and np.all(np.abs(np.diff(d[2])) <= per_m + 1e-12)
+
+
+def test_the_steered_admissible_speeds_are_the_steady_turns_on_a_long_arc(params):
+    """On an arc entered with its steering already set (a long bend), the steering reaches
+    nothing new: the steered speeds are the path's steady-turn bisection, within the grid's
+    interpolation and never above it (the chord of a convex |LTR(u)| crosses the target
+    first); a bend beyond the steering's lock (kappa 0.3 > tan 35 deg / 3.6 m = 0.194),
+    entered at the lock, counts as reached: its speed stays the path's steady turn."""
+    for kappa, bank in ((0.1, 0.0), (0.15, 0.05), (-0.05, -0.1), (0.0, 0.2)):
+        path = np.full(40, kappa)
+        steered = speed_profile.steered_admissible_speeds(
+            params, 7.0, path, bank, 0.6, steer0_rad=math.atan(3.6 * kappa), step_m=1.0,
+            wheelbase_m=3.6, steer_max_rad=STEER_MAX, rate_radps=RATE)
+        bisected = admissible_speeds(params, 7.0, path, bank, 0.6)
+        assert np.all(steered <= bisected + 1e-9)
+        assert np.all(bisected - steered <= 0.02)
+    lock = speed_profile.steered_admissible_speeds(
+        params, 7.0, np.full(10, 0.3), 0.0, 0.6, steer0_rad=STEER_MAX, step_m=1.0,
+        wheelbase_m=3.6, steer_max_rad=STEER_MAX, rate_radps=RATE)
+    assert lock == pytest.approx(admissible_speed(params, 7.0, 0.3, 0.0, 0.6), abs=0.02)
+
+
+def test_a_lane_changes_short_arcs_are_not_driven_at_their_steady_turn(params):
+    """A double lane change of 3 m arcs at R 6 m (-, +, + (6 m), -: the generator's
+    lane_change family): the path's steady turn allows 4.1 m/s (the profile before
+    2026-12-23, which slowed the MPC from 6.2 to 3.8 m/s there and put it 1.5 m off the
+    tramline on gen_acc_s4_017, the driver 0.65 m at 6.2 m/s, max |LTR| 0.5). The steering
+    (20 deg/s) cannot follow it at speed: every point allows more than the path's steady
+    turn, and at each allowed speed the steady turn on the curvature the steering reaches
+    there at that speed keeps the target (an independent recomputation)."""
+    kappa = np.r_[np.zeros(10), np.full(3, -1 / 6), np.full(6, 1 / 6), np.full(3, -1 / 6),
+                  np.zeros(20)]
+    kw = dict(steer0_rad=0.0, step_m=1.0, wheelbase_m=3.6, steer_max_rad=STEER_MAX,
+              rate_radps=RATE)
+    steered = speed_profile.steered_admissible_speeds(params, 6.94, kappa, 0.0, 0.6, **kw)
+    path = admissible_speeds(params, 6.94, kappa, 0.0, 0.6)
+    assert path.min() < 4.5 and np.all(steered >= path - 1e-9) and steered.min() > 6.0
+    for j, v in enumerate(steered):
+        d = speed_profile.reachable_steering(np.arctan(3.6 * kappa), 0.0, [v], 1.0, RATE)[0]
+        k = math.tan(d[j]) / 3.6 if j else kappa[0]
+        assert steady_turn_ltr(math, params, v, k, 0.0) <= 0.6 + 1e-3
+    # arcs of 15 / 30 m are long enough for the steering to follow at the bend's speed:
+    # the steered speeds fall to the path's steady turn
+    long = np.r_[np.zeros(10), np.full(15, -1 / 6), np.full(30, 1 / 6), np.full(15, -1 / 6),
+                 np.zeros(10)]
+    steered = speed_profile.steered_admissible_speeds(params, 6.94, long, 0.0, 0.6, **kw)
+    assert steered.min() == pytest.approx(admissible_speeds(params, 6.94, long, 0.0, 0.6).min(),
+                                          abs=0.05)
+
+
+def test_the_mpc_keeps_a_lane_change_at_speed_on_the_tramline():
+    """Closed loop, ``gen_acc_s4_017`` (a tuning seed: a double lane change of 29 deg arcs
+    at R 6 m, 22 km/h), the default ``mpc``: the steered profile sees that the steering
+    cannot follow the 3 m arcs at speed and keeps the driver's speed (2026-12-23: 0.67 m
+    off, 16.2 s, max |LTR| 0.50; with the path's steady turn, ``steered_profile=false``,
+    it slowed to 3.8 m/s where the driver's shorter look-ahead overshoots: 1.49 m, 18.4 s;
+    the driver alone 0.65 m, 15.5 s)."""
+    row = run_job(Job("mpc", "generated:accident:1:4", "gen_acc_s4_017", 0))
+    assert not row.get("error")
+    assert row["safe_completion"] and row["max_path_error_m"] <= 1.0
+    assert row["completion_time_s"] <= 17.0 and row["max_abs_ltr_la_true"] <= 0.85

@@ -26,7 +26,7 @@ import numpy as np
 from estimator import models as M
 from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
 
-from ..speed_profile import admissible_speeds, braking_envelope
+from ..speed_profile import admissible_speeds, braking_envelope, steered_admissible_speeds
 from .roughness import SPEED_SOFTENING_MPS
 
 PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
@@ -57,7 +57,8 @@ def path_heading_change(kappa, step_m: float) -> np.ndarray:
 
 def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, target_ltr: float,
                decel_mps2: float, speed_max_mps: float, wheelbase_m: float, bias: float = 0.0,
-               rough: float = 0.0) -> np.ndarray:
+               rough: float = 0.0, steer_max_rad: float = math.pi / 2,
+               steer_rate_radps: float | None = None) -> np.ndarray:
     """The profile's speed bound [m/s] at the distances ``ahead_m`` (module docstring);
     ``bank_rad`` the measured (roll, pitch) [rad], turned with the path's heading as the
     MPC's terrain preview does (``estimator.models.bank_after_yaw``: a bend onto a side
@@ -71,10 +72,17 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
                                  path_heading_change(kappa, PROFILE_STEP_M))[0]
     else:
         alpha = np.full_like(kappa, float(bank_rad))
-    kappa[0] = max(kappa[0], math.tan(steer_rad) / wheelbase_m, key=abs)
-    v_adm = admissible_speeds(p, speed_max_mps, kappa, alpha, target_ltr, bias=bias,
-                              rough=rough, softening_mps=SPEED_SOFTENING_MPS,
-                              iterations=PROFILE_BISECTION_ITERATIONS)
+    if steer_rate_radps is None:            # the path's curvature, reached at any speed
+        kappa[0] = max(kappa[0], math.tan(steer_rad) / wheelbase_m, key=abs)
+        v_adm = admissible_speeds(p, speed_max_mps, kappa, alpha, target_ltr, bias=bias,
+                                  rough=rough, softening_mps=SPEED_SOFTENING_MPS,
+                                  iterations=PROFILE_BISECTION_ITERATIONS)
+    else:                                   # the curvature the steering reaches at speed
+        v_adm = steered_admissible_speeds(
+            p, speed_max_mps, kappa, alpha, target_ltr, steer0_rad=steer_rad,
+            step_m=PROFILE_STEP_M, wheelbase_m=wheelbase_m, steer_max_rad=steer_max_rad,
+            rate_radps=steer_rate_radps, bias=bias, rough=rough,
+            softening_mps=SPEED_SOFTENING_MPS)
     return braking_envelope(ahead_m, points, v_adm, decel_mps2)
 
 
@@ -100,6 +108,7 @@ class SpeedProfileMixin:
     speed_profile = 0.0         # the profile's braking deceleration [m/s^2]; 0: off
     profile_margin = 0.0        # its LTR target below the MPC's constraint
     speed_caps_mps = None
+    steered_profile = True      # the curvature the steering reaches at speed (else the path's)
 
     def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
         """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
@@ -115,7 +124,9 @@ class SpeedProfileMixin:
         bank = q["bank"][:2] if self.terrain_preview else float(q["bank"][0])
         caps = speed_caps(env, p, at_m, v_hi_mps, d0, bank, target,
                           self.speed_profile, m.speed_max_mps, m.wheelbase_m,
-                          bias=float(q["bias"][0]), rough=float(q["rough"][0]))
+                          bias=float(q["bias"][0]), rough=float(q["rough"][0]),
+                          steer_max_rad=m.steer_max_rad,
+                          steer_rate_radps=m.steer_rate_radps if self.steered_profile else None)
         self.speed_caps_mps = caps
         self._ub_plan = capped_speed_bounds(self._ubz, self._X.slices["v"], caps, v0,
                                             self.dt, m.brake_decel_max_mps2)
