@@ -88,8 +88,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                                it runs min(pin_max_iter, max_iter))
     speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
-    steered_profile     -      that profile on the curvature the rate-limited steering
-                               reaches at each speed (else the path's; .speed_cap)
+    steered_profile     -      that profile on the curvature the steering can reach
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -148,9 +147,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
         self.steering, self.swerve_slack = steering, float(swerve_slack)
-        self.pin_margin, self.speed_profile, self.profile_margin = (
-            float(pin_margin), float(speed_profile), float(profile_margin))
-        self.steered_profile = bool(steered_profile)
+        self.pin_margin, self.speed_profile, self.profile_margin, self.steered_profile = (
+            float(pin_margin), float(speed_profile), float(profile_margin), bool(steered_profile))
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter, pin_max_iter)
