@@ -273,3 +273,17 @@ def test_the_mpc_keeps_a_lane_change_at_speed_on_the_tramline():
     assert not row.get("error")
     assert row["safe_completion"] and row["max_path_error_m"] <= 1.0
     assert row["completion_time_s"] <= 17.0 and row["max_abs_ltr_la_true"] <= 0.85
+
+
+def test_a_bend_counts_as_reached_only_at_its_largest_demand():
+    """A lane change sampled every metre has points of small curvature where the arcs
+    change sign (the route's -0.021, 0.064 between -1/6 and +1/6): the steering passing
+    through 0 there meets the demand without having reached the bend; only coming within
+    REACHED_RAD of the bend's largest demand counts. A straight is never a bend."""
+    kappa = np.r_[0.0, 0.0, -1 / 6, -1 / 6, -0.021, 1 / 6, 1 / 6, 0.064, -1 / 6, 0.0, 0.0]
+    demand = np.arctan(3.6 * kappa)
+    steer = speed_profile.reachable_steering(demand, 0.0, [0.0, 6.0], 1.0, RATE)
+    out = speed_profile.unreached_bends(kappa, steer, demand)
+    assert not out[0].any()                           # u = 0 follows the demand at once
+    assert out[1, 2:9].all() and not out[1, [0, 1, 9, 10]].any()
+    assert abs(steer[1, 4] - demand[4]) < speed_profile.REACHED_RAD   # passes through 0
