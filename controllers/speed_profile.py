@@ -61,7 +61,7 @@ def admissible_speed(p, v_max: float, kappa: float, alpha: float, target: float,
 def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
                       bias: float = 0.0, rough: float = 0.0, softening_mps: float = 0.05,
                       iterations: int = BISECTION_ITERATIONS,
-                      grid_mps: float = None) -> np.ndarray:
+                      grid_mps: float | None = None) -> np.ndarray:
     """:func:`admissible_speed` at every curvature of ``kappa`` at once (numpy), to the
     MPC's constraint where given: |LTR_La(u) + bias| <= target - rough u sqrt(u +
     softening) (its offset and its roughness tightening, :mod:`controllers.mpc.model`).

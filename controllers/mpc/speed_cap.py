@@ -10,7 +10,10 @@ metre ahead the steady-turn admissible speed of the path's curvature (the curvat
 driver steers by, PREVIEW_ANTICIPATION x his look-ahead early; at the machine the sharper
 of it and the steering now) on the bank measured now turned with the path's heading (the
 terrain preview's planar slope), to the constraint the plan is held to (``limit -
-profile_margin`` minus the offset's tightening, with its bias and roughness term), :func:`controllers.speed_profile.admissible_speeds`; then
+profile_margin`` minus the offset's tightening, with its bias and roughness term), :func:`controllers.speed_profile.admissible_speeds`;
+since decision 68 (``steered_profile``, the default) a short bend the steering cannot follow
+at speed is taken at the curvature it reaches, :func:`controllers.speed_profile.
+steered_admissible_speeds`; then
 the braking envelope at ``decel_mps2`` (:func:`controllers.speed_profile.braking_envelope`)
 bounds the plan's predicted speeds v_1..v_N. The bound never goes below the speed that
 braking at half the machine's limit reaches from the speed now (:data:`FLOOR_DECEL_SHARE`),
@@ -35,9 +38,9 @@ FLOOR_EPS_MPS = 0.05          # ... plus this (fatrop's interior point needs lb 
 # the default braking of the profile [m/s^2]: on the tuning seeds (accident +
 # generated:accident:20:7) 0.6 gave 7/29 safe completions, 1.0 gave 6 (docs/controllers.md)
 SPEED_PROFILE = 0.6
-# the profile's bisection steps: v_max / 2^10 (7 mm/s at 7 m/s, on the safe side) is far
-# below what a plan's speed bound needs; 18 (the speed limiter's) cost 21 vectorised
-# evaluations of the steady turn per control step, 16 % of the MPC's act (docs/benchmarks.md)
+# the path profile's (``steered_profile=False``) bisection steps within the scan's 0.25 m/s
+# cell: 0.25 / 2^10 m/s, far below what a plan's speed bound needs; 18 (the speed
+# limiter's) cost 16 % of the MPC's act before the scan (docs/benchmarks.md)
 PROFILE_BISECTION_ITERATIONS = 10
 
 
