@@ -77,8 +77,7 @@ def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
     alpha = np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape)
 
     def margin(u):
-        return (target - rough * u * np.sqrt(u + softening_mps)
-                - np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias))
+        return constraint_margin(p, u, kappa, alpha, target, bias, rough, softening_mps)
     u = _speed_grid(v_max, grid_mps)
     last, n_grid = _last_kept(margin(u[:, None])), u.size
     lo = u[np.maximum(last, 0)]
@@ -91,6 +90,14 @@ def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
     out[last == n_grid - 1] = float(v_max)
     out[last < 0] = 0.0
     return out
+
+
+def constraint_margin(p, u, kappa, alpha, target: float, bias: float, rough: float,
+                      softening_mps: float):
+    """The steady turn's room below the MPC's constraint (numpy, broadcast): target - rough
+    u sqrt(u + softening) - |LTR_La(u) + bias|; >= 0 keeps it."""
+    return (target - rough * u * np.sqrt(u + softening_mps)
+            - np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias))
 
 
 def _speed_grid(v_max: float, grid_mps: float | None) -> np.ndarray:
@@ -179,10 +186,11 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
     k_path[0] = max(float(kappa[0]), math.tan(steer0_rad) / wheelbase_m, key=abs)
     k_drv = np.tan(steer) / wheelbase_m
     k_drv[:, 0] = k_path[0]
-    tightened = target - rough * u * np.sqrt(u + softening_mps)
-    margin = tightened - np.abs(M.steady_turn_ltr_la(np, p, u, k_path[None, :], alpha) + bias)
-    relaxed = tightened - np.abs(M.steady_turn_ltr_la(np, p, u, k_drv, alpha) + bias)
-    margin = np.where(unreached_bends(kappa, steer, demand), np.maximum(margin, relaxed), margin)
+    margin = constraint_margin(p, u, k_path[None, :], alpha, target, bias, rough, softening_mps)
+    unreached = unreached_bends(kappa, steer, demand)
+    if unreached.any():                     # (a straight or a long bend: nothing to relax)
+        relaxed = constraint_margin(p, u, k_drv, alpha, target, bias, rough, softening_mps)
+        margin = np.where(unreached, np.maximum(margin, relaxed), margin)
     last = _last_kept(margin)                           # the last grid speed kept (-1: none)
     lo, hi, cols = np.maximum(last, 0), np.minimum(last + 1, n_grid - 1), np.arange(kappa.size)
     m0, m1 = margin[lo, cols], margin[hi, cols]
