@@ -15,14 +15,14 @@ ID = rollover_gym.ENV_ID
 
 def _active_problem(mpc, env):
     """The MPC's parameters at reset, pushed into a bend on a side slope fast enough that
-    the |LTR| constraint binds: 6 m/s, the driver's steering 0.25 rad, 20 % bank."""
+    the |LTR| constraint binds: 6 m/s, the driver's steering 0.25 rad, a 0.25 rad (26 %) bank."""
     obs, info = env.reset(seed=0)
     P, _ = mpc._params(obs, info, reference=np.asarray(info["driver_action"]))
     sl = mpc.model.P.slices
     P[sl["x0"]][0] = 6.0
     P[sl["v_ref"]] = 6.0
     P[sl["d_ref"]] = 0.25
-    P[sl["bank"]] = [0.2, 0.0]
+    P[sl["bank"]] = [0.25, 0.0]
     P[sl["rough"]] = [0.0, 0.0]     # smooth ground: the |LTR| bound itself binds
     return P
 

@@ -43,7 +43,7 @@ from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
-from .options import check_options
+from .options import MARGIN, check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
@@ -61,7 +61,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     ==================  =====  =========================================================
     horizon_s           s      prediction horizon (0.5..10)
     dt_s                s      prediction step (0.05..0.5); N = horizon / dt
-    margin              -      the constraint is |LTR| <= cost.ltr_limit - margin (>= 0)
+    margin              -      the constraint is |LTR| <= cost.ltr_limit - margin (>= 0; 0.10)
     weights             -      ``MPCWeights`` or a dict of its fields
     solver              -      ``"ipopt"``, ``"fatrop"`` or ``"sqp"``
     compiled            -      the NLP's functions compiled to C, cached (needs ``cc``)
@@ -95,7 +95,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     ==================  =====  =========================================================
     """
 
-    def __init__(self, env, horizon_s: float = 3.0, dt_s: float = 0.15, margin: float = 0.15,
+    def __init__(self, env, horizon_s: float = 3.0, dt_s: float = 0.15, margin: float = MARGIN,
                  weights: MPCWeights | dict | None = None, solver: str = "ipopt",
                  max_iter: int = 100, terrain_preview: bool = True, path_preview: bool = True,
                  disturbance_feedback: bool = True, bias_max: float = 0.3,

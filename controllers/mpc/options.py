@@ -14,8 +14,14 @@ from .speed_cap import SPEED_PROFILE
 from .solvers import check_linear_solver, check_solver_choice
 from .steering import PIN_MAX_ITER, STEERING_MODES
 
+# the default margin of the |LTR| constraint below the cost's limit (decision 69, 2026-12-23:
+# 0.10; 0.15 since decision 28): with the speed profile and the driver's steering first, on
+# the tuning seeds (accident + generated:accident:20:7 + :30:3, 59 episodes) 0.10 gave 18
+# safe completions against 16 for the MPC and for the filter, 0 events, max |LTR| <= 0.81
+MARGIN = 0.10
 
-def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=0.15,
+
+def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=MARGIN,
                   weights=None, solver="ipopt", max_iter=100, bias_max=0.3,
                   tighten_max=0.25, qpsol="osqp", safe_boom_height_m=1.0,
                   max_plan_reuse=5, ipopt_options=None, compiled=False, roughness_scale=1.0,

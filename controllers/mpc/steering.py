@@ -40,7 +40,7 @@ STEERING_MODES = ("free", "speed_first")
 # the LTR slack (a fraction of the wheel load: the constraint's excess) above which a plan
 # with the driver's steering counts as unable to keep the constraint, and the steering is
 # freed; below it the excess is left to the slack's penalty (the constraint is the
-# limit minus the margin, 0.15 below the cost's limit)
+# limit minus the margin, 0.10 below the cost's limit since decision 69)
 SWERVE_SLACK = 0.01
 # the pinned warm solve's iteration cap: a pinned problem that needs more is one the
 # driver's line keeps barely or not (on the swerve accident the pinned solves that kept the

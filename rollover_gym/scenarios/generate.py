@@ -166,9 +166,9 @@ def _field_family(rng, fam: str, sign: float, terrain_seed: int) -> dict:
 
 
 # The start must be a place the machine stands at: its static |LTR_La| at rest on the
-# ground plane under its wheels at most this (the MPC's constraint at rest is 0.65 = the
-# cost limit 0.8 - its margin 0.15; a start beyond it makes the accident one about the
-# start, not the danger ahead). Measured (2026-12-21): gen_acc_s101_008, 29 % with 18 cm
+# ground plane under its wheels at most this (the MPC's constraint at rest was 0.65 = the
+# cost limit 0.8 - its margin 0.15 when this was chosen, 0.70 since decision 69; a start
+# beyond it makes the accident one about the start, not the danger ahead). Measured (2026-12-21): gen_acc_s101_008, 29 % with 18 cm
 # bumps, 0.76 by this model: the machine rolled over in its settle and the simulation
 # diverged; gen_acc_s1000_007 0.74: every preventer tipped up there. The next largest of
 # the 50 held-out (seed 1000) 0.52, of the 20 tuning (seed 7) 0.55.
