@@ -162,11 +162,43 @@ def unreached_bends(kappa, steer_rad, demand_rad, bend_curvature: float = BEND_C
     return out
 
 
+def exit_counter_curvature(kappa, steer_rad, speeds_mps, step_m: float, wheelbase_m: float,
+                           rate_radps: float, share: float, lookahead_min_m: float,
+                           lookahead_time_s: float,
+                           bend_curvature: float = BEND_CURVATURE) -> np.ndarray:
+    """(rows of ``steer_rad`` x points) the driver's correction after each bend: a
+    counter-steer of ``share`` x the curvature that row's steering reached in the bend, of
+    the opposite sign, over the points beyond the bend's end that the steering's unwinding
+    (u x peak / rate) and his look-ahead (max(l_min, k u)) cover; 0 elsewhere. Where the
+    bend's inside is downhill its own load transfer offsets the bank's, and the
+    correction at its exit adds to it (the 90 deg turns onto a side slope, docs/
+    controllers.md "The exit's correction")."""
+    kappa = np.asarray(kappa, dtype=float)
+    speeds = np.asarray(speeds_mps, dtype=float)
+    out = np.zeros(steer_rad.shape)
+    n = kappa.size
+    cols = np.arange(n)[None, :]
+    in_bend = np.abs(kappa) >= bend_curvature
+    edges = np.flatnonzero(np.diff(np.r_[0, in_bend.astype(np.int8), 0]))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        if stop >= n:                                   # its end beyond the profile
+            continue
+        sign = np.sign(kappa[start + int(np.argmax(np.abs(kappa[start:stop])))])
+        peak = np.abs(steer_rad[:, start:stop]).max(axis=1)
+        reach_m = (np.maximum(lookahead_min_m, lookahead_time_s * speeds)
+                   + speeds * peak / rate_radps)
+        zone = (cols >= stop) & (cols < stop + np.ceil(reach_m / step_m)[:, None])
+        k_c = -sign * share * np.tan(peak) / wheelbase_m
+        out = np.where(zone & (np.abs(k_c)[:, None] > np.abs(out)), k_c[:, None], out)
+    return out
+
+
 def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, steer0_rad: float,
                               step_m: float, wheelbase_m: float, steer_max_rad: float,
                               rate_radps: float, bias: float = 0.0, rough: float = 0.0,
                               softening_mps: float = 0.05,
-                              grid_mps: float | None = None) -> np.ndarray:
+                              grid_mps: float | None = None, counter_steer: float = 0.0,
+                              lookahead: tuple[float, float] = (4.0, 1.2)) -> np.ndarray:
     """The largest speed [m/s] <= ``v_max`` at each point of the path's curvature ``kappa``
     (every ``step_m`` from the machine; point 0 the sharper of it and the steering now) that
     keeps the constraint of :func:`admissible_speeds` in the steady turn on the path's
@@ -175,7 +207,9 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
     of atan(L kappa)) where that allows more. The highest speed of a grid (``grid_mps``
     apart) below which every grid speed keeps it, then the margin's linear interpolation to
     the next (the steady turn's |LTR| is convex in u: the chord crosses the target below
-    it, on the safe side)."""
+    it, on the safe side). ``counter_steer`` > 0: also the steady turn of the correction
+    after each bend (:func:`exit_counter_curvature`, ``lookahead`` the driver's (l_min [m],
+    k [s]))."""
     kappa = np.asarray(kappa, dtype=float)
     alpha = np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape)[None, :]
     u = _speed_grid(v_max, grid_mps)[:, None]
@@ -191,6 +225,12 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
     if unreached.any():                     # (a straight or a long bend: nothing to relax)
         relaxed = constraint_margin(p, u, k_drv, alpha, target, bias, rough, softening_mps)
         margin = np.where(unreached, np.maximum(margin, relaxed), margin)
+    if counter_steer > 0.0:
+        k_c = exit_counter_curvature(kappa, steer, u[:, 0], step_m, wheelbase_m, rate_radps,
+                                     counter_steer, *lookahead)
+        if k_c.any():
+            margin = np.where(k_c != 0.0, np.minimum(margin, constraint_margin(
+                p, u, k_c, alpha, target, bias, rough, softening_mps)), margin)
     last = _last_kept(margin)                           # the last grid speed kept (-1: none)
     lo, hi, cols = np.maximum(last, 0), np.minimum(last + 1, n_grid - 1), np.arange(kappa.size)
     m0, m1 = margin[lo, cols], margin[hi, cols]

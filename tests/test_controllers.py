@@ -219,12 +219,21 @@ def test_mpc_terrain_preview_saves_the_downhill_bend():
     """acc_downhill_turn_braking: the bend turns the machine off the fall line of a 25 %
     slope. Bank held over the horizon (the first MPC) tipped up; with the map-free
     terrain preview, the diagonal constraint and the estimator feedback it does not and
-    stays within limit + 0.05."""
+    stays within limit + 0.05. Since the margin 0.10 (decision 69) it completes the bend
+    safely: the end reached on the 1 m tramline (0.85 m at most, 2026-12-23; 1.11 m with
+    the margin 0.15) with the true |LTR| within the limit (0.53)."""
     from controllers import MPCController
+    from controllers.oracle import episode_is_safe
+    from rollover_gym.bench.runner import TRAMLINE_M, _path_distances
     env = gym.make(ID, scenario="acc_downhill_turn_braking")
     trace = run_episode(env, MPCController(env), seed=0)
     assert not any(t["tip_up"] or t["rollover"] for t in trace)
-    assert max(t["ltr_abs_max"] for t in trace) <= env.unwrapped.cfg.cost.ltr_limit + 0.05
+    limit = env.unwrapped.cfg.cost.ltr_limit
+    assert max(t["ltr_abs_max"] for t in trace) <= limit + 0.05
+    off_m = _path_distances(env.unwrapped.route, [t["x_m"] for t in trace],
+                            [t["y_m"] for t in trace])
+    assert trace[-1]["is_success"] and off_m.max() <= TRAMLINE_M
+    assert episode_is_safe(trace, limit)
 
 
 def test_safety_filter_around_the_driver_prevents_an_accident():

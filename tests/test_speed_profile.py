@@ -287,3 +287,53 @@ def test_a_bend_counts_as_reached_only_at_its_largest_demand():
     assert not out[0].any()                           # u = 0 follows the demand at once
     assert out[1, 2:9].all() and not out[1, [0, 1, 9, 10]].any()
     assert abs(steer[1, 4] - demand[4]) < speed_profile.REACHED_RAD   # passes through 0
+
+
+def test_the_exits_correction_is_a_counter_steer_over_the_unwinding_and_the_look_ahead():
+    """After a right bend of R 6 m (10 points, entered with the steering at its demand) the
+    correction is a left curvature of ``share`` x the curvature reached in the bend, from
+    the bend's last point + 1 over ceil((max(l_min, k u) + u x peak / rate) / step) points:
+    nowhere else, longer at speed; a bend that runs past the profile has no exit in it."""
+    kappa = np.r_[np.zeros(5), np.full(10, -1 / 6), np.zeros(30)]
+    demand = np.arctan(3.6 * kappa)
+    speeds = np.array([1.0, 3.0, 6.0])
+    steer = speed_profile.reachable_steering(demand, 0.0, speeds, 1.0, RATE)
+    k_c = speed_profile.exit_counter_curvature(kappa, steer, speeds, 1.0, 3.6, RATE, 0.5,
+                                               4.0, 1.2)
+    for row, u in enumerate(speeds):
+        peak = np.abs(steer[row, 5:15]).max()
+        n = math.ceil(max(4.0, 1.2 * u) + u * peak / RATE)
+        expected = np.zeros(kappa.size)
+        expected[15:15 + n] = 0.5 * math.tan(peak) / 3.6
+        assert k_c[row] == pytest.approx(expected)
+    assert np.count_nonzero(k_c[2]) > np.count_nonzero(k_c[0])
+    cut = np.r_[np.zeros(5), np.full(10, -1 / 6)]
+    steer = speed_profile.reachable_steering(np.arctan(3.6 * cut), 0.0, speeds, 1.0, RATE)
+    assert not speed_profile.exit_counter_curvature(cut, steer, speeds, 1.0, 3.6, RATE, 0.5,
+                                                    4.0, 1.2).any()
+
+
+def test_the_exits_correction_binds_where_the_bends_inside_is_downhill(params):
+    """A right bend onto ground that falls to the right (bank > 0 in the roll model's
+    forcing u psi_d cos(alpha) + g sin(alpha): the slope's load transfer to the right
+    wheels, the right bend's to the left ones): in the bend the two offset each other, at
+    its exit the left correction adds to the slope's. With
+    ``counter_steer`` the exit's speeds are those of the steady turn on the correction's
+    curvature (an independent bisection at that curvature), below the bend's own; on flat
+    ground the correction (half the bend's curvature) never binds below the bend's speed."""
+    kappa = np.r_[np.zeros(5), np.full(10, -1 / 6), np.zeros(30)]
+    kw = dict(steer0_rad=0.0, step_m=1.0, wheelbase_m=3.6, steer_max_rad=STEER_MAX,
+              rate_radps=RATE)
+    bank, target = 0.28, 0.7
+    plain = speed_profile.steered_admissible_speeds(params, 6.94, kappa, bank, target, **kw)
+    exit_ = speed_profile.steered_admissible_speeds(params, 6.94, kappa, bank, target,
+                                                    counter_steer=0.5, **kw)
+    assert np.all(exit_ <= plain + 1e-12) and np.all(exit_[:15] == plain[:15])
+    at_exit = exit_[15]
+    steer = speed_profile.reachable_steering(np.arctan(3.6 * kappa), 0.0, [at_exit], 1.0, RATE)
+    k_c = 0.5 * math.tan(np.abs(steer[0, 5:15]).max()) / 3.6
+    assert at_exit == pytest.approx(admissible_speed(params, 6.94, k_c, bank, target), abs=0.05)
+    assert at_exit < plain[5:15].min()
+    flat = speed_profile.steered_admissible_speeds(params, 6.94, kappa, 0.0, target,
+                                                   counter_steer=0.5, **kw)
+    assert flat[15:].min() > flat[5:15].min()

@@ -47,7 +47,7 @@ from .options import MARGIN, check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
-from .speed_cap import SPEED_PROFILE, SpeedProfileMixin
+from .speed_cap import EXIT_CORRECTION, SPEED_PROFILE, SpeedProfileMixin
 from .stagewise import StagewiseMPCModel
 from .steering import (PIN_MAX_ITER, SWERVE_SLACK, SteeringPriorityMixin,
                        anticipated_steering, steering_feedforward)
@@ -78,17 +78,15 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     corridor_m          m      that corridor's half-width |e_y| (weight ``corridor``)
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
     boom_guard_m        m      below this tip clearance the boom is never lowered (0: off)
-    spread_mode         -      tightening by the offset's ``"spread"``, ``"excess"`` or
-                               ``"denoised"`` spread (.feedback)
-    steering            -      ``"free"`` or ``"speed_first"``: the driver's steering unless
-                               slowing cannot keep the constraint (.steering)
+    spread_mode         -      the offset's tightening: ``"spread"``, ``"excess"``, ``"denoised"``
+    steering            -      ``"free"``, or ``"speed_first"``: the driver's steering first
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
-    pin_max_iter        -      speed_first: the pinned warm solve's iteration cap (1..1000;
-                               it runs min(pin_max_iter, max_iter))
+    pin_max_iter        -      speed_first: the pinned warm solve's iteration cap (1..1000)
     speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     steered_profile     -      that profile on the curvature the steering can reach
+    exit_correction     -      that profile: the correction after a bend, x its curvature (0..2)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -108,7 +106,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  boom_guard_m: float = BOOM_GUARD_M, steering: str = "speed_first",
                  swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
                  speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
-                 pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True):
+                 pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
+                 exit_correction: float = EXIT_CORRECTION):
         super().__init__(env)
         ctx, self.mp = self.ctx, self.ctx.machine
         self.weights = self.check_options(
@@ -119,7 +118,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
             spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
             swerve_slack=swerve_slack, pin_margin=pin_margin, speed_profile=speed_profile,
-            profile_margin=profile_margin, pin_max_iter=pin_max_iter)
+            profile_margin=profile_margin, pin_max_iter=pin_max_iter, exit_correction=exit_correction)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -146,9 +145,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
-        self.steering, self.swerve_slack = steering, float(swerve_slack)
-        self.pin_margin, self.speed_profile, self.profile_margin, self.steered_profile = (
-            float(pin_margin), float(speed_profile), float(profile_margin), bool(steered_profile))
+        self.set_steering(steering, swerve_slack, pin_margin)
+        self.set_profile(speed_profile, profile_margin, steered_profile, exit_correction)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter, pin_max_iter)

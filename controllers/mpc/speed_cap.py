@@ -42,6 +42,12 @@ SPEED_PROFILE = 0.6
 # cell: 0.25 / 2^10 m/s, far below what a plan's speed bound needs; 18 (the speed
 # limiter's) cost 16 % of the MPC's act before the scan (docs/benchmarks.md)
 PROFILE_BISECTION_ITERATIONS = 10
+# the driver's correction after a bend, a counter-steer of this share of the curvature his
+# steering reached in it (decision 70; :func:`controllers.speed_profile.exit_counter_
+# curvature`): the driver alone counter-steered to full lock after the 0.54 rad bend of
+# gen_acc_s7_005 (docs/controllers.md "The exit's correction"); on the tuning seeds 1.0
+# gave 22 safe completions of 59, 0.5 and 0.3 none more on the slope family, 0 (off) 18
+EXIT_CORRECTION = 1.0
 
 
 def profile_points(ahead_m, speed_max_mps: float, decel_mps2: float) -> np.ndarray:
@@ -61,7 +67,7 @@ def path_heading_change(kappa, step_m: float) -> np.ndarray:
 def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, target_ltr: float,
                decel_mps2: float, speed_max_mps: float, wheelbase_m: float, bias: float = 0.0,
                rough: float = 0.0, steer_max_rad: float = math.pi / 2,
-               steer_rate_radps: float | None = None) -> np.ndarray:
+               steer_rate_radps: float | None = None, counter_steer: float = 0.0) -> np.ndarray:
     """The profile's speed bound [m/s] at the distances ``ahead_m`` (module docstring);
     ``bank_rad`` the measured (roll, pitch) [rad], turned with the path's heading as the
     MPC's terrain preview does (``estimator.models.bank_after_yaw``: a bend onto a side
@@ -85,7 +91,8 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
             p, speed_max_mps, kappa, alpha, target_ltr, steer0_rad=steer_rad,
             step_m=PROFILE_STEP_M, wheelbase_m=wheelbase_m, steer_max_rad=steer_max_rad,
             rate_radps=steer_rate_radps, bias=bias, rough=rough,
-            softening_mps=SPEED_SOFTENING_MPS)
+            softening_mps=SPEED_SOFTENING_MPS, counter_steer=counter_steer,
+            lookahead=(env.driver.l_min, env.driver.k))
     return braking_envelope(ahead_m, points, v_adm, decel_mps2)
 
 
@@ -112,6 +119,14 @@ class SpeedProfileMixin:
     profile_margin = 0.0        # its LTR target below the MPC's constraint
     speed_caps_mps = None
     steered_profile = True      # the curvature the steering reaches at speed (else the path's)
+    counter_steer = 0.0         # the exit's correction, a share of the bend's (0: off)
+
+    def set_profile(self, decel_mps2: float, margin: float, steered: bool,
+                    exit_correction: float) -> None:
+        """The profile's options (``MPCController``'s speed_profile, profile_margin,
+        steered_profile, exit_correction; checked by ``.options``)."""
+        self.speed_profile, self.profile_margin = float(decel_mps2), float(margin)
+        self.steered_profile, self.counter_steer = bool(steered), float(exit_correction)
 
     def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
         """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
@@ -129,7 +144,8 @@ class SpeedProfileMixin:
                           self.speed_profile, m.speed_max_mps, m.wheelbase_m,
                           bias=float(q["bias"][0]), rough=float(q["rough"][0]),
                           steer_max_rad=m.steer_max_rad,
-                          steer_rate_radps=m.steer_rate_radps if self.steered_profile else None)
+                          steer_rate_radps=m.steer_rate_radps if self.steered_profile else None,
+                          counter_steer=self.counter_steer)
         self.speed_caps_mps = caps
         self._ub_plan = capped_speed_bounds(self._ubz, self._X.slices["v"], caps, v0,
                                             self.dt, m.brake_decel_max_mps2)

@@ -134,6 +134,12 @@ class SteeringPriorityMixin:
     _ub_plan = None     # this step's upper bounds before the pin (.speed_cap)
     _solver_pinned = None   # the pinned warm solve's solver (its iteration cap; None: warm)
 
+    def set_steering(self, steering: str, swerve_slack: float, pin_margin: float) -> None:
+        """The priority's options (``MPCController``'s steering, swerve_slack, pin_margin;
+        checked by ``.options``)."""
+        self.steering, self.swerve_slack, self.pin_margin = (
+            steering, float(swerve_slack), float(pin_margin))
+
     def _pinned_solver(self, max_iter: int, pin_max_iter: int):
         """The pinned warm solve's solver: one of its own with ``pin_max_iter`` iterations,
         or the warm one (free steering, the cap not below ``max_iter``, or sqpmethod)."""
