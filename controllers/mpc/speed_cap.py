@@ -13,7 +13,9 @@ terrain preview's planar slope), to the constraint the plan is held to (``limit 
 profile_margin`` minus the offset's tightening, with its bias and roughness term), :func:`controllers.speed_profile.admissible_speeds`;
 since decision 68 (``steered_profile``, the default) a short bend the steering cannot follow
 at speed is taken at the curvature it reaches, :func:`controllers.speed_profile.
-steered_admissible_speeds`; then
+steered_admissible_speeds`, and since decision 70 (``exit_correction``, the default 1.0) the
+metres beyond each bend also at the steady turn of the driver's counter-steer there
+(:func:`controllers.speed_profile.exit_counter_curvature`); then
 the braking envelope at ``decel_mps2`` (:func:`controllers.speed_profile.braking_envelope`)
 bounds the plan's predicted speeds v_1..v_N. The bound never goes below the speed that
 braking at half the machine's limit reaches from the speed now (:data:`FLOOR_DECEL_SHARE`),
