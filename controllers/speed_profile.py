@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from estimator import models as M
+from rollover_gym.envs.driver import LOOKAHEAD_MIN_M, LOOKAHEAD_TIME_S
 
 BISECTION_ITERATIONS = 18        # within a grid cell: 0.25 / 2^18 m/s
 STEERED_GRID_MPS = 0.25          # the speed scan's grid [m/s] (the admissible speeds)
@@ -146,17 +147,23 @@ def reachable_steering(demand_rad, steer0_rad: float, speeds_mps, step_m: float,
     return out
 
 
+def bend_runs(kappa, bend_curvature: float = BEND_CURVATURE) -> list[tuple[int, int]]:
+    """The bends of ``kappa``: (start, stop) index pairs of the runs of |kappa| >=
+    ``bend_curvature`` (stop exclusive)."""
+    in_bend = np.abs(np.asarray(kappa, dtype=float)) >= bend_curvature
+    edges = np.flatnonzero(np.diff(np.r_[0, in_bend.astype(np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
 def unreached_bends(kappa, steer_rad, demand_rad, bend_curvature: float = BEND_CURVATURE,
                     reached_rad: float = REACHED_RAD) -> np.ndarray:
     """(rows of ``steer_rad`` x points) True at the points of a bend (a run of |kappa| >=
     ``bend_curvature``) in which that row's steering never comes within ``reached_rad`` of
     the bend's largest demand |atan(L kappa)| (a sign change passes the demand at 0: that
     is not reaching the bend)."""
-    in_bend = np.abs(np.asarray(kappa, dtype=float)) >= bend_curvature
     demand = np.abs(np.asarray(demand_rad, dtype=float))
     out = np.zeros(steer_rad.shape, dtype=bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, in_bend.astype(np.int8), 0]))
-    for start, stop in zip(edges[::2], edges[1::2]):
+    for start, stop in bend_runs(kappa, bend_curvature):
         peak = np.abs(steer_rad[:, start:stop]).max(axis=1, keepdims=True)
         out[:, start:stop] = peak < demand[start:stop].max() - reached_rad
     return out
@@ -178,9 +185,7 @@ def exit_counter_curvature(kappa, steer_rad, speeds_mps, step_m: float, wheelbas
     out = np.zeros(steer_rad.shape)
     n = kappa.size
     cols = np.arange(n)[None, :]
-    in_bend = np.abs(kappa) >= bend_curvature
-    edges = np.flatnonzero(np.diff(np.r_[0, in_bend.astype(np.int8), 0]))
-    for start, stop in zip(edges[::2], edges[1::2]):
+    for start, stop in bend_runs(kappa, bend_curvature):
         if stop >= n:                                   # its end beyond the profile
             continue
         sign = np.sign(kappa[start + int(np.argmax(np.abs(kappa[start:stop])))])
@@ -198,7 +203,8 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
                               rate_radps: float, bias: float = 0.0, rough: float = 0.0,
                               softening_mps: float = 0.05,
                               grid_mps: float | None = None, counter_steer: float = 0.0,
-                              lookahead: tuple[float, float] = (4.0, 1.2)) -> np.ndarray:
+                              lookahead: tuple[float, float] = (LOOKAHEAD_MIN_M,
+                                                                LOOKAHEAD_TIME_S)) -> np.ndarray:
     """The largest speed [m/s] <= ``v_max`` at each point of the path's curvature ``kappa``
     (every ``step_m`` from the machine; point 0 the sharper of it and the steering now) that
     keeps the constraint of :func:`admissible_speeds` in the steady turn on the path's

@@ -12,13 +12,16 @@ from ..params import MachineParams
 from ..scenarios.route import Path
 
 MIN_WINDOW_M = 5.0     # the least arc length the nearest path point may advance per call
+LOOKAHEAD_MIN_M = 4.0  # the look-ahead's floor l_min [m]
+LOOKAHEAD_TIME_S = 1.2  # ... and its time k [s]: l_d = max(l_min, k |v|)
 
 
 class PurePursuitDriver:
     """Pure pursuit (Coulter 1992): delta = atan(2 L sin(alpha) / l_d), l_d = max(l_min, k v)."""
 
-    def __init__(self, machine: MachineParams, path: Path, lookahead_min_m: float = 4.0,
-                 lookahead_time_s: float = 1.2, ctrl_dt_s: float = 0.05):
+    def __init__(self, machine: MachineParams, path: Path,
+                 lookahead_min_m: float = LOOKAHEAD_MIN_M,
+                 lookahead_time_s: float = LOOKAHEAD_TIME_S, ctrl_dt_s: float = 0.05):
         self.m = machine
         self.path = path
         self.l_min = lookahead_min_m
