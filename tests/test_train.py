@@ -95,6 +95,43 @@ def test_keep_calm_replaces_danger_draws_only():
     assert any(NAME_RE.match(m.name) for m, s in zip(mixed, seeds) if s in calm)  # (without)
 
 
+def test_road_share_draws_the_campaigns_road_gap_seeded_and_disjoint():
+    """``--road-share``: road transport draws (asphalt, 15-25 km/h, R 12-40 m) on their own
+    stream; they cover the on-road bends that neither the danger draws (R <= 14 m) nor the
+    calm ones (v^2/R <= 2 m/s^2) do, such as the campaign's 25 km/h U-turn (R 18 m,
+    2.7 m/s^2); share 0 leaves the draws of before; with keep_calm a calm draw stays."""
+    from train.distribution import is_calm_draw, sample_mixed_scenario
+    from train.imitation import main as bc_main
+    seeds = range(900, 1000)
+    mixed = [sample_mixed_scenario(s, i, 0, 0.0, road_share=0.3) for i, s in enumerate(seeds)]
+    assert [m.raw for m in mixed] == [sample_mixed_scenario(s, i, 0, 0.0, road_share=0.3).raw
+                                      for i, s in enumerate(seeds)]          # seeded
+    road = [m for m in mixed if m.description.split()[1] == "road"]
+    assert 10 <= len(road) <= 55                   # binomial(100, 0.3): 5 sigma
+    eval_names = set(list_scenarios("campaign")) | set(list_scenarios("accident"))
+    gap = 0
+    for m in road:
+        assert m.suite == "train" and m.name not in eval_names
+        assert m.terrain.kind == "plane" and m.terrain.surface == "asphalt"
+        v_mps = m.raw["speed_kmh"] / 3.6
+        assert 15.0 / 3.6 <= v_mps <= 25.0 / 3.6
+        radii = [seg["arc"]["radius_m"] if "arc" in seg else seg["uturn"]["radius_m"]
+                 for seg in m.raw["path"] if "arc" in seg or "uturn" in seg]
+        assert radii and all(12.0 <= r <= 40.0 for r in radii)
+        gap += any(r > 14.0 and v_mps ** 2 / r > 2.0 for r in radii)
+    assert gap >= 3                                 # the gap is drawn
+    assert [sample_mixed_scenario(s, i, 0, 0.0).raw for i, s in enumerate(seeds)] == \
+        [sample_training_scenario(np.random.default_rng(s), i).raw for i, s in enumerate(seeds)]
+    for i, s in enumerate(seeds):
+        if is_calm_draw(s):
+            assert sample_mixed_scenario(s, i, 0, 0.0, keep_calm=True, road_share=1.0).raw \
+                == sample_training_scenario(np.random.default_rng(s), i).raw
+    with pytest.raises(ValueError, match="road_share"):
+        sample_mixed_scenario(1, 0, 0, 0.0, road_share=-0.1)
+    with pytest.raises(SystemExit):
+        bc_main(["--road-share", "1.5"])
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     over = {"eval_freq": 600, "eval_episodes": 1}

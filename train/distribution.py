@@ -113,6 +113,45 @@ def training_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
     return d
 
 
+def road_scenario_dict(rng: np.random.Generator, draw: int) -> dict:
+    """One random **road transport** draw (``--road-share``): the on-road conditions of the
+    seed's campaign (section 2.4.2: asphalt, 15-25 km/h, L and U turns) that neither the
+    danger draws (R <= 14 m) nor the calm ones (v^2/R <= 2 m/s^2) cover: the campaign's
+    25 km/h U-turn (R 18 m, 2.7 m/s^2) fell into that gap and a cloned policy cut its
+    corners (docs/training.md, third try). Asphalt plane, grades within +-6 %; tank
+    U(0, 1); boom folded (p 0.7) or unfolded at U(0.8, 3.15) m; a 40-80 m lead-in, then an
+    arc (R U(12, 40) m, +-U(45, 180) deg), a U-turn or an L (two opposite 90 deg arcs with
+    a 20-60 m straight between), then a straight; the speed from a lateral acceleration
+    v^2/R ~ U(1, 4) m/s^2 (as the danger draws), within 15-25 km/h. Continuous parameters:
+    a campaign scenario is drawn with probability 0."""
+    r = float(rng.uniform(12.0, 40.0))
+    speed_kmh = float(np.clip(3.6 * np.sqrt(rng.uniform(1.0, 4.0) * r), 15.0, 25.0))
+    sign = float(rng.choice([-1.0, 1.0]))
+    kind = rng.choice(["arc", "uturn", "L"], p=[0.4, 0.3, 0.3])
+    if kind == "arc":
+        mid = [{"arc": {"radius_m": r, "angle_deg": sign * float(rng.uniform(45.0, 180.0))}}]
+    elif kind == "uturn":
+        mid = [{"uturn": {"radius_m": r, "direction": "left" if sign > 0 else "right"}}]
+    else:
+        mid = [{"arc": {"radius_m": r, "angle_deg": sign * 90.0}},
+               {"straight": float(rng.uniform(20.0, 60.0))},
+               {"arc": {"radius_m": r, "angle_deg": -sign * 90.0}}]
+    folded = bool(rng.random() < 0.7)
+    h0 = 1.0 if folded else float(rng.uniform(0.8, 3.15))
+    return {"name": f"train_{draw}", "suite": "train",
+            "description": "random road training scenario (train.distribution)",
+            "configuration": {"tank_fill": float(rng.uniform(0.0, 1.0)),
+                              "boom_folded": folded, "boom_height_m": h0},
+            "terrain": {"kind": "plane", "surface": "asphalt",
+                        "slope_pct": float(rng.uniform(-6.0, 6.0)),
+                        "cross_slope_pct": float(rng.uniform(-6.0, 6.0))},
+            "start": {"x_m": -80.0, "y_m": 0.0, "heading_deg": 0.0},
+            "path": [{"straight": float(rng.uniform(40.0, 80.0))}] + mid
+            + [{"straight": float(rng.uniform(10.0, 25.0))}],
+            "speed_kmh": speed_kmh, "noise": True,
+            "duration_s": 60.0, "seed": int(draw)}
+
+
 def sample_training_scenario(rng: np.random.Generator, draw: int) -> Scenario:
     """A validated random training scenario (redrawn if the path leaves the terrain)."""
     for attempt in range(20):
@@ -132,6 +171,7 @@ def sample_training_scenario(rng: np.random.Generator, draw: int) -> Scenario:
 # seeds (7: generated:accident:20:7).
 TRAIN_GENERATED_SEED_BASE = 100
 _MIX_TAG = 16_008                 # the draw's own stream: share 0 leaves the old draws alone
+_ROAD_TAG = 16_009                # the road draws' choice and their parameters: their own
 
 
 def training_generator_seed(run_seed: int) -> int:
@@ -153,17 +193,26 @@ def is_calm_draw(episode_seed: int) -> bool:
 
 
 def sample_mixed_scenario(episode_seed: int, draw: int, run_seed: int,
-                          generated_share: float, keep_calm: bool = False) -> Scenario:
-    """With probability ``generated_share`` (its own stream of ``episode_seed``) the
-    generated accident ``gen_acc_s<training_generator_seed(run_seed)>_<draw>``, else the
-    training draw :func:`sample_training_scenario` (with share 0: exactly it).
-    ``keep_calm``: a calm training draw is never replaced (the generated accidents take
-    the share of the danger draws only, so P_CALM of the episodes stay calm: with half of
-    all draws replaced the cloned policy crawled on the campaign, docs/training.md)."""
-    if not 0.0 <= generated_share <= 1.0:
-        raise ValueError(f"generated_share = {generated_share} must be in [0, 1]")
+                          generated_share: float, keep_calm: bool = False,
+                          road_share: float = 0.0) -> Scenario:
+    """With probability ``road_share`` (its own stream of ``episode_seed``) a road
+    transport draw (:func:`road_scenario_dict`); else with probability ``generated_share``
+    (another stream) the generated accident
+    ``gen_acc_s<training_generator_seed(run_seed)>_<draw>``; else the training draw
+    :func:`sample_training_scenario` (with both shares 0: exactly it).
+    ``keep_calm``: a calm training draw is never replaced (the road draws and the generated
+    accidents take the share of the danger draws only, so P_CALM of the episodes stay
+    calm: with half of all draws replaced the cloned policy crawled on the campaign,
+    docs/training.md)."""
+    for field, share in (("generated_share", generated_share), ("road_share", road_share)):
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"{field} = {share} must be in [0, 1]")
     if keep_calm and is_calm_draw(episode_seed):
         return sample_training_scenario(np.random.default_rng(episode_seed), draw)
+    if road_share > 0.0 and \
+            np.random.default_rng([_ROAD_TAG, episode_seed]).random() < road_share:
+        return parse(road_scenario_dict(np.random.default_rng([_ROAD_TAG, episode_seed, 1]),
+                                        draw), f"<road training draw {draw}>")
     if generated_share > 0.0 and \
             np.random.default_rng([_MIX_TAG, episode_seed]).random() < generated_share:
         from rollover_gym.scenarios.generate import generated, scenario_name

@@ -40,7 +40,7 @@ def _env_obs_names() -> list[str]:
 
 
 def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
-    seed, draw, learner, beta, run_seed, generated_share, keep_calm = args
+    seed, draw, learner, beta, run_seed, generated_share, keep_calm, road_share = args
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401
@@ -48,7 +48,7 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     from rollover_gym.sim.truth import SimulationDivergedError
 
     from .distribution import sample_mixed_scenario
-    sc = sample_mixed_scenario(seed, draw, run_seed, generated_share, keep_calm)
+    sc = sample_mixed_scenario(seed, draw, run_seed, generated_share, keep_calm, road_share)
     env = gym.make(ENV_ID, scenario=sc, action_mode="residual")
     expert = MPCController(env, wrap=DriverOnly(env))
     obs, info = env.reset(seed=seed)
@@ -80,20 +80,24 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     n_obs, n_act = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     return (np.array(X, np.float32).reshape(-1, n_obs), np.array(Y, np.float32).reshape(-1, n_act),
-            {"tip_up": tip, "steps": len(X), "scenario": sc.name, "diverged": diverged})
+            {"tip_up": tip, "steps": len(X), "scenario": sc.name, "diverged": diverged,
+             "road": sc.description.split()[1] == "road"})
 
 
 def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
-            beta: float = 0.5, generated_share: float = 0.0, keep_calm: bool = False):
+            beta: float = 0.5, generated_share: float = 0.0, keep_calm: bool = False,
+            road_share: float = 0.0):
     """(observations, expert residual actions, per-episode info); with ``learner`` (a run
     directory) the states are those the learner visits (DAgger, Ross et al. 2011); a
     ``generated_share`` of the episodes are generated accidents of the generator seed
     ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds);
-    ``keep_calm``: of the danger draws only (``sample_mixed_scenario``)."""
+    ``road_share``: road transport draws; ``keep_calm``: both of the danger draws only
+    (``sample_mixed_scenario``)."""
     if generated_share > 0.0:
         from .distribution import training_generator_seed
         training_generator_seed(seed)            # (the error before any worker starts)
-    jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share, keep_calm)
+    jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share, keep_calm,
+             road_share)
             for i in range(episodes)]
     if workers > 1:
         import multiprocessing as mp
@@ -170,14 +174,20 @@ def main(argv=None) -> int:
     ap.add_argument("--generated-share", type=float, default=0.0,
                     help="the share of episodes that are generated accidents (generator "
                          "seed 100 + the round's seed, always below the held-out 1000)")
-    ap.add_argument("--keep-calm", action="store_true", help="they replace danger draws only")
+    ap.add_argument("--road-share", type=float, default=0.0,
+                    help="the share of episodes that are road transport draws (asphalt, "
+                         "15-25 km/h, R 12-40 m: train.distribution.road_scenario_dict)")
+    ap.add_argument("--keep-calm", action="store_true",
+                    help="generated and road draws replace danger draws only")
     args = ap.parse_args(argv)
     if (args.episodes < 1 or args.seed < 0 or args.epochs < 1 or args.workers < 1
             or args.dagger_iterations < 0):
         ap.error("--episodes, --epochs, --workers must be >= 1, --seed and "
                  "--dagger-iterations >= 0")
-    if not 0.0 <= args.generated_share <= 1.0:
-        ap.error(f"--generated-share = {args.generated_share}: allowed [0, 1]")
+    for flag, share in (("--generated-share", args.generated_share),
+                        ("--road-share", args.road_share)):
+        if not 0.0 <= share <= 1.0:
+            ap.error(f"{flag} = {share}: allowed [0, 1]")
     if args.generated_share > 0.0:
         from .distribution import training_generator_seed
         try:                        # every round's seed: its accidents never held out
@@ -187,7 +197,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    mix = {"generated_share": args.generated_share, "keep_calm": args.keep_calm}
+    mix = {"generated_share": args.generated_share, "keep_calm": args.keep_calm,
+           "road_share": args.road_share}
     X, Y, meta = collect(args.episodes, args.seed, args.workers, **mix)
     diverged = sum(m["diverged"] for m in meta)
     model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
@@ -211,6 +222,7 @@ def main(argv=None) -> int:
              **mix, "diverged_episodes_dropped": diverged,
              "generated_episodes_first_collection": sum(
                  m["scenario"].startswith("gen_acc_") for m in meta),
+             "road_episodes_first_collection": sum(m["road"] for m in meta),
              "wall_s": round(t2 - t0, 1), "loss_first": losses[0], "loss_last": losses[-1],
              "residual_std_expert": Y.std(axis=0).tolist()}
     (out / "train_stats.json").write_text(json.dumps(stats, indent=1))
