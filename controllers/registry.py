@@ -120,7 +120,7 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
 # the numeric parameters of the other built-ins with parameters (name(key=value,...))
 SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                                        "boom_guard_m": float},
-                     "ppo": {"boom_guard_m": float}}
+                     "ppo": {"boom_guard_m": float, "speed_shield_margin": float}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -147,9 +147,21 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
         kw[k] = int(val) if allowed[k] is int else val
     try:
         check_guard_m(kw.get("boom_guard_m", 0.0))
+        if "speed_shield_margin" in kw:
+            check_shield_margin(kw["speed_shield_margin"])
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw
+
+
+def check_shield_margin(margin: float) -> None:
+    """``ppo(speed_shield_margin=m)``: 0 (off) or a margin that leaves an admissible LTR
+    above 0.05 below the default cost limit (as the speed limiter's own check)."""
+    from rollover_gym.envs.config import CostConfig
+    limit = CostConfig().ltr_limit
+    if not (margin == 0.0 or 0.0 < margin < limit - 0.05):
+        raise ValueError(f"speed_shield_margin = {margin!r}: allowed 0 (off) or "
+                         f"(0, {limit - 0.05:.2f}) below the cost's LTR limit {limit}")
 
 
 def sb3_spec_paths(spec: str) -> tuple[Path, Path | None]:

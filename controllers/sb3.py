@@ -80,9 +80,10 @@ class SB3Controller(TimedController):
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
-                 boom_guard_m: float = BOOM_GUARD_M):
+                 boom_guard_m: float = BOOM_GUARD_M, speed_shield_margin: float = 0.0):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
+        self.speed_shield = make_speed_shield(env, speed_shield_margin)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -125,12 +126,13 @@ class SB3Controller(TimedController):
         self.trained_action_mode = trained_action_mode
 
     @classmethod
-    def from_pretrained(cls, env, name: str = "ppo",
-                        boom_guard_m: float = BOOM_GUARD_M) -> "SB3Controller":
+    def from_pretrained(cls, env, name: str = "ppo", boom_guard_m: float = BOOM_GUARD_M,
+                        speed_shield_margin: float = 0.0) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``)."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
-        return cls(env, p, norm if norm.is_file() else None, "residual", boom_guard_m)
+        return cls(env, p, norm if norm.is_file() else None, "residual", boom_guard_m,
+                   speed_shield_margin)
 
     def _act(self, obs, info):
         o = np.asarray(obs, dtype=np.float32)
@@ -142,9 +144,33 @@ class SB3Controller(TimedController):
         a, _ = self.model.predict(o, deterministic=True)
         a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
         driver = np.asarray(info["driver_action"], dtype=np.float64)
+        if self.boom_guard_m <= 0.0 and self.speed_shield is None:
+            return ActionMap.convert(a, driver, self.trained_action_mode, self.ctx.action_mode)
+        absolute = ActionMap.convert(a, driver, self.trained_action_mode, "absolute")
         if self.boom_guard_m > 0.0:       # the shield: the policy's boom through the guard
-            absolute = ActionMap.convert(a, driver, self.trained_action_mode, "absolute")
             absolute[2] = guarded_boom_action(absolute[2], obs, self.ctx.obs_index, self.ctx,
                                               self.boom_guard_m)
-            return ActionMap.convert(absolute, driver, "absolute", self.ctx.action_mode)
-        return ActionMap.convert(a, driver, self.trained_action_mode, self.ctx.action_mode)
+        if self.speed_shield is not None:  # its speed no faster than the limiter admits
+            acts = self.ctx.actions
+            v_mps = acts.speed_mps(absolute[0])
+            absolute[0] = acts.norm_speed(min(v_mps, self.speed_shield.admissible_speed_now(
+                obs, max(v_mps, 0.0))))
+        return ActionMap.convert(absolute, driver, "absolute", self.ctx.action_mode)
+
+
+def make_speed_shield(env, margin: float):
+    """The speed shield of a learned policy: ``margin`` > 0 caps its speed command at the
+    speed limiter's admissible speed with that margin below the cost's LTR limit
+    (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
+    at the worst curvature ahead on the measured bank, and the estimator's prediction);
+    where the bank alone is above the target it stops the machine. 0: none (default)."""
+    margin = float(margin)
+    if not (np.isfinite(margin) and margin >= 0.0):
+        raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
+    if margin == 0.0:
+        return None
+    from .speed_limiter import SpeedLimiter
+    try:
+        return SpeedLimiter(env, margin=margin)
+    except ValueError as e:
+        raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None

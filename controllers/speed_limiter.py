@@ -60,10 +60,22 @@ class SpeedLimiter(TimedController):
         return admissible_speed(p, v_max, kappa, alpha, self.limit, self.iterations)
 
     def _act(self, obs, info):
-        env, acts = self.env.unwrapped, self.ctx.actions
-        ix = self._idx
+        acts = self.ctx.actions
         driver = np.asarray(info["driver_action"], dtype=np.float64)
         v_drv = acts.speed_mps(driver[0])
+        v_adm = self.admissible_speed_now(obs, v_drv)
+        a = driver.copy()
+        a[0] = acts.norm_speed(min(v_drv, v_adm))
+        a[2] = guarded_boom_action(a[2], obs, self._idx, self.ctx, self.boom_guard_m)
+        return ActionMap.from_absolute(a, driver, self.ctx.action_mode)
+
+    def admissible_speed_now(self, obs, v_max_mps: float) -> float:
+        """The admissible speed [m/s] (at most ``v_max_mps``) in the state ``obs``: the
+        steady turn at the worst curvature ahead on the measured bank, then the estimator's
+        prediction (the module's docstring); kept in ``last_v_adm`` / ``min_v_adm``. Also
+        the speed shield of a learned policy (``SB3Controller(speed_shield_margin=...)``)."""
+        env, ix = self.env.unwrapped, self._idx
+        v_drv = float(v_max_mps)
         m = self.ctx.machine
         steer_kappa = math.tan(obs[ix["steer_rad"]]) / m.wheelbase_m
         kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
@@ -83,8 +95,5 @@ class SpeedLimiter(TimedController):
                 v_adm = min(v_adm, u_now * math.sqrt((self.limit - bank) / (pred - bank)))
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
-        a = driver.copy()
-        a[0] = acts.norm_speed(min(v_drv, v_adm))
-        a[2] = guarded_boom_action(a[2], obs, ix, self.ctx, self.boom_guard_m)
-        return ActionMap.from_absolute(a, driver, self.ctx.action_mode)
+        return v_adm
 

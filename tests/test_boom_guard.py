@@ -109,7 +109,10 @@ def test_specs_with_parameters():
     assert parse_simple_spec("speed_limiter(margin=0.1,iterations=12,boom_guard_m=0)") == (
         "speed_limiter", {"margin": 0.1, "iterations": 12, "boom_guard_m": 0.0})
     check_controller("ppo(boom_guard_m=0.5)")
-    for bad, needle in [("ppo(margin=0.1)", "allowed: \\['boom_guard_m'\\]"),
+    check_controller("ppo(speed_shield_margin=0.12)")
+    for bad, needle in [("ppo(margin=0.1)", "allowed: \\['boom_guard_m', 'speed_shield_margin'\\]"),
+                        ("ppo(speed_shield_margin=-0.1)", "speed_shield_margin = -0.1: allowed 0"),
+                        ("ppo(speed_shield_margin=0.76)", "speed_shield_margin = 0.76: allowed 0"),
                         ("speed_limiter(iterations=1.5)", "is not an integer"),
                         ("speed_limiter(boom_guard_m=x)", "is not a number"),
                         ("speed_limiter(boom_guard_m=20)", "outside \\[0, 10\\] m"),

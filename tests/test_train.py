@@ -132,6 +132,47 @@ def test_road_share_draws_the_campaigns_road_gap_seeded_and_disjoint():
         bc_main(["--road-share", "1.5"])
 
 
+def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_target(tmp_path):
+    """``ppo(speed_shield_margin=m)``: the policy's speed no faster than the speed limiter
+    admits. On a 20 % traverse with a full tank and the boom high the machine at rest
+    loads the downhill side to LTR ~ 0.39 (measured), about the shield's target 0.8 - 0.4:
+    the shielded policy stops within a few seconds on the path where the bare policy drives
+    on at 2 m/s (it stops by itself from 25 %). On a flat straight the shield never binds:
+    the actions are the bare policy's, bit for bit."""
+    import yaml
+    from test_controllers import STEEP_TRAVERSE
+    if not shipped_policy_path("ppo").is_file():
+        pytest.skip("no shipped policy")
+    path = tmp_path / "steep_traverse.yaml"
+    path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "terrain": {
+        **STEEP_TRAVERSE["terrain"], "cross_slope_pct": 20.0}}))
+    env = gym.make(ID, scenario=str(path), action_mode="residual")
+    speeds = {}
+    for margin in (0.0, 0.4):
+        ctl = SB3Controller.from_pretrained(env, "ppo", speed_shield_margin=margin)
+        obs, info = env.reset(seed=0)
+        ctl.reset(seed=0, env_info=info)
+        for _ in range(120):                                       # 6 s
+            obs, _, term, trunc, info = env.step(ctl.act(obs, info))
+            assert not (term or trunc)
+        speeds[margin] = abs(info["speed_mps"])
+        if margin:
+            assert ctl.speed_shield.last_v_adm == 0.0 and abs(info["y_m"]) < 1.0
+    assert speeds[0.4] < 0.05 < 1.5 < speeds[0.0]
+    flat_path = tmp_path / "flat_straight.yaml"
+    flat_path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "name": "flat_straight",
+                                         "terrain": {"kind": "plane", "surface": "asphalt"}}))
+    flat = gym.make(ID, scenario=str(flat_path), action_mode="residual")
+    bare = controller_actions(flat, SB3Controller.from_pretrained(flat, "ppo"), 0, 200)
+    shielded = controller_actions(flat, SB3Controller.from_pretrained(
+        flat, "ppo", speed_shield_margin=0.12), 0, 200)
+    assert np.array_equal(bare, shielded)
+    with pytest.raises(ValueError, match="speed_shield_margin"):
+        SB3Controller.from_pretrained(flat, "ppo", speed_shield_margin=float("nan"))
+    env.close()
+    flat.close()
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     over = {"eval_freq": 600, "eval_episodes": 1}
