@@ -76,7 +76,9 @@ class SB3Controller(TimedController):
     are normalised with the
     training run's VecNormalize statistics (``obs_norm.npz``: mean, var, clip_obs, epsilon)
     when given. The policy's action is converted from the mode it was trained in to the
-    env's (residual = correction added to ``info["driver_action"]``).
+    env's (residual = correction added to ``info["driver_action"]``). Two shields act on
+    it: the boom guard (``boom_guard_m``, on by default: :mod:`controllers.boom_guard`) and,
+    on request, the speed shield (``speed_shield_margin`` > 0: :func:`make_speed_shield`).
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
@@ -124,6 +126,11 @@ class SB3Controller(TimedController):
             raise ValueError(f"trained_action_mode {trained_action_mode!r}: 'absolute' or "
                              "'residual'")
         self.trained_action_mode = trained_action_mode
+
+    def reset(self, *, seed=None, env_info=None) -> None:
+        super().reset(seed=seed, env_info=env_info)
+        if self.speed_shield is not None:
+            self.speed_shield.reset(seed=seed, env_info=env_info)
 
     @classmethod
     def from_pretrained(cls, env, name: str = "ppo", boom_guard_m: float = BOOM_GUARD_M,
