@@ -13,6 +13,13 @@ from rollover_gym.envs.actions import ActionMap
 from .base import TimedController
 from .boom_guard import BOOM_GUARD_M, check_guard_m, guarded_boom_action
 
+# the speed shield's margin below the cost's LTR limit (target 0.8 - 0.2 = 0.6), on by
+# default: on the tuning seeds (accident + generated:accident:20:7 + :30:3, 59 episodes,
+# 2026-12-23) the shipped policy v4 bare had 13 safe completions, 4 tip-ups, 4 strikes,
+# 42 within 0.85; with 0.12 18 / 1 / 0 / 56; with 0.2 18 / 0 / 0 / 57; the campaign
+# 48/48 at the same mean speed with either (docs/training.md, "The speed shield")
+SPEED_SHIELD_MARGIN = 0.2
+
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
 POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
@@ -77,12 +84,15 @@ class SB3Controller(TimedController):
     training run's VecNormalize statistics (``obs_norm.npz``: mean, var, clip_obs, epsilon)
     when given. The policy's action is converted from the mode it was trained in to the
     env's (residual = correction added to ``info["driver_action"]``). Two shields act on
-    it: the boom guard (``boom_guard_m``, on by default: :mod:`controllers.boom_guard`) and,
-    on request, the speed shield (``speed_shield_margin`` > 0: :func:`make_speed_shield`).
+    it, both on by default: the boom guard (``boom_guard_m``: :mod:`controllers.boom_guard`)
+    and the speed shield (``speed_shield_margin``, :data:`SPEED_SHIELD_MARGIN`:
+    :func:`make_speed_shield`); ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare
+    policy.
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
-                 boom_guard_m: float = BOOM_GUARD_M, speed_shield_margin: float = 0.0):
+                 boom_guard_m: float = BOOM_GUARD_M,
+                 speed_shield_margin: float = SPEED_SHIELD_MARGIN):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.speed_shield = make_speed_shield(env, speed_shield_margin)
@@ -134,7 +144,7 @@ class SB3Controller(TimedController):
 
     @classmethod
     def from_pretrained(cls, env, name: str = "ppo", boom_guard_m: float = BOOM_GUARD_M,
-                        speed_shield_margin: float = 0.0) -> "SB3Controller":
+                        speed_shield_margin: float = SPEED_SHIELD_MARGIN) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``)."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
@@ -170,7 +180,7 @@ def make_speed_shield(env, margin: float):
     speed limiter's admissible speed with that margin below the cost's LTR limit
     (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
     at the worst curvature ahead on the measured bank, and the estimator's prediction);
-    where the bank alone is above the target it stops the machine. 0: none (default)."""
+    where the bank alone is above the target it stops the machine. 0: none."""
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")

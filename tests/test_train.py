@@ -133,8 +133,8 @@ def test_road_share_draws_the_campaigns_road_gap_seeded_and_disjoint():
 
 
 def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_target(tmp_path):
-    """``ppo(speed_shield_margin=m)``: the policy's speed no faster than the speed limiter
-    admits. On a 20 % traverse with a full tank and the boom high the machine at rest
+    """``ppo(speed_shield_margin=m)`` (0.2 by default, 0 off): the policy's speed no faster
+    than the speed limiter admits. On a 20 % traverse with a full tank and the boom high the machine at rest
     loads the downhill side to LTR ~ 0.39 (measured), about the shield's target 0.8 - 0.4:
     the shielded policy stops within a few seconds on the path where the bare policy drives
     on at 2 m/s (it stops by itself from 25 %). On a flat straight the shield never binds:
@@ -163,9 +163,9 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     flat_path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "name": "flat_straight",
                                          "terrain": {"kind": "plane", "surface": "asphalt"}}))
     flat = gym.make(ID, scenario=str(flat_path), action_mode="residual")
-    bare = controller_actions(flat, SB3Controller.from_pretrained(flat, "ppo"), 0, 200)
-    shielded = controller_actions(flat, SB3Controller.from_pretrained(
-        flat, "ppo", speed_shield_margin=0.12), 0, 200)
+    bare = controller_actions(flat, SB3Controller.from_pretrained(
+        flat, "ppo", speed_shield_margin=0.0), 0, 200)
+    shielded = controller_actions(flat, SB3Controller.from_pretrained(flat, "ppo"), 0, 200)
     assert np.array_equal(bare, shielded)
     with pytest.raises(ValueError, match="speed_shield_margin"):
         SB3Controller.from_pretrained(flat, "ppo", speed_shield_margin=float("nan"))

@@ -56,8 +56,8 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     pol = None
     if learner is not None:           # DAgger: the learner drives (with prob. 1 - beta),
         from controllers.sb3 import SB3Controller          # the expert labels every state
-        pol = SB3Controller(env, Path(learner) / "final_model.zip",
-                            Path(learner) / "obs_norm.npz")
+        pol = SB3Controller(env, Path(learner) / "final_model.zip",   # the bare learner
+                            Path(learner) / "obs_norm.npz", speed_shield_margin=0.0)
         pol.reset(seed=seed, env_info=info)
     mix = np.random.default_rng(seed + 7)
     X, Y = [], []
