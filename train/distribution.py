@@ -20,6 +20,11 @@ where it must not:
   (elsewhere). Without these the cloned policy slowed down on the campaign's slow, empty,
   low-boom runs, where its expert never had to act (second session: 3 of 48 not completed).
 
+Mixed in on request (:func:`sample_mixed_scenario`, each choice on its own stream): the
+generated accidents (``--generated-share``) and **road transport** draws
+(``--road-share``, :func:`road_scenario_dict`: asphalt, R 12-40 m, 15-25 km/h, the
+campaign's on-road bends that neither kind above covers).
+
 The field terrains use the seeds 1000..1003, so never an evaluation terrain (the suites use
 seeds < 100).
 

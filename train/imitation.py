@@ -161,7 +161,8 @@ def _save(d: Path, model, mean, var) -> None:
              epsilon=np.float64(1e-8))
 
 
-def main(argv=None) -> int:
+def _arguments(argv) -> argparse.Namespace:
+    """The command line, checked: each bad value named with its allowed range."""
     ap = argparse.ArgumentParser(prog="python -m train.imitation", description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
@@ -194,6 +195,11 @@ def main(argv=None) -> int:
             training_generator_seed(args.seed + args.dagger_iterations)
         except ValueError as e:
             ap.error(str(e))
+    return args
+
+
+def main(argv=None) -> int:
+    args = _arguments(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
