@@ -119,8 +119,9 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
 
 # the numeric parameters of the other built-ins with parameters (name(key=value,...))
 SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
-                                       "boom_guard_m": float},
-                     "ppo": {"boom_guard_m": float, "speed_shield_margin": float}}
+                                       "boom_guard_m": float, "bank_allowance": float},
+                     "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
+                             "bank_allowance": float, "path_keeper_m": float}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -145,10 +146,16 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
+    from .sb3 import check_path_keeper_m
+    from .speed_limiter import check_bank_allowance
     try:
         check_guard_m(kw.get("boom_guard_m", 0.0))
         if "speed_shield_margin" in kw:
             check_shield_margin(kw["speed_shield_margin"])
+        if "bank_allowance" in kw:
+            check_bank_allowance(kw["bank_allowance"])
+        if "path_keeper_m" in kw:
+            check_path_keeper_m(kw["path_keeper_m"])
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw

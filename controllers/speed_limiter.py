@@ -27,6 +27,10 @@ from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
 from .speed_profile import admissible_speed, steady_turn_ltr
 
+# the bank allowance's ceiling below the cost's LTR limit (0.8 - 0.1 = 0.7): beyond it the
+# machine stops even with an allowance
+BANK_CEILING_MARGIN = 0.1
+
 
 class SpeedLimiter(TimedController):
     """Speed cap from the predicted LTR; ``margin`` below the cost's LTR limit;
@@ -37,13 +41,15 @@ class SpeedLimiter(TimedController):
     docs/controllers.md)."""
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
-                 boom_guard_m: float = 0.0):
+                 boom_guard_m: float = 0.0, bank_allowance: float = 0.0):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
             raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "
                              f"{self.ctx.ltr_limit}")
+        self.bank_allowance = check_bank_allowance(bank_allowance)
+        self.bank_ceiling = self.ctx.ltr_limit - BANK_CEILING_MARGIN
         self.iterations = iterations
         self._idx = self.ctx.obs_index
         self.last_v_adm = math.inf
@@ -56,8 +62,17 @@ class SpeedLimiter(TimedController):
     def _ltr(self, p, u, kappa, alpha):
         return steady_turn_ltr(math, p, u, kappa, alpha)
 
-    def admissible_speed(self, p, v_max: float, kappa: float, alpha: float) -> float:
-        return admissible_speed(p, v_max, kappa, alpha, self.limit, self.iterations)
+    def admissible_speed(self, p, v_max: float, kappa: float, alpha: float,
+                         target: float | None = None) -> float:
+        target = self.limit if target is None else target
+        return admissible_speed(p, v_max, kappa, alpha, target, self.iterations)
+
+    def target_on_bank(self, bank_ltr: float) -> float:
+        """The |LTR| target on a bank whose machine at rest reads ``bank_ltr`` (the
+        module's docstring: the bank allowance)."""
+        if self.bank_allowance == 0.0:
+            return self.limit
+        return max(self.limit, min(bank_ltr + self.bank_allowance, self.bank_ceiling))
 
     def _act(self, obs, info):
         acts = self.ctx.actions
@@ -84,16 +99,25 @@ class SpeedLimiter(TimedController):
         alpha = float(obs[ix["roll_rad"]])
         p = env.vehicle_params(float(obs[ix["tank_fill"]]),
                                          float(obs[ix["cylinder_output_m"]]))
-        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha)
+        bank = self._ltr(p, 0.0, 0.0, alpha)
+        target = self.target_on_bank(bank)
+        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target)
         # feedback from the estimator's own prediction: the turn's share of the LTR scales
         # with u^2, so u_adm = u sqrt((target - LTR_bank) / (LTR_pred - LTR_bank))
         if "ltr_pred_max" in ix:
             pred = float(obs[ix["ltr_pred_max"]])
-            bank = self._ltr(p, 0.0, 0.0, alpha)
             u_now = max(float(obs[ix["speed_mps"]]), 0.0)
-            if pred > self.limit and pred > bank + 1e-3 and self.limit > bank:
-                v_adm = min(v_adm, u_now * math.sqrt((self.limit - bank) / (pred - bank)))
+            if pred > target and pred > bank + 1e-3 and target > bank:
+                v_adm = min(v_adm, u_now * math.sqrt((target - bank) / (pred - bank)))
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
         return v_adm
 
+
+
+def check_bank_allowance(allowance: float) -> float:
+    """``bank_allowance``: 0 (off) to 0.3 (the turn's share above the bank's LTR)."""
+    allowance = float(allowance)
+    if not (np.isfinite(allowance) and 0.0 <= allowance <= 0.3):
+        raise ValueError(f"bank_allowance = {allowance!r}: allowed [0, 0.3] (0: off)")
+    return allowance

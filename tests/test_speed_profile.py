@@ -14,6 +14,7 @@ from controllers import speed_profile
 from controllers.mpc import speed_cap
 from controllers.mpc.speed_cap import (FLOOR_DECEL_SHARE, SPEED_PROFILE, capped_speed_bounds,
                                        profile_points)
+from controllers.speed_limiter import BANK_CEILING_MARGIN
 from controllers.speed_profile import (admissible_speed, admissible_speeds, braking_envelope,
                                        steady_turn_ltr)
 from estimator.models import steady_turn_ltr_la as turn_ltr
@@ -112,6 +113,36 @@ def test_the_speed_limiter_keeps_its_admissible_speed(params):
     sl = SpeedLimiter(env)
     assert sl.admissible_speed(params, 7.0, 0.2, 0.05) == admissible_speed(
         params, 7.0, 0.2, 0.05, sl.limit, sl.iterations)
+    env.close()
+
+
+def test_the_bank_allowance_lets_the_turn_add_to_the_banks_ltr_up_to_the_ceiling():
+    """Stopping lowers nothing on a bank: with ``bank_allowance`` = 0.1 (the speed shield's
+    margin 0.2) the target is max(0.6, min(LTR_bank + 0.1, 0.7)), continuous in the bank;
+    0 keeps the fixed target (a stop where the bank alone is above it). The admissible
+    speed follows: on a bank whose machine at rest reads ~0.64, 0 m/s without the
+    allowance, with it the speed whose steady turn on R 20 m reads the ceiling 0.7."""
+    env = gym.make(ID, scenario="smoke_uturn")
+    fixed = SpeedLimiter(env, margin=0.2)
+    allowed = SpeedLimiter(env, margin=0.2, bank_allowance=0.1)
+    assert fixed.limit == allowed.limit == pytest.approx(0.6)
+    assert allowed.bank_ceiling == pytest.approx(0.8 - BANK_CEILING_MARGIN)
+    for bank, want in [(0.3, 0.6), (0.45, 0.6), (0.55, 0.65), (0.65, 0.7), (0.9, 0.7)]:
+        assert fixed.target_on_bank(bank) == pytest.approx(0.6)
+        assert allowed.target_on_bank(bank) == pytest.approx(want)
+    env.reset(seed=0)
+    p = env.unwrapped.vehicle_params(1.0, 0.8)
+    alpha = 0.0
+    while steady_turn_ltr(math, p, 0.0, 0.0, alpha) < 0.64:    # the bank at rest ~0.64
+        alpha += 0.002
+    bank = steady_turn_ltr(math, p, 0.0, 0.0, alpha)
+    kappa = 1.0 / 20.0
+    assert fixed.admissible_speed(p, 5.0, kappa, alpha, fixed.target_on_bank(bank)) == 0.0
+    v = allowed.admissible_speed(p, 5.0, kappa, alpha, allowed.target_on_bank(bank))
+    assert 0.5 < v < 5.0
+    assert steady_turn_ltr(math, p, v, kappa, alpha) == pytest.approx(0.7, abs=1e-3)
+    with pytest.raises(ValueError, match="bank_allowance = 0.31: allowed"):
+        SpeedLimiter(env, bank_allowance=0.31)
     env.close()
 
 
