@@ -54,9 +54,30 @@ def admissible_speed(p, v_max: float, kappa: float, alpha: float, target: float,
                      iterations: int = BISECTION_ITERATIONS) -> float:
     """The largest speed [m/s] <= ``v_max`` below which every speed's steady turn keeps
     |LTR_La| <= ``target`` (0: the bank alone is beyond it): :func:`admissible_speeds` at
-    one curvature."""
-    return float(admissible_speeds(p, v_max, [kappa], alpha, target,
-                                   iterations=iterations)[0])
+    one curvature, the same scan and bisection on floats (``math``: one steady turn costs
+    ~4 us against ~140 us on a one-element numpy array; the speed limiter and the speed
+    shield call it every control step). Equal to the numpy one (bit for bit on the
+    development machine, ``tests/test_speed_profile.py``)."""
+    kappa, alpha, target = float(kappa), float(alpha), float(target)
+
+    def kept(u):
+        return constraint_margin(p, u, kappa, alpha, target, 0.0, 0.0, 0.0, bk=math) >= 0.0
+    grid = _speed_grid(v_max, None).tolist()
+    last = -1
+    while last + 1 < len(grid) and kept(grid[last + 1]):
+        last += 1
+    if last < 0:
+        return 0.0
+    if last == len(grid) - 1:
+        return float(v_max)
+    lo, hi = grid[last], grid[last + 1]
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if kept(mid):
+            lo = mid
+        else:
+            hi = mid
+    return hi if kept(hi) else lo
 
 
 def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
@@ -94,11 +115,11 @@ def admissible_speeds(p, v_max: float, kappa, alpha, target: float, *,
 
 
 def constraint_margin(p, u, kappa, alpha, target: float, bias: float, rough: float,
-                      softening_mps: float):
-    """The steady turn's room below the MPC's constraint (numpy, broadcast): target - rough
-    u sqrt(u + softening) - |LTR_La(u) + bias|; >= 0 keeps it."""
-    return (target - rough * u * np.sqrt(u + softening_mps)
-            - np.abs(M.steady_turn_ltr_la(np, p, u, kappa, alpha) + bias))
+                      softening_mps: float, bk=np):
+    """The steady turn's room below the MPC's constraint (numpy, broadcast; ``bk=math``
+    floats): target - rough u sqrt(u + softening) - |LTR_La(u) + bias|; >= 0 keeps it."""
+    return (target - rough * u * bk.sqrt(u + softening_mps)
+            - abs(M.steady_turn_ltr_la(bk, p, u, kappa, alpha) + bias))
 
 
 def _speed_grid(v_max: float, grid_mps: float | None) -> np.ndarray:

@@ -68,6 +68,13 @@ def test_the_admissible_speeds_are_the_first_crossing_of_a_dense_scan(params):
         dense = [_dense_first_crossing(params, 7.0, k, bank, 0.6) for k in kappas]
         assert vec == pytest.approx(one, abs=1e-9)
         assert vec == pytest.approx(dense, abs=2e-4)
+    # the float path of one curvature (the limiter's, the shield's) is the numpy scan's on
+    # random draws (equal bit for bit on the development machine; 1e-9 for other libms)
+    rng = np.random.default_rng(3)
+    for v_max, kappa, bank, target in rng.uniform([0, -0.3, -0.4, 0.3], [8, 0.3, 0.4, 0.8],
+                                                  size=(300, 4)):
+        assert admissible_speed(params, v_max, kappa, bank, target) == pytest.approx(
+            float(admissible_speeds(params, v_max, [kappa], bank, target)[0]), abs=1e-9)
     # at the admissible speed of a bend the steady |LTR| is the target (it binds) ...
     v = admissible_speed(params, 7.0, 0.2, 0.0, 0.6)
     assert 0.0 < v < 7.0 and steady_turn_ltr(math, params, v, 0.2, 0.0) == pytest.approx(0.6, abs=1e-3)
