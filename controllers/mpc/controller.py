@@ -83,6 +83,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
     pin_max_iter        -      speed_first: the pinned warm solve's iteration cap (1..1000)
+    swerve_decel        m/s^2  speed_first: a swerve brakes at least at it (0: off; 0..3)
     speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     steered_profile     -      that profile on the curvature the steering can reach
@@ -107,7 +108,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
                  speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
                  pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
-                 exit_correction: float = EXIT_CORRECTION):
+                 exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0):
         super().__init__(env)
         ctx, self.mp = self.ctx, self.ctx.machine
         self.weights = self.check_options(
@@ -118,7 +119,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
             roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
             spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
             swerve_slack=swerve_slack, pin_margin=pin_margin, speed_profile=speed_profile,
-            profile_margin=profile_margin, pin_max_iter=pin_max_iter, exit_correction=exit_correction)
+            profile_margin=profile_margin, pin_max_iter=pin_max_iter, exit_correction=exit_correction,
+            swerve_decel=swerve_decel)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -135,9 +137,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
                                           angle_noise_std(env))
         self._monitors = (self.feedback, self.roughness, self.boom_lag, self.stall, self.yaw_gain)
-        self._last_v_cmd, self._last_good = 0.0, {}
+        self._last_v_cmd, self._last_good, self._idx = 0.0, {}, ctx.obs_index
         self._failed_in_row = self.safe_stop_steps = self.sanitised_steps = self.cold_retries = 0
-        self._idx = ctx.obs_index
         model_cls = StagewiseMPCModel if solver == "fatrop" else MPCModel
         self.model = model_cls(self.mp, self.N, self.dt, self.weights, self.limit,
                                self.diagonal_limit, terrain_preview, self.path_keeping,
@@ -145,7 +146,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self._X, self._P, self._lbz, self._ubz = (mdl := self.model).X, mdl.P, mdl.lbz, mdl.ubz
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
-        self.set_steering(steering, swerve_slack, pin_margin)
+        self.set_steering(steering, swerve_slack, pin_margin, swerve_decel)
         self.set_profile(speed_profile, profile_margin, steered_profile, exit_correction)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now

@@ -29,7 +29,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
                   steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
                   profile_margin=0.0, pin_max_iter=PIN_MAX_ITER, exit_correction=EXIT_CORRECTION,
-                  **_flags) -> MPCWeights:
+                  swerve_decel=0.0, **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
     check_solver_choice(solver, qpsol, ipopt_options, compiled)
@@ -57,6 +57,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.swerve_slack", swerve_slack, 0.0, 0.3)
     check_range("mpc.pin_margin", pin_margin, 0.0, 0.3)
     check_range("mpc.pin_max_iter", pin_max_iter, 1, 1000)
+    check_range("mpc.swerve_decel", swerve_decel, 0.0, 3.0)
     if speed_profile != 0.0:
         check_range("mpc.speed_profile", speed_profile, 0.2, 3.0)
     check_range("mpc.profile_margin", profile_margin, 0.0, 0.5)

@@ -35,6 +35,7 @@ from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
 
 from .model import STEER_LAG_S
 from .solvers import make_solvers
+from .speed_cap import capped_speed_bounds
 
 STEERING_MODES = ("free", "speed_first")
 # the LTR slack (a fraction of the wheel load: the constraint's excess) above which a plan
@@ -130,15 +131,17 @@ class SteeringPriorityMixin:
     swerve_slack = SWERVE_SLACK
     pin_margin = 0.0
     swerve_steps = 0
+    swerve_decel = 0.0  # the free solve's braking while it swerves [m/s^2]; 0: off
     pinned = False
     _ub_plan = None     # this step's upper bounds before the pin (.speed_cap)
     _solver_pinned = None   # the pinned warm solve's solver (its iteration cap; None: warm)
 
-    def set_steering(self, steering: str, swerve_slack: float, pin_margin: float) -> None:
-        """The priority's options (``MPCController``'s steering, swerve_slack, pin_margin;
-        checked by ``.options``)."""
-        self.steering, self.swerve_slack, self.pin_margin = (
-            steering, float(swerve_slack), float(pin_margin))
+    def set_steering(self, steering: str, swerve_slack: float, pin_margin: float,
+                     swerve_decel: float = 0.0) -> None:
+        """The priority's options (``MPCController``'s steering, swerve_slack, pin_margin,
+        swerve_decel; checked by ``.options``)."""
+        self.steering, self.swerve_slack, self.pin_margin, self.swerve_decel = (
+            steering, float(swerve_slack), float(pin_margin), float(swerve_decel))
 
     def _pinned_solver(self, max_iter: int, pin_max_iter: int):
         """The pinned warm solve's solver: one of its own with ``pin_max_iter`` iterations,
@@ -170,6 +173,17 @@ class SteeringPriorityMixin:
         # a failed pinned solve is not a fallback (nor is its reused plan a plan): the
         # free solve below decides, from the same warm start
         self.fallbacks, self._failed_in_row, self._warm = fallbacks, failed_in_row, warm
-        self._lb_now, self._ub_now = lb_free, ub_plan
+        self._lb_now, self._ub_now = lb_free, self._braking_bounds(ub_plan, P[sl["x0"]][0])
         self.swerve_steps += 1
         return self._solve(P)
+
+    def _braking_bounds(self, ub_plan: np.ndarray, v0_mps: float) -> np.ndarray:
+        """The free solve's upper bounds: with ``swerve_decel`` > 0 its speeds at most
+        v0 - swerve_decel x t along the plan (a swerve brakes, it never speeds up:
+        "slow down early rather than swerve"), never below what braking can reach."""
+        if self.swerve_decel <= 0.0:
+            return ub_plan
+        t_s = self.dt * np.arange(1, self.N + 1)
+        return capped_speed_bounds(ub_plan, self._X.slices["v"],
+                                   v0_mps - self.swerve_decel * t_s, v0_mps, self.dt,
+                                   self.mp.brake_decel_max_mps2)
