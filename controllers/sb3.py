@@ -21,6 +21,8 @@ from .boom_guard import BOOM_GUARD_M, check_guard_m, guarded_boom_action
 SPEED_SHIELD_MARGIN = 0.2
 # the speed shield's bank allowance (:class:`controllers.speed_limiter.SpeedLimiter`): 0 off
 SPEED_SHIELD_BANK_ALLOWANCE = 0.0
+# the speed shield's roughness tightening, x the MPC's calibrated gain: 0 off
+SPEED_SHIELD_ROUGHNESS = 0.0
 # the path keeper: from this lateral error [m] the policy's steering is blended into the
 # driver's, the driver's alone at twice it; 0 off
 PATH_KEEPER_M = 0.0
@@ -103,10 +105,12 @@ class SB3Controller(TimedController):
                  boom_guard_m: float = BOOM_GUARD_M,
                  speed_shield_margin: float = SPEED_SHIELD_MARGIN,
                  bank_allowance: float = SPEED_SHIELD_BANK_ALLOWANCE,
-                 path_keeper_m: float = PATH_KEEPER_M):
+                 path_keeper_m: float = PATH_KEEPER_M,
+                 roughness_scale: float = SPEED_SHIELD_ROUGHNESS):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
-        self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance)
+        self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
+                                              roughness_scale)
         self.path_keeper_m = check_path_keeper_m(path_keeper_m)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
@@ -157,7 +161,8 @@ class SB3Controller(TimedController):
     @classmethod
     def from_pretrained(cls, env, name: str = "ppo", **shields) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``); ``shields``:
-        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``path_keeper_m``."""
+        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``path_keeper_m``,
+        ``roughness_scale``."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
         return cls(env, p, norm if norm.is_file() else None, "residual", **shields)
@@ -191,14 +196,16 @@ class SB3Controller(TimedController):
         return ActionMap.convert(absolute, driver, "absolute", self.ctx.action_mode)
 
 
-def make_speed_shield(env, margin: float, bank_allowance: float = 0.0):
+def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
+                      roughness_scale: float = 0.0):
     """The speed shield of a learned policy: ``margin`` > 0 caps its speed command at the
     speed limiter's admissible speed with that margin below the cost's LTR limit
     (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
     at the worst curvature ahead on the measured bank, and the estimator's prediction);
     where the bank alone is above the target it stops the machine, unless
     ``bank_allowance`` > 0 lets the turn add that much to the bank's LTR (up to the
-    limiter's ceiling). 0: none."""
+    limiter's ceiling); ``roughness_scale`` > 0 adds the MPC's roughness tightening.
+    ``margin`` 0: none."""
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
@@ -206,7 +213,8 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0):
         return None
     from .speed_limiter import SpeedLimiter
     try:
-        return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance)
+        return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
+                            roughness_scale=roughness_scale)
     except ValueError as e:
         raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None
 

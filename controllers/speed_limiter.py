@@ -25,6 +25,7 @@ from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
+from .mpc.roughness import GAIN, RoughnessMonitor, angle_noise_std
 from .speed_profile import admissible_speed, steady_turn_ltr
 
 # the bank allowance's ceiling below the cost's LTR limit (0.8 - 0.1 = 0.7): beyond it the
@@ -41,7 +42,8 @@ class SpeedLimiter(TimedController):
     docs/controllers.md)."""
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
-                 boom_guard_m: float = 0.0, bank_allowance: float = 0.0):
+                 boom_guard_m: float = 0.0, bank_allowance: float = 0.0,
+                 roughness_scale: float = 0.0):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
@@ -54,18 +56,25 @@ class SpeedLimiter(TimedController):
         self._idx = self.ctx.obs_index
         self.last_v_adm = math.inf
         self.min_v_adm = math.inf
+        self.roughness = None if check_roughness_scale(roughness_scale) == 0.0 else (
+            RoughnessMonitor(self.ctx.dt_s, np.multiply(GAIN, roughness_scale),
+                             angle_noise_std(env)))
+        self.last_rough = 0.0
 
     def reset(self, *, seed=None, env_info=None) -> None:
         super().reset(seed=seed, env_info=env_info)
         self.last_v_adm = self.min_v_adm = math.inf
+        self.last_rough = 0.0
+        if self.roughness is not None:
+            self.roughness.reset()
 
     def _ltr(self, p, u, kappa, alpha):
         return steady_turn_ltr(math, p, u, kappa, alpha)
 
     def admissible_speed(self, p, v_max: float, kappa: float, alpha: float,
-                         target: float | None = None) -> float:
+                         target: float | None = None, rough: float = 0.0) -> float:
         target = self.limit if target is None else target
-        return admissible_speed(p, v_max, kappa, alpha, target, self.iterations)
+        return admissible_speed(p, v_max, kappa, alpha, target, self.iterations, rough=rough)
 
     def target_on_bank(self, bank_ltr: float) -> float:
         """The |LTR| target on a bank whose machine at rest reads ``bank_ltr`` (the
@@ -101,7 +110,11 @@ class SpeedLimiter(TimedController):
                                          float(obs[ix["cylinder_output_m"]]))
         bank = self._ltr(p, 0.0, 0.0, alpha)
         target = self.target_on_bank(bank)
-        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target)
+        if self.roughness is not None:     # the MPC's roughness tightening (.mpc.roughness)
+            self.last_rough = float(self.roughness.update(
+                obs[ix["roll_rad"]], obs[ix["pitch_rad"]], obs[ix["speed_mps"]],
+                obs[ix["yaw_rate_radps"]])[0])
+        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target, self.last_rough)
         # feedback from the estimator's own prediction: the turn's share of the LTR scales
         # with u^2, so u_adm = u sqrt((target - LTR_bank) / (LTR_pred - LTR_bank))
         if "ltr_pred_max" in ix:
@@ -121,3 +134,11 @@ def check_bank_allowance(allowance: float) -> float:
     if not (np.isfinite(allowance) and 0.0 <= allowance <= 0.3):
         raise ValueError(f"bank_allowance = {allowance!r}: allowed [0, 0.3] (0: off)")
     return allowance
+
+
+def check_roughness_scale(scale: float) -> float:
+    """``roughness_scale``: 0 (off) to 10 (x the MPC's calibrated roughness gain)."""
+    scale = float(scale)
+    if not (np.isfinite(scale) and 0.0 <= scale <= 10.0):
+        raise ValueError(f"roughness_scale = {scale!r}: allowed [0, 10] (0: off)")
+    return scale

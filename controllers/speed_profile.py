@@ -51,17 +51,20 @@ def steady_turn_ltr(bk, p, u, kappa, alpha):
 
 
 def admissible_speed(p, v_max: float, kappa: float, alpha: float, target: float,
-                     iterations: int = BISECTION_ITERATIONS) -> float:
+                     iterations: int = BISECTION_ITERATIONS, *, rough: float = 0.0,
+                     softening_mps: float = 0.05) -> float:
     """The largest speed [m/s] <= ``v_max`` below which every speed's steady turn keeps
     |LTR_La| <= ``target`` (0: the bank alone is beyond it): :func:`admissible_speeds` at
     one curvature, the same scan and bisection on floats (``math``: one steady turn costs
     ~4 us against ~140 us on a one-element numpy array; the speed limiter and the speed
     shield call it every control step). Equal to the numpy one (bit for bit on the
-    development machine, ``tests/test_speed_profile.py``)."""
-    kappa, alpha, target = float(kappa), float(alpha), float(target)
+    development machine, ``tests/test_speed_profile.py``); ``rough`` its roughness
+    tightening."""
+    kappa, alpha, target, rough = float(kappa), float(alpha), float(target), float(rough)
 
     def kept(u):
-        return constraint_margin(p, u, kappa, alpha, target, 0.0, 0.0, 0.0, bk=math) >= 0.0
+        return constraint_margin(p, u, kappa, alpha, target, 0.0, rough, softening_mps,
+                                 bk=math) >= 0.0
     grid = _speed_grid(v_max, None).tolist()
     last = -1
     while last + 1 < len(grid) and kept(grid[last + 1]):

@@ -153,6 +153,34 @@ def test_the_bank_allowance_lets_the_turn_add_to_the_banks_ltr_up_to_the_ceiling
     env.close()
 
 
+def test_the_roughness_tightening_slows_the_limiter_until_the_ground_reads_smooth():
+    """``roughness_scale`` = 1: the MPC's roughness monitor below the target. Ground not yet
+    measured reads as rough (its prior, 0.03 rad/m x 3.9): at the start of the smoke U-turn
+    the admissible speed is below the plain limiter's; after 20 m of its smooth ground
+    (the prior faded, R within the dead band) they are equal. Scale 0 has no monitor."""
+    env = gym.make(ID, scenario="smoke_uturn")
+    plain, rough = SpeedLimiter(env), SpeedLimiter(env, roughness_scale=1.0)
+    assert plain.roughness is None and rough.roughness is not None
+    obs, info = env.reset(seed=0)
+    for ctl in (plain, rough):
+        ctl.reset(seed=0, env_info=info)
+    v_plain, v_rough = plain.admissible_speed_now(obs, 7.0), rough.admissible_speed_now(obs, 7.0)
+    assert rough.last_rough == pytest.approx(3.9 * 0.03) and v_rough < v_plain
+    travelled_m = 0.0
+    while travelled_m < 20.0:
+        obs, _, term, trunc, info = env.step(plain.act(obs, info))
+        rough.admissible_speed_now(obs, 7.0)
+        travelled_m += abs(info["speed_mps"]) / env.unwrapped.cfg.sim.ctrl_hz
+        assert not (term or trunc)
+    assert rough.last_rough == 0.0
+    assert rough.admissible_speed_now(obs, 7.0) == plain.admissible_speed_now(obs, 7.0)
+    rough.reset(seed=0, env_info=info)
+    assert rough.last_rough == 0.0 and rough.roughness.roughness_radpm[0] == pytest.approx(0.03)
+    with pytest.raises(ValueError, match="roughness_scale = -1.0: allowed"):
+        SpeedLimiter(env, roughness_scale=-1)
+    env.close()
+
+
 def test_the_braking_envelope_meets_every_point_ahead():
     """v(s)^2 <= v_j^2 + 2 a (s_j - s): a bend at 30 m allowing 2 m/s, braking at 1 m/s^2,
     allows sqrt(4 + 60) = 8 m/s at 0 (below the 7 m/s point at 10 m: sqrt(49 + 20)) and 2 m/s
