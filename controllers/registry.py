@@ -122,8 +122,7 @@ SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                                        "boom_guard_m": float, "bank_allowance": float,
                                        "roughness_scale": float},
                      "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
-                             "bank_allowance": float, "path_keeper_m": float,
-                             "roughness_scale": float}}
+                             "bank_allowance": float, "roughness_scale": float}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -148,7 +147,6 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
-    from .sb3 import check_path_keeper_m
     from .speed_limiter import check_bank_allowance, check_roughness_scale
     try:
         check_guard_m(kw.get("boom_guard_m", 0.0))
@@ -156,8 +154,6 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             check_shield_margin(kw["speed_shield_margin"])
         if "bank_allowance" in kw:
             check_bank_allowance(kw["bank_allowance"])
-        if "path_keeper_m" in kw:
-            check_path_keeper_m(kw["path_keeper_m"])
         if "roughness_scale" in kw:
             check_roughness_scale(kw["roughness_scale"])
     except ValueError as e:

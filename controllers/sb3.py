@@ -23,9 +23,6 @@ SPEED_SHIELD_MARGIN = 0.2
 SPEED_SHIELD_BANK_ALLOWANCE = 0.0
 # the speed shield's roughness tightening, x the MPC's calibrated gain: 0 off
 SPEED_SHIELD_ROUGHNESS = 0.0
-# the path keeper: from this lateral error [m] the policy's steering is blended into the
-# driver's, the driver's alone at twice it; 0 off
-PATH_KEEPER_M = 0.0
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -94,24 +91,18 @@ class SB3Controller(TimedController):
     it, both on by default: the boom guard (``boom_guard_m``: :mod:`controllers.boom_guard`)
     and the speed shield (``speed_shield_margin``, :data:`SPEED_SHIELD_MARGIN`, with its
     ``bank_allowance``: :func:`make_speed_shield`); ``ppo(boom_guard_m=0,speed_shield_margin=0)``
-    is the bare policy. The path keeper (``path_keeper_m`` = e0 > 0) blends the policy's
-    steering into the driver's (whose pure pursuit returns to the path) by the weight
-    w = clip((|e| - e0) / e0, 0, 1) of the lateral error e: from e0 on the policy can no
-    longer steer the machine off its tramline (issue 16.4: "steering only as far as safety
-    requires, and then back"; the speed shield slows it instead).
+    is the bare policy.
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
                  boom_guard_m: float = BOOM_GUARD_M,
                  speed_shield_margin: float = SPEED_SHIELD_MARGIN,
                  bank_allowance: float = SPEED_SHIELD_BANK_ALLOWANCE,
-                 path_keeper_m: float = PATH_KEEPER_M,
                  roughness_scale: float = SPEED_SHIELD_ROUGHNESS):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
                                               roughness_scale)
-        self.path_keeper_m = check_path_keeper_m(path_keeper_m)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -161,8 +152,7 @@ class SB3Controller(TimedController):
     @classmethod
     def from_pretrained(cls, env, name: str = "ppo", **shields) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``); ``shields``:
-        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``path_keeper_m``,
-        ``roughness_scale``."""
+        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``roughness_scale``."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
         return cls(env, p, norm if norm.is_file() else None, "residual", **shields)
@@ -177,14 +167,9 @@ class SB3Controller(TimedController):
         a, _ = self.model.predict(o, deterministic=True)
         a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
         driver = np.asarray(info["driver_action"], dtype=np.float64)
-        if self.boom_guard_m <= 0.0 and self.speed_shield is None and not self.path_keeper_m:
+        if self.boom_guard_m <= 0.0 and self.speed_shield is None:
             return ActionMap.convert(a, driver, self.trained_action_mode, self.ctx.action_mode)
         absolute = ActionMap.convert(a, driver, self.trained_action_mode, "absolute")
-        if self.path_keeper_m > 0.0:      # the policy's steering back into the driver's
-            e0 = self.path_keeper_m
-            w = min(max((abs(float(obs[self.ctx.obs_index["lateral_error_m"]])) - e0) / e0,
-                        0.0), 1.0)
-            absolute[1] = (1.0 - w) * absolute[1] + w * driver[1]
         if self.boom_guard_m > 0.0:       # the shield: the policy's boom through the guard
             absolute[2] = guarded_boom_action(absolute[2], obs, self.ctx.obs_index, self.ctx,
                                               self.boom_guard_m)
@@ -217,11 +202,3 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
                             roughness_scale=roughness_scale)
     except ValueError as e:
         raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None
-
-
-def check_path_keeper_m(e0_m: float) -> float:
-    """``path_keeper_m``: 0 (off) or a lateral error in (0, 2] m."""
-    e0_m = float(e0_m)
-    if not (np.isfinite(e0_m) and (e0_m == 0.0 or 0.0 < e0_m <= 2.0)):
-        raise ValueError(f"path_keeper_m = {e0_m!r}: allowed 0 (off) or (0, 2] m")
-    return e0_m

@@ -110,15 +110,14 @@ def test_specs_with_parameters():
         "speed_limiter", {"margin": 0.1, "iterations": 12, "boom_guard_m": 0.0})
     check_controller("ppo(boom_guard_m=0.5)")
     check_controller("ppo(speed_shield_margin=0.12)")
-    check_controller("ppo(bank_allowance=0.1,path_keeper_m=0.4)")
+    check_controller("ppo(bank_allowance=0.1,speed_shield_margin=0.2)")
     check_controller("speed_limiter(bank_allowance=0.1)")
     check_controller("ppo(roughness_scale=1)")
     for bad, needle in [("ppo(margin=0.1)", "allowed: \\['bank_allowance', 'boom_guard_m', "
-                         "'path_keeper_m', 'roughness_scale', 'speed_shield_margin'\\]"),
+                         "'roughness_scale', 'speed_shield_margin'\\]"),
                         ("speed_limiter(roughness_scale=11)", "roughness_scale = 11.0: allowed"),
                         ("ppo(bank_allowance=0.5)", "bank_allowance = 0.5: allowed \\[0, 0.3\\]"),
                         ("speed_limiter(bank_allowance=-1)", "bank_allowance = -1.0: allowed"),
-                        ("ppo(path_keeper_m=3)", "path_keeper_m = 3.0: allowed 0 \\(off\\) or"),
                         ("ppo(speed_shield_margin=-0.1)", "speed_shield_margin = -0.1: allowed 0"),
                         ("ppo(speed_shield_margin=0.76)", "speed_shield_margin = 0.76: allowed 0"),
                         ("speed_limiter(iterations=1.5)", "is not an integer"),

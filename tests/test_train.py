@@ -173,37 +173,6 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     flat.close()
 
 
-def test_the_path_keeper_hands_the_steering_back_to_the_driver_off_the_tramline():
-    """``ppo(path_keeper_m=e0)``: the policy's steering (here a stub's residual +0.5) is
-    its own within e0 of the path, the driver's alone from 2 e0 on, blended linearly in
-    |e| between (w = (|e| - e0) / e0), on either side; speed and boom untouched."""
-    if not shipped_policy_path("ppo").is_file():
-        pytest.skip("no shipped policy")
-
-    class SteerLeft:
-        def predict(self, obs, deterministic):
-            return np.array([0.0, 0.5, 0.0], dtype=np.float32), None
-
-    env = gym.make(ID, scenario="smoke_field", action_mode="residual")
-    ctl = SB3Controller.from_pretrained(env, "ppo", speed_shield_margin=0.0, boom_guard_m=0.0,
-                                        path_keeper_m=0.4)
-    ctl.model = SteerLeft()
-    obs, info = env.reset(seed=0)
-    ctl.reset(seed=0, env_info=info)
-    i = ctl.ctx.obs_index["lateral_error_m"]
-    steer = {}
-    for e_m in (0.0, 0.3, -0.6, 0.6, 0.8, -1.5):
-        o = obs.copy()
-        o[i] = e_m
-        a = ctl.act(o, info)
-        assert a[0] == 0.0 and a[2] == 0.0
-        steer[e_m] = float(a[1])
-    assert steer[0.0] == steer[0.3] == pytest.approx(0.5)
-    assert steer[-0.6] == steer[0.6] == pytest.approx(0.25)
-    assert steer[0.8] == steer[-1.5] == pytest.approx(0.0, abs=1e-12)
-    env.close()
-
-
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_smoke_training_runs_saves_loads_and_acts(algo, tmp_path):
     over = {"eval_freq": 600, "eval_episodes": 1}
