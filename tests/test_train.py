@@ -134,11 +134,14 @@ def test_road_share_draws_the_campaigns_road_gap_seeded_and_disjoint():
 
 def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_target(tmp_path):
     """``ppo(speed_shield_margin=m)`` (0.2 by default, 0 off): the policy's speed no faster
-    than the speed limiter admits. On a 20 % traverse with a full tank and the boom high the machine at rest
-    loads the downhill side to LTR ~ 0.39 (measured), about the shield's target 0.8 - 0.4:
-    the shielded policy stops within a few seconds on the path where the bare policy drives
-    on at 2 m/s (it stops by itself from 25 %). On a flat straight the shield never binds:
-    the actions are the bare policy's, bit for bit."""
+    than the speed limiter admits. On a 20 % traverse with a full tank and the boom high the
+    machine at rest loads the downhill side to LTR ~ 0.39 (measured), about the target
+    0.8 - 0.4: without the bank allowance and the roughness term the shielded policy stops
+    within a few seconds on the path, where the bare policy drives on at 2 m/s (it stops by
+    itself from 25 %). With the allowance (0.05, the default) the straight's steady LTR, the
+    bank's, is within the target: it drives on as the bare one does; the roughness term (on
+    by default) slows it to a crawl on ground not yet measured. On a flat straight the
+    shield never binds: the actions are the bare policy's, bit for bit."""
     import yaml
     from test_controllers import STEEP_TRAVERSE
     if not shipped_policy_path("ppo").is_file():
@@ -147,18 +150,23 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "terrain": {
         **STEEP_TRAVERSE["terrain"], "cross_slope_pct": 20.0}}))
     env = gym.make(ID, scenario=str(path), action_mode="residual")
+    shields = {"bare": dict(speed_shield_margin=0.0),
+               "stop": dict(speed_shield_margin=0.4, bank_allowance=0.0, roughness_scale=0.0),
+               "allowance": dict(speed_shield_margin=0.4, roughness_scale=0.0),
+               "rough": dict(speed_shield_margin=0.4)}
     speeds = {}
-    for margin in (0.0, 0.4):
-        ctl = SB3Controller.from_pretrained(env, "ppo", speed_shield_margin=margin)
+    for name, kw in shields.items():
+        ctl = SB3Controller.from_pretrained(env, "ppo", **kw)
         obs, info = env.reset(seed=0)
         ctl.reset(seed=0, env_info=info)
         for _ in range(120):                                       # 6 s
             obs, _, term, trunc, info = env.step(ctl.act(obs, info))
             assert not (term or trunc)
-        speeds[margin] = abs(info["speed_mps"])
-        if margin:
+        speeds[name] = abs(info["speed_mps"])
+        if name == "stop":
             assert ctl.speed_shield.last_v_adm == 0.0 and abs(info["y_m"]) < 1.0
-    assert speeds[0.4] < 0.05 < 1.5 < speeds[0.0]
+    assert speeds["stop"] < 0.05 < 0.3 < speeds["rough"] < 1.0 < 1.5 < speeds["bare"]
+    assert speeds["allowance"] == pytest.approx(speeds["bare"], abs=0.05)
     flat_path = tmp_path / "flat_straight.yaml"
     flat_path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "name": "flat_straight",
                                          "terrain": {"kind": "plane", "surface": "asphalt"}}))
