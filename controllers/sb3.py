@@ -20,13 +20,13 @@ from .boom_guard import BOOM_GUARD_M, check_guard_m, guarded_boom_action
 # 48/48 at the same mean speed with either (docs/training.md, "The speed shield")
 SPEED_SHIELD_MARGIN = 0.2
 # the speed shield's bank allowance and roughness tightening (x the MPC's calibrated gain;
-# :class:`controllers.speed_limiter.SpeedLimiter`; 0: off), on by default since 2026-12-24:
-# on the tuning seeds (the 59 above) the roughness term alone kept the 18 safe completions
-# and took the episodes above 0.85 from 2 to 0; with the allowance 0.05 as well 19 safe,
-# 0 tip-ups, 0 strikes, 0 above 0.85 (0.1 with the roughness: 19, 1 above 0.85; 0.1
-# without it tipped `gen_acc_s3_018` up); the campaign 48/48 at the same time (x1.000)
-SPEED_SHIELD_BANK_ALLOWANCE = 0.05
-SPEED_SHIELD_ROUGHNESS = 1.0
+# :class:`controllers.speed_limiter.SpeedLimiter`; 0: off), measured and off (decision 73):
+# on the tuning seeds (the 59 above) 0.05 and 1.0 gave 19 safe completions against 18,
+# 0 events, none above 0.85 against 2, the campaign unchanged; held out (seeds >= 1000,
+# run after the choice) 14 of 50 against 16, the same events, x1.157 of the oracle's time
+# against x1.169: the check failed, so ppo(bank_allowance=0.05,roughness_scale=1) is opt-in
+SPEED_SHIELD_BANK_ALLOWANCE = 0.0
+SPEED_SHIELD_ROUGHNESS = 0.0
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
