@@ -104,6 +104,8 @@ class _FakeMPC:
         self.calls = []
 
     _solver_pinned = "pinned solver"
+    swerve_decel = 0.0                  # (off: the free solve keeps the plain bounds)
+    _braking_bounds = _Mixin._braking_bounds
 
     def _solve(self, P, warm_solver=None):
         self.calls.append((P.copy(), self._lb_now.copy(), self._ub_now.copy(), self._warm))
@@ -153,6 +155,34 @@ def test_a_pinned_plan_beyond_the_slack_or_failed_gives_way_to_the_free_solve():
         assert np.array_equal(P2, P) and np.array_equal(ub2, m._ubz)   # the free problem
         assert warm2 == "warm" and m.fallbacks == 0     # same warm start, not a fallback
         assert m.solvers_used == ["pinned solver", None]   # the pinned cap, then the warm one
+
+
+def test_a_swerve_brakes_at_the_swerve_decel_and_never_below_what_braking_reaches():
+    """``swerve_decel=a`` (opt-in): the free solve's speed bounds v_k <= v0 - a t_k along
+    the plan (the profile's caps and the box kept where lower), never below the speeds
+    braking at half the machine's limit reaches (speed_cap's floor); 0 keeps the plan's
+    bounds; checked by name and range."""
+    from controllers.mpc.model import Layout
+    from controllers.mpc.speed_cap import FLOOR_EPS_MPS
+    m = _FakeMPC("speed_first", [0.2, 0.0])
+    m.N, m._X = 4, Layout(v=5, dc=3)
+    m.mp = type("M", (), {"brake_decel_max_mps2": 3.0})()
+    ub_plan = np.full(8, 9.0)
+    ub_plan[3] = 2.0                                        # a profile's cap at v_3
+    assert m._braking_bounds(ub_plan, 4.0) is ub_plan       # off
+    m.swerve_decel = 1.0
+    ub = m._braking_bounds(ub_plan, 4.0)
+    t = 0.15 * np.arange(1, 5)
+    assert ub[1:5] == pytest.approx(np.minimum([9.0, 9.0, 2.0, 9.0], 4.0 - 1.0 * t))
+    assert ub[0] == 9.0 and np.array_equal(ub[5:], ub_plan[5:])    # v_0 and the rest kept
+    m.swerve_decel = 3.0                  # beyond half the brake: the floor binds
+    floor = 4.0 - 1.5 * t + FLOOR_EPS_MPS
+    assert m._braking_bounds(ub_plan, 4.0)[[1, 2, 4]] == pytest.approx(floor[[0, 1, 3]])
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ParameterError, match="mpc.swerve_decel"):
+        MPCController(env, swerve_decel=3.5)
+    assert MPCController(env, swerve_decel=0.5).swerve_decel == 0.5
+    env.close()
 
 
 def test_the_pinned_solve_has_its_own_iteration_cap():
