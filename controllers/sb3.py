@@ -94,8 +94,8 @@ class SB3Controller(TimedController):
     env's (residual = correction added to ``info["driver_action"]``). Two shields act on
     it, both on by default: the boom guard (``boom_guard_m``: :mod:`controllers.boom_guard`)
     and the speed shield (``speed_shield_margin``, :data:`SPEED_SHIELD_MARGIN`, with its
-    ``bank_allowance``: :func:`make_speed_shield`); ``ppo(boom_guard_m=0,speed_shield_margin=0)``
-    is the bare policy.
+    opt-in ``bank_allowance`` and ``roughness_scale``: :func:`make_speed_shield`);
+    ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare policy.
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
