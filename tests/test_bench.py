@@ -413,6 +413,10 @@ def test_sigkill_leaves_no_orphans_and_the_finished_episodes(tmp_path):
     assert n_done >= 1
     assert main(["bench", "--resume", str(out), "--workers", "1", "--no-progress"]) == 0
     assert len(_rows_by_key(out / "episodes.csv")) == N_JOBS
+    man = json.loads((out / "manifest.json").read_text())
+    earlier = man["earlier_runs"]                # the killed run, and how many rows it gave
+    assert len(earlier) == 1 and earlier[0]["episodes_kept"] == n_done
+    assert earlier[0]["commit"] == man["git"]["commit"] and man["status"] == "complete"
 
 
 def test_resume_refuses_other_options_and_a_fresh_run_clears_old_results(tmp_path, capsys):
@@ -429,6 +433,7 @@ def test_resume_refuses_other_options_and_a_fresh_run_clears_old_results(tmp_pat
     (out / "mine.txt").write_text("not the bench's")
     assert quick_smoke_bench(main, out, "speed_limiter") == 0
     assert not stale.exists() and (out / "mine.txt").exists()    # only what it owns
+    assert "earlier_runs" not in json.loads((out / "manifest.json").read_text())   # fresh
     assert {r["controller"] for r in _rows(out / "episodes.csv")} == {"speed_limiter"}
 
 

@@ -45,3 +45,17 @@ def test_the_section_has_a_row_per_controller_and_suite_and_the_gap():
     assert "| mpc | generated:accident:2:1000 | 2 | 0 | 0 | 1 | 100 % | 1/2 | 1/2 |" in text
     # generated minus accident: tip-ups 0 - 50, strikes 50 - 0, safe 50 - 0 points
     assert "| mpc | -50 | +50 | +50 |" in text
+
+
+def test_a_resumed_run_names_the_runs_its_rows_came_from():
+    """A run folder completed by ``bench --resume`` lists its earlier runs in the manifest
+    (``earlier_runs``): the results say how many rows each gave and which run did the rest."""
+    man = {"date": "d", "machine": {"cpus": 2}, "seeds": [0], "jobs": 8, "duration_s": 3.0,
+           "git": {"commit": "abcdef0123"}}
+    assert R.episodes_and_runs(man) == "8 episodes in 3 s"
+    man["earlier_runs"] = [{"date": "d0", "commit": "1234567890", "duration_s": 100.4,
+                            "episodes_kept": 6}]
+    text = R.episodes_and_runs(man)
+    assert text == ("8 episodes: 6 kept from the run of d0 at 1234567 (100 s); the other 2 "
+                    "run by `rollover-gym bench --resume` at abcdef0 in 3 s")
+    assert text in "\n".join(R.held_out_section(_rows(), man))

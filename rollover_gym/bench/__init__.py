@@ -25,7 +25,7 @@ from .runner import (COLUMNS, TRACE_KEYS, TRAMLINE_M, EpisodeTimeout, Job, count
 from .html import write_report
 from .video import VideoError, check_encoder
 from .store import (OWNED_FILES, PARTIAL, clear_owned, job_key, manifest, read_partial,
-                    resume_state, write_manifest, write_tables)
+                    record_earlier_run, resume_state, write_manifest, write_tables)
 
 DEFAULT_SUITES = ("campaign", "accident")
 
@@ -81,6 +81,7 @@ def bench(suites=DEFAULT_SUITES, controllers=None, seeds=(0,), workers=1, backen
                 env_config=env_config)
     if resume:
         finished = {job_key(r): r for r in resume_state(out, args)}
+        record_earlier_run(out, len(finished))
     else:
         clear_owned(out)
         finished = {}

@@ -130,8 +130,28 @@ def write_tables(out: Path, rows: list[dict]) -> None:
                       f"# rollover_gym benchmark\n\n{summarise(rows, list_videos(out))}\n")
 
 
+def record_earlier_run(out: Path, kept: int) -> None:
+    """On ``--resume``: the earlier run's manifest lists itself under ``earlier_runs``
+    (date, commit, duration, how many of its rows are kept), which every later manifest of
+    the folder carries on (:func:`write_manifest`): a resumed run's results name the runs
+    their rows came from (``tools/results_doc.py``)."""
+    p = out / "manifest.json"
+    old = json.loads(p.read_text(encoding="utf-8"))      # (resume_state has read it)
+    run = {"date": old.get("date"), "commit": (old.get("git") or {}).get("commit"),
+           "duration_s": old.get("duration_s"), "episodes_kept": int(kept)}
+    old["earlier_runs"] = list(old.get("earlier_runs", [])) + [run]
+    atomic_write_text(p, json.dumps(old, indent=2))
+
+
 def write_manifest(out: Path, args: dict, jobs: list[Job], t0: float, status: str,
                     finished: int = 0) -> None:
     m = manifest(args, jobs, time.perf_counter() - t0)
     m.update(status=status, finished=finished)
+    try:                       # the earlier runs of a resumed folder (a fresh run has none)
+        earlier = json.loads((out / "manifest.json").read_text(encoding="utf-8")).get(
+            "earlier_runs", [])
+    except (OSError, json.JSONDecodeError):
+        earlier = []
+    if earlier:
+        m["earlier_runs"] = earlier
     atomic_write_text(out / "manifest.json", json.dumps(m, indent=2))
