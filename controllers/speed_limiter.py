@@ -127,7 +127,6 @@ class SpeedLimiter(TimedController):
         return v_adm
 
 
-
 def check_bank_allowance(allowance: float) -> float:
     """``bank_allowance``: 0 (off) to 0.3 (the turn's share above the bank's LTR)."""
     allowance = float(allowance)
