@@ -120,9 +120,10 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
 # the numeric parameters of the other built-ins with parameters (name(key=value,...))
 SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                                        "boom_guard_m": float, "bank_allowance": float,
-                                       "roughness_scale": float},
+                                       "roughness_scale": float, "lean_correction": float},
                      "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
-                             "bank_allowance": float, "roughness_scale": float}}
+                             "bank_allowance": float, "roughness_scale": float,
+                             "lean_correction": float}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -147,7 +148,7 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
-    from .speed_limiter import check_bank_allowance, check_roughness_scale
+    from .speed_limiter import check_bank_allowance, check_lean_correction, check_roughness_scale
     try:
         check_guard_m(kw.get("boom_guard_m", 0.0))
         if "speed_shield_margin" in kw:
@@ -156,6 +157,8 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             check_bank_allowance(kw["bank_allowance"])
         if "roughness_scale" in kw:
             check_roughness_scale(kw["roughness_scale"])
+        if "lean_correction" in kw:
+            check_lean_correction(kw["lean_correction"])
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw

@@ -27,6 +27,7 @@ SPEED_SHIELD_MARGIN = 0.2
 # against x1.169: the check failed, so ppo(bank_allowance=0.05,roughness_scale=1) is opt-in
 SPEED_SHIELD_BANK_ALLOWANCE = 0.0
 SPEED_SHIELD_ROUGHNESS = 0.0
+SPEED_SHIELD_LEAN_CORRECTION = 0.0
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -102,11 +103,12 @@ class SB3Controller(TimedController):
                  boom_guard_m: float = BOOM_GUARD_M,
                  speed_shield_margin: float = SPEED_SHIELD_MARGIN,
                  bank_allowance: float = SPEED_SHIELD_BANK_ALLOWANCE,
-                 roughness_scale: float = SPEED_SHIELD_ROUGHNESS):
+                 roughness_scale: float = SPEED_SHIELD_ROUGHNESS,
+                 lean_correction: float = SPEED_SHIELD_LEAN_CORRECTION):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
-                                              roughness_scale)
+                                              roughness_scale, lean_correction)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -186,7 +188,7 @@ class SB3Controller(TimedController):
 
 
 def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
-                      roughness_scale: float = 0.0):
+                      roughness_scale: float = 0.0, lean_correction: float = 0.0):
     """The speed shield of a learned policy: ``margin`` > 0 caps its speed command at the
     speed limiter's admissible speed with that margin below the cost's LTR limit
     (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
@@ -203,6 +205,6 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
     from .speed_limiter import SpeedLimiter
     try:
         return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
-                            roughness_scale=roughness_scale)
+                            roughness_scale=roughness_scale, lean_correction=lean_correction)
     except ValueError as e:
         raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None

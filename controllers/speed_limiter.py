@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from estimator.models import terrain_bank_roll
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
@@ -43,7 +44,7 @@ class SpeedLimiter(TimedController):
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
                  boom_guard_m: float = 0.0, bank_allowance: float = 0.0,
-                 roughness_scale: float = 0.0):
+                 roughness_scale: float = 0.0, lean_correction: float = 0.0):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
@@ -56,10 +57,15 @@ class SpeedLimiter(TimedController):
         self._idx = self.ctx.obs_index
         self.last_v_adm = math.inf
         self.min_v_adm = math.inf
+        self.last_bank_ltr = 0.0
         self.roughness = None if check_roughness_scale(roughness_scale) == 0.0 else (
             RoughnessMonitor(self.ctx.dt_s, np.multiply(GAIN, roughness_scale),
                              angle_noise_std(env)))
         self.last_rough = 0.0
+        self.lean_correction = check_lean_correction(lean_correction)
+        if self.lean_correction > 0.0 and "ltr_la_est" not in self._idx:
+            raise ValueError("lean_correction > 0 needs the estimator's ltr_la_est in the "
+                             "observation")
 
     def reset(self, *, seed=None, env_info=None) -> None:
         super().reset(seed=seed, env_info=env_info)
@@ -105,10 +111,13 @@ class SpeedLimiter(TimedController):
         kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
                   obs[ix["curvature_far_1pm"]], steer_kappa]
         kappa = max(kappas, key=abs)
-        alpha = float(obs[ix["roll_rad"]])
         p = env.vehicle_params(float(obs[ix["tank_fill"]]),
                                          float(obs[ix["cylinder_output_m"]]))
-        bank = self._ltr(p, 0.0, 0.0, alpha)
+        alpha = float(obs[ix["roll_rad"]])
+        if self.lean_correction > 0.0:     # the bank without the body's lean (counted in k_r)
+            alpha = terrain_bank_roll(alpha, self.lean_correction * p.lean_body,
+                                      float(obs[ix["ltr_la_est"]]))
+        bank = self.last_bank_ltr = self._ltr(p, 0.0, 0.0, alpha)     # the machine at rest
         target = self.target_on_bank(bank)
         if self.roughness is not None:     # the MPC's roughness tightening (.mpc.roughness)
             self.last_rough = float(self.roughness.update(
@@ -133,6 +142,14 @@ def check_bank_allowance(allowance: float) -> float:
     if not (np.isfinite(allowance) and 0.0 <= allowance <= 0.3):
         raise ValueError(f"bank_allowance = {allowance!r}: allowed [0, 0.3] (0: off)")
     return allowance
+
+
+def check_lean_correction(fraction: float) -> float:
+    """``lean_correction``: 0 (off: the IMU roll is the bank) to 1 (the estimator's bank)."""
+    fraction = float(fraction)
+    if not (np.isfinite(fraction) and 0.0 <= fraction <= 1.0):
+        raise ValueError(f"lean_correction = {fraction!r}: allowed [0, 1] (0: off)")
+    return fraction
 
 
 def check_roughness_scale(scale: float) -> float:

@@ -221,7 +221,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
             susp_roll, susp_pitch = suspension_angles(z["bellows"], track, p.L_f + p.L_r)
             self._susp_roll = susp_roll           # also read by _correct_height
             return roll - susp_roll + p.lean_tyre * ltr_prev, pitch - susp_pitch
-        return roll + p.lean_body * ltr_prev, pitch
+        return M.terrain_bank_roll(roll, p.lean_body, ltr_prev), pitch
 
     @staticmethod
     def _terrain_lateral_force(z: dict, alpha_r: float) -> float:

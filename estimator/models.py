@@ -213,6 +213,15 @@ def steady_turn_ltr_la(bk, p, u, kappa, alpha_r):
     return diff / total
 
 
+def terrain_bank_roll(roll_rad, lean_body, ltr_la):
+    """The terrain's bank in the roll projection (alpha_r) from the IMU roll: the roll minus
+    the body's own lean on its tyres and suspension, which the calibrated ``lean_body`` [rad
+    per unit LTR_La] times the LTR_La gives (issue 13.1: k_r already holds this compliance,
+    so a model fed the IMU roll as bank counts the lean twice). Shared by the estimator
+    (no bellows) and the speed limiter."""
+    return roll_rad + lean_body * ltr_la
+
+
 def bank_after_yaw(bk, alpha_r, alpha_p, dpsi):
     """Bank angles (alpha_r', alpha_p') after the machine yaws by ``dpsi`` (left > 0) on a
     locally planar slope (the MPC's terrain preview, no map needed).

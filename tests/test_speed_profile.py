@@ -403,3 +403,39 @@ def test_the_exits_correction_binds_where_the_bends_inside_is_downhill(params):
     flat = speed_profile.steered_admissible_speeds(params, 6.94, kappa, 0.0, target,
                                                    counter_steer=0.5, **kw)
     assert flat[15:].min() > flat[5:15].min()
+
+
+def test_the_lean_correction_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
+    """``lean_correction`` = 1: the limiter takes the terrain's bank as the estimator does
+    (the IMU roll minus lean_body x LTR_La, ``estimator.models.terrain_bank_roll``), so the
+    quasi-static model at rest on a 30 % cross slope reads the simulator's true LTR_La
+    within 0.03 (the static tilts' estimator tolerance, test_estimator.py; measured 0.516
+    against 0.526); the IMU roll as bank counts the body's lean twice and over-reads by
+    more than 0.04 (measured 0.590; 0.06-0.09 on the 30 % U-turn, +0.034 on 15 %). 0 (default) and 1 bound the knob; outside [0, 1] is an error."""
+    from pathlib import Path
+    import yaml
+    data = Path(rollover_gym.__file__).parent / "scenarios" / "data"
+    spec = yaml.safe_load((data / "smoke" / "smoke_static.yaml").read_text())
+    spec.update(name="bank30_rest", duration_s=6.0)
+    spec["configuration"].update(tank_fill=1.0)
+    spec["terrain"]["cross_slope_pct"] = 30.0
+    path = tmp_path / "bank30_rest.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    env = gym.make(ID, scenario=str(path), action_mode="residual")
+    plain, corrected = SpeedLimiter(env), SpeedLimiter(env, lean_correction=1.0)
+    obs, info = env.reset(seed=0)
+    ltr_true, reads = [], {"plain": [], "corrected": []}
+    for k in range(80):
+        obs, _, _, _, info = env.step(np.zeros(3, np.float32))     # the driver: at rest
+        if k >= 40:                       # 2 s to settle, then 2 s averaged (sensor noise)
+            for name, ctl in (("plain", plain), ("corrected", corrected)):
+                ctl.admissible_speed_now(obs, 3.0)
+                reads[name].append(abs(ctl.last_bank_ltr))
+            ltr_true.append(abs(info["ltr_la_true"]))
+    truth = float(np.mean(ltr_true))
+    assert 0.4 < truth < 0.75
+    assert abs(np.mean(reads["corrected"]) - truth) <= 0.03
+    assert np.mean(reads["plain"]) - truth > 0.04
+    with pytest.raises(ValueError, match="lean_correction = 1.5: allowed"):
+        SpeedLimiter(env, lean_correction=1.5)
+    env.close()

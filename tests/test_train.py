@@ -375,7 +375,6 @@ def test_batched_subproc_vec_env_matches_dummy_vec_env_across_an_episode_end():
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    import rollover_gym
     from train.batched_vec_env import BatchedSubprocVecEnv
 
     def make():
