@@ -113,8 +113,11 @@ def test_specs_with_parameters():
     check_controller("ppo(bank_allowance=0.1,speed_shield_margin=0.2)")
     check_controller("speed_limiter(bank_allowance=0.1)")
     check_controller("ppo(roughness_scale=1)")
+    check_controller("ppo(lean_correction=1)")
+    check_controller("speed_limiter(lean_correction=0.5)")
     for bad, needle in [("ppo(margin=0.1)", "allowed: \\['bank_allowance', 'boom_guard_m', "
-                         "'roughness_scale', 'speed_shield_margin'\\]"),
+                         "'lean_correction', 'roughness_scale', 'speed_shield_margin'\\]"),
+                        ("ppo(lean_correction=2)", "lean_correction = 2.0: allowed \\[0, 1\\]"),
                         ("speed_limiter(roughness_scale=11)", "roughness_scale = 11.0: allowed"),
                         ("ppo(bank_allowance=0.5)", "bank_allowance = 0.5: allowed \\[0, 0.3\\]"),
                         ("speed_limiter(bank_allowance=-1)", "bank_allowance = -1.0: allowed"),
