@@ -132,7 +132,9 @@ def lockstep_round_trip_ms(work_s: float, n: int = 2, rounds: int = 500) -> floa
 
 def alternate(rounds: int, steps: int) -> None:
     """Ratios over one env measured within each of ``rounds`` back-to-back rounds."""
-    cases = {"BatchedVectorEnv 8 envs / 2 workers, info_keys=('cost',)":
+    cases = {"BatchedVectorEnv 16 envs / 2 workers, info_keys=('cost',)":
+             lambda: batched(steps, 16, info_keys=("cost",)),
+             "BatchedVectorEnv 8 envs / 2 workers, info_keys=('cost',)":
              lambda: batched(steps, 8, info_keys=("cost",)),
              "BatchedVectorEnv 4 envs / 2 workers, info_keys=('cost',)":
              lambda: batched(steps, 4, info_keys=("cost",)),

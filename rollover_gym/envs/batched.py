@@ -7,7 +7,9 @@ that only burn 1.5 ms per message reach x1.59 at best). :class:`BatchedVectorEnv
 (Gymnasium's ``SyncVectorEnv`` inside the worker) and sends ONE message per worker and
 step for the whole slice; with 4 envs on 2 workers a worker wakes up half as often per
 env step. ``info_keys`` keeps only the named ``info`` entries in the workers (an env's
-info has ~40 entries; training needs few), which shrinks what is pickled.
+info has ~40 entries; training needs few), which shrinks what is pickled. On 2 cores, 16
+envs on 2 workers with ``info_keys=("cost",)`` step ×1.81 of one env at the median (8 envs:
+×1.67; the 2-process ceiling ×1.94; ``docs/benchmarks.md``, 2026-12-24).
 
 Same episodes as ``SyncVectorEnv`` with the same seeds, bit for bit (test): the workers
 run Gymnasium's own ``SyncVectorEnv`` and its autoreset (``NEXT_STEP``), and env ``i``
