@@ -467,3 +467,64 @@ def test_a_sliding_machine_raises_no_rollover_alarm(surface, slides):
     assert np.sqrt(np.mean((a[k, 1] - a[k, 2]) ** 2)) < 0.05
     assert a[k, 3].max() < 0.8                                   # no alarm
     assert bool(a[:, 4].any()) == slides
+
+
+class _Route:
+    """A route of given curvature (the part of :class:`Route` the preview uses)."""
+
+    def __init__(self, kappa, length_m=200.0):
+        self.kappa, self.length_m = kappa, length_m
+
+    def curvature_at(self, s):
+        return self.kappa(np.asarray(s, dtype=float))
+
+
+def test_the_pure_pursuit_preview_keeps_an_arcs_curvature_and_cuts_a_short_one():
+    """kappa_pp = (2 / l^2) int_0^l (l - x) kappa(s + x) dx (envs/preview.py): its weights sum
+    to 1 (a constant curvature comes back exactly), it keeps the integral of the curvature
+    (the heading change of a bend: 0.16 x 2.5 m = 0.4 rad, within the trapezoid's 2 %), it
+    turns in before the bend (from s = 10 - l on, l = 6 m) and a 2.5 m arc shorter than the
+    look-ahead is cut to < 2/3 of its curvature."""
+    from rollover_gym.envs.preview import pure_pursuit_curvature
+    arc = pure_pursuit_curvature(_Route(lambda s: 0.0 * s + 0.1), 0.0, 5, 6.0)
+    assert np.allclose(arc, 0.1, rtol=0, atol=1e-15)
+    short = pure_pursuit_curvature(
+        _Route(lambda s: np.where((s >= 10.0) & (s < 12.5), 0.16, 0.0)), 0.0, 30, 6.0)
+    assert short.sum() * 1.0 == pytest.approx(0.4, rel=0.02)       # 1 m samples
+    assert short[3] == 0.0 and short[5] > 0.0                      # turns in from 4 m on
+    assert short.max() < 0.16 * 2 / 3
+
+
+def test_the_pure_pursuit_preview_is_closer_to_the_drivers_steering():
+    """The simulator's own driver (pure pursuit, look-ahead max(l_min, k u)) on a generated
+    lane change and a road bend: the curvature it steers, tan(delta)/L, against the preview's
+    at the machine's progress. RMS over the moving steps, measured 0.020 against 0.050 (lane
+    change: it steers at most 0.054 1/m through arcs of 0.164) and 0.007 against 0.011 (the
+    road bend): the pure-pursuit preview is the closer one by > 25 % on both; and
+    ``estimator.preview_filter`` names its values."""
+    from rollover_gym.envs.env import SprayerRolloverEnv
+    from rollover_gym.envs.preview import PREVIEW_ANTICIPATION, pure_pursuit_curvature
+    from rollover_gym.params import ParameterError
+    for name in ("gen_acc_s7_008", "road_L_13kmh_empty"):
+        env = SprayerRolloverEnv(scenario=name, action_mode="residual")
+        env.reset(seed=0)
+        err = {"anticipate": [], "pure_pursuit": []}
+        for _ in range(600):
+            _, _, term, trunc, _ = env.step(np.zeros(3, np.float32))
+            if term or trunc:
+                break
+            v = env._meas["speed_mps"]
+            if v < 1.0:
+                continue
+            ld = env.driver.lookahead_m(v)
+            steered = math.tan(env.sim.steer_rad) / env.sim.mp.wheelbase_m
+            ahead = min(env._s + PREVIEW_ANTICIPATION * ld, env.route.length_m)
+            err["anticipate"].append(float(env.route.curvature_at(ahead)) - steered)
+            err["pure_pursuit"].append(
+                float(pure_pursuit_curvature(env.route, env._s, 1, ld)[0]) - steered)
+        env.close()
+        rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
+        assert len(err["anticipate"]) > 200
+        assert rms["pure_pursuit"] < 0.75 * rms["anticipate"], (name, rms)
+    with pytest.raises(ParameterError, match="preview_filter = 'x'; allowed"):
+        SprayerRolloverEnv(scenario="smoke_uturn", config={"estimator": {"preview_filter": "x"}})

@@ -9,6 +9,10 @@ the prediction first does).
     python tools/warning_report.py --mismatch     # H, L_r, k_r, m off by +-10 % (seed §3.3)
     python tools/warning_report.py [--mismatch] --offset-correction suspension
                                                   # the online H correction (estimator.offset)
+    python tools/warning_report.py --preview-filter pure_pursuit
+                                                  # the preview as the driver steers it
+The campaign table also gives the prediction's bias: the mean over the steps (after 3 s,
+moving) of ltr_pred_max minus the true max |LTR_La| over the next horizon (2 s).
 """
 
 from __future__ import annotations
@@ -33,17 +37,19 @@ WARM_UP = "field_sbend_12kmh_full_boom_high"   # the earlier drive the correctio
 def episode(args: tuple) -> tuple[str, np.ndarray]:
     """(t, est LTR_La, est LTR_Lo, true LTR_La, true LTR_Lo, ltr_pred_max, tip_up, H scale)
     rows;
-    ``args`` = (scenario, inputs[, (parameter, factor)[, offset_correction[, scale0]]]):
-    with a parameter the estimator runs on maps with that parameter off by the factor (a
-    calibration error); scale0 the H correction's start value."""
+    ``args`` = (scenario, inputs[, (parameter, factor)[, offset_correction[, scale0[,
+    preview_filter]]]]): with a parameter the estimator runs on maps with that parameter
+    off by the factor (a calibration error); scale0 the H correction's start value."""
     name, inputs = args[:2]
     correction = args[3] if len(args) > 3 else "off"
     scale0 = args[4] if len(args) > 4 else 1.0
+    pfilter = args[5] if len(args) > 5 else "anticipate"
     from rollover_gym.envs.config import EnvConfig
     from rollover_gym.envs.env import SprayerRolloverEnv
     cfg = EnvConfig()
     cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(
-        cfg.estimator, inputs=inputs, offset_correction=correction, height_scale=scale0))
+        cfg.estimator, inputs=inputs, offset_correction=correction, height_scale=scale0,
+        preview_filter=pfilter))
     env = SprayerRolloverEnv(scenario=name, config=cfg)
     _, info = env.reset(seed=0)
     if len(args) > 2 and args[2] is not None:
@@ -62,12 +68,25 @@ def episode(args: tuple) -> tuple[str, np.ndarray]:
     return name, np.array(rows)
 
 
-def campaign_row(a: np.ndarray) -> tuple[float, float, bool]:
+def campaign_row(a: np.ndarray) -> tuple[float, float, bool, float]:
     k = a[:, 0] >= SKIP_S
     e, t = a[k, 1], a[k, 3]
     truth = np.maximum(np.abs(a[:, 3]), np.abs(a[:, 4]))
     false_alarm = bool(truth[a[:, 0] > SETTLE_S].max() < 0.6 and np.any(a[:, 5] >= 0.8))
-    return float(np.sqrt(np.mean((e - t) ** 2))), float(np.corrcoef(e, t)[0, 1]), false_alarm
+    return (float(np.sqrt(np.mean((e - t) ** 2))), float(np.corrcoef(e, t)[0, 1]), false_alarm,
+            prediction_bias(a))
+
+
+def prediction_bias(a: np.ndarray, horizon_s: float = 2.0) -> float:
+    """Mean of ltr_pred_max minus the true max |LTR_La| over the next ``horizon_s`` (after
+    SKIP_S, while a full horizon remains); > 0: the prediction reads high."""
+    t, pred, true = a[:, 0], a[:, 5], np.abs(a[:, 3])
+    dt = float(np.median(np.diff(t)))
+    k = int(round(horizon_s / dt))
+    idx = [i for i in range(len(t) - k) if t[i] >= SKIP_S]
+    if not idx:
+        return math.nan
+    return float(np.mean([pred[i] - true[i:i + k + 1].max() for i in idx]))
 
 
 def accident_row(a: np.ndarray) -> tuple[float, float, float]:
@@ -95,23 +114,33 @@ def main() -> None:
                          "campaign with H, L_r, k_r, m off by +-10 %%")
     ap.add_argument("--offset-correction", default="off", choices=["off", "suspension"],
                     help="the estimator's online H correction (estimator.offset)")
+    ap.add_argument("--preview-filter", default="anticipate",
+                    choices=["anticipate", "pure_pursuit"],
+                    help="the preview's curvature (EstimatorConfig.preview_filter)")
+    ap.add_argument("--scenarios", default="",
+                    help="a suite name (e.g. generated:accident:20:7) run as the campaign "
+                         "table instead of the shipped suites")
     args = ap.parse_args()
     if args.mismatch:
         return mismatch(args.inputs, args.workers, args.offset_correction)
     camp = list_scenarios("campaign") if args.suite in ("all", "campaign") else []
     acc = list_scenarios("accident") if args.suite in ("all", "accident") else []
+    if args.scenarios:
+        camp, acc = list_scenarios(args.scenarios), []
     with ProcessPoolExecutor(args.workers) as ex:
-        res = dict(ex.map(episode, [(n, args.inputs, None, args.offset_correction)
-                                    for n in camp + acc]))
+        res = dict(ex.map(episode, [(n, args.inputs, None, args.offset_correction, 1.0,
+                                     args.preview_filter) for n in camp + acc]))
     if camp:
         rows = [(n, *campaign_row(res[n])) for n in camp]
-        print("| campaign scenario | LTR_La RMSE | corr | false alarm | H scale at the end |\n"
-              "|---|---|---|---|---|")
-        for n, rmse, corr, fa in rows:
+        print("| campaign scenario | LTR_La RMSE | corr | false alarm | H scale at the end | "
+              "prediction bias |\n|---|---|---|---|---|---|")
+        for n, rmse, corr, fa, bias in rows:
             print(f"| {n} | {rmse:.3f} | {corr:.3f} | {'yes' if fa else 'no'} | "
-                  f"{res[n][-1, 7]:.3f} |")
+                  f"{res[n][-1, 7]:.3f} | {bias:+.3f} |")
         print(f"\nworst RMSE {max(r[1] for r in rows):.3f}, worst corr "
-              f"{min(r[2] for r in rows):.3f}, false alarms {sum(r[3] for r in rows)}\n")
+              f"{min(r[2] for r in rows):.3f}, false alarms {sum(r[3] for r in rows)}, "
+              f"prediction bias mean {np.nanmean([r[4] for r in rows]):+.3f}, max "
+              f"{np.nanmax([r[4] for r in rows]):+.3f}\n")
     if acc:
         print("| accident | tip-up s | step beyond truth | warning lead s |\n|---|---|---|---|")
         for n in acc:

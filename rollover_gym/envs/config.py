@@ -34,6 +34,9 @@ class SimRates:
     tank_model: str = "closed"
 
 
+PREVIEW_FILTERS = ("anticipate", "pure_pursuit")
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """The online LTR estimator the observation carries (``estimator.LTREstimator``)."""
@@ -44,6 +47,9 @@ class EstimatorConfig:
     inputs: str = "preview"       # the route's curvature ahead (issue 13.4)
     offset_correction: str = "off"    # "suspension": H corrected online (estimator.offset)
     height_scale: float = 1.0         # the correction's start value (a learnt one carried over)
+    # the preview's curvature: the route's from half the driver's look-ahead on
+    # ("anticipate"), or what a pure-pursuit driver steers on it ("pure_pursuit")
+    preview_filter: str = "anticipate"
 
     def __post_init__(self) -> None:
         if self.variant not in ("corrected", "seed"):
@@ -52,6 +58,9 @@ class EstimatorConfig:
         if self.inputs not in ("hold", "extrapolate", "preview"):
             raise ParameterError(f"estimator.inputs = {self.inputs!r}; allowed: "
                                  "['hold', 'extrapolate', 'preview']")
+        if self.preview_filter not in PREVIEW_FILTERS:
+            raise ParameterError(f"estimator.preview_filter = {self.preview_filter!r}; "
+                                 f"allowed: {list(PREVIEW_FILTERS)}")
         if self.offset_correction not in OFFSET_MODES:
             raise ParameterError(f"estimator.offset_correction = {self.offset_correction!r}; "
                                  f"allowed: {list(OFFSET_MODES)}")

@@ -30,11 +30,17 @@ class PlanPreview:
         return kappa, speed
 
     def _curvature_ahead(self) -> tuple | None:
-        """The route's curvature every metre for ``estimator.inputs="preview"`` (horizon)."""
+        """The curvature every metre for ``estimator.inputs="preview"`` (horizon): the
+        route's from half the driver's look-ahead on (``preview_filter="anticipate"``), or
+        the curvature a pure-pursuit driver steers on it (``"pure_pursuit"``,
+        :func:`pure_pursuit_curvature`)."""
         if self.estimator.inputs != "preview":
             return None
         n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2
-        early_m = PREVIEW_ANTICIPATION * self.driver.lookahead_m(self._meas["speed_mps"])
+        look_m = self.driver.lookahead_m(self._meas["speed_mps"])
+        if self.cfg.estimator.preview_filter == "pure_pursuit":
+            return tuple(pure_pursuit_curvature(self.route, self._s, n, look_m))
+        early_m = PREVIEW_ANTICIPATION * look_m
         s = np.clip(self._s + early_m + np.arange(n) * PREVIEW_STEP_M, 0.0, self.route.length_m)
         return tuple(self.route.curvature_at(s))       # (path_preview adds the speed plan)
 
@@ -47,3 +53,29 @@ class PlanPreview:
         sc, t0, s0 = self.scenario, self.sim.t_s, self._s
         return np.array([sc.boom_at(t0 + float(t), s0 + float(d))
                          for t, d in zip(ahead_s, ahead_m)])
+
+
+PURE_PURSUIT_GRID_M = 0.25      # [m] the route's curvature is sampled this fine for the filter
+
+
+def pure_pursuit_curvature(route, s0_m: float, n: int, lookahead_m: float) -> np.ndarray:
+    """The curvature a pure-pursuit driver with look-ahead l steers at s0 + i metres
+    (i = 0 .. n-1) on a route of curvature kappa(s): near the path, the look-ahead point's
+    lateral offset from the tangent is y(l) = int_0^l (l - x) kappa(s + x) dx, and pure
+    pursuit steers 2 y / l^2 (Coulter 1992), so
+
+        kappa_pp(s) = (2 / l^2) int_0^l (l - x) kappa(s + x) dx,
+
+    a triangular average of the curvature ahead (weights summing to 1, centroid l/3 ahead):
+    it turns in before a bend and cuts a short one (a lane change's 23 deg arcs of R 6 m).
+    Trapezoidal rule on a PURE_PURSUIT_GRID_M grid; the route's end curvature held beyond
+    it."""
+    ell = max(float(lookahead_m), PURE_PURSUIT_GRID_M)
+    h = ell / max(1, math.ceil(ell / PURE_PURSUIT_GRID_M))
+    x = np.arange(0.0, ell + 0.5 * h, h)                        # 0 .. l
+    w = (ell - x) * h
+    w[0] *= 0.5                                                 # trapezoid ends (w[-1] = 0)
+    w /= w.sum()
+    s = s0_m + np.arange(n) * PREVIEW_STEP_M
+    grid = np.clip(s[:, None] + x[None, :], 0.0, route.length_m)
+    return route.curvature_at(grid) @ w
