@@ -20,13 +20,14 @@ from .boom_guard import BOOM_GUARD_M, check_guard_m, guarded_boom_action
 # 48/48 at the same mean speed with either (docs/training.md, "The speed shield")
 SPEED_SHIELD_MARGIN = 0.2
 # the speed shield's bank allowance and roughness tightening (x the MPC's calibrated gain;
-# :class:`controllers.speed_limiter.SpeedLimiter`; 0: off), measured and off (decision 73):
-# on the tuning seeds (the 59 above) 0.05 and 1.0 gave 19 safe completions against 18,
-# 0 events, none above 0.85 against 2, the campaign unchanged; held out (seeds >= 1000,
-# run after the choice) 14 of 50 against 16, the same events, x1.157 of the oracle's time
-# against x1.169: the check failed, so ppo(bank_allowance=0.05,roughness_scale=1) is opt-in
-SPEED_SHIELD_BANK_ALLOWANCE = 0.0
-SPEED_SHIELD_ROUGHNESS = 0.0
+# :class:`controllers.speed_limiter.SpeedLimiter`), on by default since decision 76: on the
+# tuning seeds (the 59 above) 19 safe completions against 18, none above 0.85 against 2;
+# on 150 episodes of three generator seeds never tuned on (1000, 4000, 5000) 1 tip-up
+# against 2, 1 boom strike against 2, 3 episodes above 0.85 against 5, 49 safe completions
+# against 51; the campaign unchanged (48/48, x1.000). 0 turns each off (decision 73's
+# shield: ppo(bank_allowance=0,roughness_scale=0))
+SPEED_SHIELD_BANK_ALLOWANCE = 0.05
+SPEED_SHIELD_ROUGHNESS = 1.0
 SPEED_SHIELD_LEAN_CORRECTION = 0.0
 
 # the shipped policies are data of the training package (train/policies/, installed beside
@@ -95,7 +96,8 @@ class SB3Controller(TimedController):
     env's (residual = correction added to ``info["driver_action"]``). Two shields act on
     it, both on by default: the boom guard (``boom_guard_m``: :mod:`controllers.boom_guard`)
     and the speed shield (``speed_shield_margin``, :data:`SPEED_SHIELD_MARGIN`, with its
-    opt-in ``bank_allowance`` and ``roughness_scale``: :func:`make_speed_shield`);
+    ``bank_allowance`` and ``roughness_scale``, on since decision 76, and the opt-in
+    ``lean_correction``: :func:`make_speed_shield`);
     ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare policy.
     """
 

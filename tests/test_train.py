@@ -137,11 +137,12 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     than the speed limiter admits. On a 20 % traverse with a full tank and the boom high the
     machine at rest loads the downhill side to LTR ~ 0.39 (measured), about the target
     0.8 - 0.4: the shielded policy stops within a few seconds on the path, where the bare
-    policy drives on at 2 m/s (it stops by itself from 25 %). With the bank allowance 0.05
-    (opt-in) the straight's steady LTR, the bank's, is within the target: it drives on as
-    the bare one does; the roughness term (opt-in) slows it to a crawl on ground not yet
-    measured. On a flat straight the shield never binds: the actions are the bare
-    policy's, bit for bit."""
+    policy drives on at 2 m/s (it stops by itself from 25 %) — decision 73's shield, without
+    the allowance and the roughness term. With the bank allowance 0.05 (default since
+    decision 76) the straight's steady LTR, the bank's, is within the target: it drives on
+    as the bare one does; the roughness term (default since decision 76) slows it to a
+    crawl on ground not yet measured. On a flat straight the default shield never binds:
+    the actions are the bare policy's, bit for bit."""
     import yaml
     from test_controllers import STEEP_TRAVERSE
     if not shipped_policy_path("ppo").is_file():
@@ -151,8 +152,9 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
         **STEEP_TRAVERSE["terrain"], "cross_slope_pct": 20.0}}))
     env = gym.make(ID, scenario=str(path), action_mode="residual")
     shields = {"bare": dict(speed_shield_margin=0.0),
-               "stop": dict(speed_shield_margin=0.4),
-               "allowance": dict(speed_shield_margin=0.4, bank_allowance=0.05),
+               "stop": dict(speed_shield_margin=0.4, bank_allowance=0.0, roughness_scale=0.0),
+               "allowance": dict(speed_shield_margin=0.4, bank_allowance=0.05,
+                                 roughness_scale=0.0),
                "rough": dict(speed_shield_margin=0.4, bank_allowance=0.05,
                              roughness_scale=1.0)}
     speeds = {}
