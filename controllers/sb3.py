@@ -204,7 +204,11 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
     if margin == 0.0:
         return None
-    from .speed_limiter import SpeedLimiter
+    from .speed_limiter import (SpeedLimiter, check_bank_allowance, check_lean_correction,
+                                check_roughness_scale)
+    check_bank_allowance(bank_allowance)            # (their own names, not the margin's)
+    check_roughness_scale(roughness_scale)
+    check_lean_correction(lean_correction)
     try:
         return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
                             roughness_scale=roughness_scale, lean_correction=lean_correction)

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from estimator.models import terrain_bank_roll
+from rollover_gym.checks import check_range
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
@@ -138,23 +139,14 @@ class SpeedLimiter(TimedController):
 
 def check_bank_allowance(allowance: float) -> float:
     """``bank_allowance``: 0 (off) to 0.3 (the turn's share above the bank's LTR)."""
-    allowance = float(allowance)
-    if not (np.isfinite(allowance) and 0.0 <= allowance <= 0.3):
-        raise ValueError(f"bank_allowance = {allowance!r}: allowed [0, 0.3] (0: off)")
-    return allowance
+    return check_range("bank_allowance", allowance, 0.0, 0.3)
 
 
 def check_lean_correction(fraction: float) -> float:
     """``lean_correction``: 0 (off: the IMU roll is the bank) to 1 (the estimator's bank)."""
-    fraction = float(fraction)
-    if not (np.isfinite(fraction) and 0.0 <= fraction <= 1.0):
-        raise ValueError(f"lean_correction = {fraction!r}: allowed [0, 1] (0: off)")
-    return fraction
+    return check_range("lean_correction", fraction, 0.0, 1.0)
 
 
 def check_roughness_scale(scale: float) -> float:
     """``roughness_scale``: 0 (off) to 10 (x the MPC's calibrated roughness gain)."""
-    scale = float(scale)
-    if not (np.isfinite(scale) and 0.0 <= scale <= 10.0):
-        raise ValueError(f"roughness_scale = {scale!r}: allowed [0, 10] (0: off)")
-    return scale
+    return check_range("roughness_scale", scale, 0.0, 10.0)

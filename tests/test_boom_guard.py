@@ -117,10 +117,10 @@ def test_specs_with_parameters():
     check_controller("speed_limiter(lean_correction=0.5)")
     for bad, needle in [("ppo(margin=0.1)", "allowed: \\['bank_allowance', 'boom_guard_m', "
                          "'lean_correction', 'roughness_scale', 'speed_shield_margin'\\]"),
-                        ("ppo(lean_correction=2)", "lean_correction = 2.0: allowed \\[0, 1\\]"),
-                        ("speed_limiter(roughness_scale=11)", "roughness_scale = 11.0: allowed"),
-                        ("ppo(bank_allowance=0.5)", "bank_allowance = 0.5: allowed \\[0, 0.3\\]"),
-                        ("speed_limiter(bank_allowance=-1)", "bank_allowance = -1.0: allowed"),
+                        ("ppo(lean_correction=2)", "lean_correction = 2 is outside the allowed range \\[0, 1\\]"),
+                        ("speed_limiter(roughness_scale=11)", "roughness_scale = 11 is outside the allowed range"),
+                        ("ppo(bank_allowance=0.5)", "bank_allowance = 0.5 is outside the allowed range \\[0, 0.3\\]"),
+                        ("speed_limiter(bank_allowance=-1)", "bank_allowance = -1 is outside the allowed range"),
                         ("ppo(speed_shield_margin=-0.1)", "speed_shield_margin = -0.1: allowed 0"),
                         ("ppo(speed_shield_margin=0.76)", "speed_shield_margin = 0.76: allowed 0"),
                         ("speed_limiter(iterations=1.5)", "is not an integer"),

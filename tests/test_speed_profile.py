@@ -148,7 +148,7 @@ def test_the_bank_allowance_lets_the_turn_add_to_the_banks_ltr_up_to_the_ceiling
     v = allowed.admissible_speed(p, 5.0, kappa, alpha, allowed.target_on_bank(bank))
     assert 0.5 < v < 5.0
     assert steady_turn_ltr(math, p, v, kappa, alpha) == pytest.approx(0.7, abs=1e-3)
-    with pytest.raises(ValueError, match="bank_allowance = 0.31: allowed"):
+    with pytest.raises(ValueError, match="bank_allowance = 0.31 is outside the allowed range"):
         SpeedLimiter(env, bank_allowance=0.31)
     env.close()
 
@@ -176,7 +176,7 @@ def test_the_roughness_tightening_slows_the_limiter_until_the_ground_reads_smoot
     assert rough.admissible_speed_now(obs, 7.0) == plain.admissible_speed_now(obs, 7.0)
     rough.reset(seed=0, env_info=info)
     assert rough.last_rough == 0.0 and rough.roughness.roughness_radpm[0] == pytest.approx(0.03)
-    with pytest.raises(ValueError, match="roughness_scale = -1.0: allowed"):
+    with pytest.raises(ValueError, match="roughness_scale = -1 is outside the allowed range"):
         SpeedLimiter(env, roughness_scale=-1)
     env.close()
 
@@ -436,6 +436,6 @@ def test_the_lean_correction_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
     assert 0.4 < truth < 0.75
     assert abs(np.mean(reads["corrected"]) - truth) <= 0.03
     assert np.mean(reads["plain"]) - truth > 0.04
-    with pytest.raises(ValueError, match="lean_correction = 1.5: allowed"):
+    with pytest.raises(ValueError, match="lean_correction = 1.5 is outside the allowed range"):
         SpeedLimiter(env, lean_correction=1.5)
     env.close()

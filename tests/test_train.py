@@ -180,6 +180,8 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     assert np.array_equal(bare, shielded)
     with pytest.raises(ValueError, match="speed_shield_margin"):
         SB3Controller.from_pretrained(flat, "ppo", speed_shield_margin=float("nan"))
+    with pytest.raises(ValueError, match="^bank_allowance = 0.5 is outside the allowed range"):
+        SB3Controller.from_pretrained(flat, "ppo", bank_allowance=0.5)   # its own name
     env.close()
     flat.close()
 
