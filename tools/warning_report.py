@@ -11,8 +11,8 @@ the prediction first does).
                                                   # the online H correction (estimator.offset)
     python tools/warning_report.py --preview-filter pure_pursuit
                                                   # the preview as the driver steers it
-The campaign table also gives the prediction's bias: the mean over the steps (after 3 s,
-moving) of ltr_pred_max minus the true max |LTR_La| over the next horizon (2 s).
+The campaign table also gives the prediction's bias: the mean over the steps (after 3 s)
+of ltr_pred_max minus the true max(|LTR_La|, |LTR_Lo|) over the next horizon (2 s).
 """
 
 from __future__ import annotations
@@ -78,9 +78,10 @@ def campaign_row(a: np.ndarray) -> tuple[float, float, bool, float]:
 
 
 def prediction_bias(a: np.ndarray, horizon_s: float = 2.0) -> float:
-    """Mean of ltr_pred_max minus the true max |LTR_La| over the next ``horizon_s`` (after
-    SKIP_S, while a full horizon remains); > 0: the prediction reads high."""
-    t, pred, true = a[:, 0], a[:, 5], np.abs(a[:, 3])
+    """Mean of ltr_pred_max minus the truth it predicts, the max of max(|LTR_La|, |LTR_Lo|)
+    over the next ``horizon_s`` (as the warning lead's truth; after SKIP_S, while a full
+    horizon remains); > 0: the prediction reads high."""
+    t, pred, true = a[:, 0], a[:, 5], np.maximum(np.abs(a[:, 3]), np.abs(a[:, 4]))
     dt = float(np.median(np.diff(t)))
     k = int(round(horizon_s / dt))
     idx = [i for i in range(len(t) - k) if t[i] >= SKIP_S]
