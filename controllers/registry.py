@@ -120,10 +120,12 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
 # the numeric parameters of the other built-ins with parameters (name(key=value,...))
 SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                                        "boom_guard_m": float, "bank_allowance": float,
-                                       "roughness_scale": float, "lean_correction": float},
+                                       "roughness_scale": float, "lean_correction": float,
+                                       "profile_decel": float, "prediction_feedback": bool},
                      "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
                              "bank_allowance": float, "roughness_scale": float,
-                             "lean_correction": float}}
+                             "lean_correction": float, "profile_decel": float,
+                             "prediction_feedback": bool}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -140,6 +142,12 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
         if not eq or k not in allowed:
             raise ControllerSpecError(f"controller {spec!r}: {item!r}; allowed: "
                                       f"{sorted(allowed)} (key=value)")
+        if allowed[k] is bool:
+            if v.lower() not in ("true", "false"):
+                raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not a "
+                                          "boolean (true or false)")
+            kw[k] = v.lower() == "true"
+            continue
         try:
             val = float(v)
             if allowed[k] is int and not val.is_integer():
@@ -148,7 +156,8 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
-    from .speed_limiter import check_bank_allowance, check_lean_correction, check_roughness_scale
+    from .speed_limiter import (check_bank_allowance, check_lean_correction, check_profile_decel,
+                                check_roughness_scale)
     try:
         check_guard_m(kw.get("boom_guard_m", 0.0))
         if "speed_shield_margin" in kw:
@@ -159,6 +168,8 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             check_roughness_scale(kw["roughness_scale"])
         if "lean_correction" in kw:
             check_lean_correction(kw["lean_correction"])
+        if "profile_decel" in kw:
+            check_profile_decel(kw["profile_decel"])
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw

@@ -29,6 +29,11 @@ SPEED_SHIELD_MARGIN = 0.2
 SPEED_SHIELD_BANK_ALLOWANCE = 0.05
 SPEED_SHIELD_ROUGHNESS = 1.0
 SPEED_SHIELD_LEAN_CORRECTION = 0.0
+# the speed shield's profile braking [m/s^2] (:class:`controllers.speed_limiter.SpeedLimiter`'s
+# ``profile_decel``): 0 off (the steady turn at the worst curvature ahead)
+SPEED_SHIELD_PROFILE_DECEL = 0.0
+# the speed shield's feedback from the estimator's predicted LTR (``ltr_pred_max``)
+SPEED_SHIELD_PREDICTION_FEEDBACK = True
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -106,11 +111,14 @@ class SB3Controller(TimedController):
                  speed_shield_margin: float = SPEED_SHIELD_MARGIN,
                  bank_allowance: float = SPEED_SHIELD_BANK_ALLOWANCE,
                  roughness_scale: float = SPEED_SHIELD_ROUGHNESS,
-                 lean_correction: float = SPEED_SHIELD_LEAN_CORRECTION):
+                 lean_correction: float = SPEED_SHIELD_LEAN_CORRECTION,
+                 profile_decel: float = SPEED_SHIELD_PROFILE_DECEL,
+                 prediction_feedback: bool = SPEED_SHIELD_PREDICTION_FEEDBACK):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
-                                              roughness_scale, lean_correction)
+                                              roughness_scale, lean_correction, profile_decel,
+                                              prediction_feedback)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -190,27 +198,33 @@ class SB3Controller(TimedController):
 
 
 def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
-                      roughness_scale: float = 0.0, lean_correction: float = 0.0):
+                      roughness_scale: float = 0.0, lean_correction: float = 0.0,
+                      profile_decel: float = 0.0, prediction_feedback: bool = True):
     """The speed shield of a learned policy: ``margin`` > 0 caps its speed command at the
     speed limiter's admissible speed with that margin below the cost's LTR limit
     (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
     at the worst curvature ahead on the measured bank, and the estimator's prediction);
     where the bank alone is above the target it stops the machine, unless
     ``bank_allowance`` > 0 lets the turn add that much to the bank's LTR (up to the
-    limiter's ceiling); ``roughness_scale`` > 0 adds the MPC's roughness tightening.
-    ``margin`` 0: none."""
+    limiter's ceiling); ``roughness_scale`` > 0 adds the MPC's roughness tightening;
+    ``profile_decel`` > 0 takes the MPC's speed profile at the machine instead of the
+    steady turn at the worst curvature; ``prediction_feedback`` false drops the cap from
+    the estimator's predicted LTR. ``margin`` 0: none."""
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
     if margin == 0.0:
         return None
     from .speed_limiter import (SpeedLimiter, check_bank_allowance, check_lean_correction,
-                                check_roughness_scale)
+                                check_profile_decel, check_roughness_scale)
     check_bank_allowance(bank_allowance)            # (their own names, not the margin's)
     check_roughness_scale(roughness_scale)
     check_lean_correction(lean_correction)
+    check_profile_decel(profile_decel)
     try:
         return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
-                            roughness_scale=roughness_scale, lean_correction=lean_correction)
+                            roughness_scale=roughness_scale, lean_correction=lean_correction,
+                            profile_decel=profile_decel,
+                            prediction_feedback=prediction_feedback)
     except ValueError as e:
         raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None

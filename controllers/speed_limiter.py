@@ -28,6 +28,7 @@ from rollover_gym.envs.actions import ActionMap
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
 from .mpc.roughness import GAIN, RoughnessMonitor, angle_noise_std
+from .mpc.speed_cap import EXIT_CORRECTION, speed_caps
 from .speed_profile import admissible_speed, steady_turn_ltr
 
 # the bank allowance's ceiling below the cost's LTR limit (0.8 - 0.1 = 0.7): beyond it the
@@ -45,8 +46,14 @@ class SpeedLimiter(TimedController):
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
                  boom_guard_m: float = 0.0, bank_allowance: float = 0.0,
-                 roughness_scale: float = 0.0, lean_correction: float = 0.0):
+                 roughness_scale: float = 0.0, lean_correction: float = 0.0,
+                 profile_decel: float = 0.0, prediction_feedback: bool = True):
         super().__init__(env)
+        self.profile_decel = check_profile_decel(profile_decel)
+        if not isinstance(prediction_feedback, (bool, np.bool_)):
+            raise ValueError(f"prediction_feedback = {prediction_feedback!r} must be true or "
+                             "false")
+        self.prediction_feedback = bool(prediction_feedback)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
@@ -124,10 +131,14 @@ class SpeedLimiter(TimedController):
             self.last_rough = float(self.roughness.update(
                 obs[ix["roll_rad"]], obs[ix["pitch_rad"]], obs[ix["speed_mps"]],
                 obs[ix["yaw_rate_radps"]])[0])
-        v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target, self.last_rough)
+        if self.profile_decel > 0.0:       # the MPC's speed profile at the machine
+            v_adm = self.profile_speed(obs, p, v_drv, alpha, target)
+        else:
+            v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target,
+                                          self.last_rough)
         # feedback from the estimator's own prediction: the turn's share of the LTR scales
         # with u^2, so u_adm = u sqrt((target - LTR_bank) / (LTR_pred - LTR_bank))
-        if "ltr_pred_max" in ix:
+        if self.prediction_feedback and "ltr_pred_max" in ix:
             pred = float(obs[ix["ltr_pred_max"]])
             u_now = max(float(obs[ix["speed_mps"]]), 0.0)
             if pred > target and pred > bank + 1e-3 and target > bank:
@@ -135,6 +146,25 @@ class SpeedLimiter(TimedController):
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
         return v_adm
+
+
+    def profile_speed(self, obs, p, v_max_mps: float, alpha: float, target: float) -> float:
+        """The speed profile's bound at the machine [m/s] (``profile_decel``, the module's
+        docstring), at most ``v_max_mps``."""
+        ix, m = self._idx, self.ctx.machine
+        v_hi = max(float(obs[ix["speed_mps"]]), v_max_mps)
+        caps = speed_caps(self.env.unwrapped, p, np.zeros(1), v_hi, float(obs[ix["steer_rad"]]),
+                          (alpha, float(obs[ix["pitch_rad"]])), target, self.profile_decel,
+                          max(v_max_mps, 0.0), m.wheelbase_m, rough=self.last_rough,
+                          steer_max_rad=m.steer_max_rad, steer_rate_radps=m.steer_rate_radps,
+                          counter_steer=EXIT_CORRECTION)
+        return min(float(caps[0]), v_max_mps)
+
+
+def check_profile_decel(decel_mps2: float) -> float:
+    """``profile_decel``: 0 (off: the steady turn at the worst curvature ahead) to 3 m/s^2
+    (the speed profile's braking)."""
+    return check_range("profile_decel", decel_mps2, 0.0, 3.0)
 
 
 def check_bank_allowance(allowance: float) -> float:

@@ -439,3 +439,72 @@ def test_the_lean_correction_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
     with pytest.raises(ValueError, match="lean_correction = 1.5 is outside the allowed range"):
         SpeedLimiter(env, lean_correction=1.5)
     env.close()
+
+
+def _driven_to(env, t_s: float):
+    """(obs, info) of ``env`` driven by its driver for ``t_s`` [s] from reset(seed=0)."""
+    obs, info = env.reset(seed=0)
+    for _ in range(int(round(t_s / 0.05))):
+        obs, _, _, _, info = env.step(np.asarray(info["driver_action"], dtype=np.float32))
+    return obs, info
+
+
+def test_the_limiters_profile_is_the_mpc_speed_profile_at_the_machine():
+    """``SpeedLimiter(profile_decel=d)``: its admissible speed is the MPC's speed profile
+    (:func:`controllers.mpc.speed_cap.speed_caps`) at the machine, recomputed here from the
+    observation; 2 s before the lane change of ``gen_acc_s3_001`` (a tuning seed: R 6 m arcs
+    of 27 deg at 22.5 km/h) the worst curvature ahead (1/6 m^-1) allows 4.5 m/s, the profile
+    (the curvature the rate-limited steering reaches there) the driver's speed."""
+    env = gym.make(ID, scenario="gen_acc_s3_001", action_mode="absolute")
+    worst = SpeedLimiter(env, margin=0.2)
+    prof = SpeedLimiter(env, margin=0.2, profile_decel=0.6, prediction_feedback=False)
+    obs, _ = _driven_to(env, 6.0)
+    ix, m = prof.ctx.obs_index, prof.ctx.machine
+    v_max = 6.26
+    v_prof = prof.admissible_speed_now(obs, v_max)
+    p = env.unwrapped.vehicle_params(float(obs[ix["tank_fill"]]),
+                                     float(obs[ix["cylinder_output_m"]]))
+    alpha = float(obs[ix["roll_rad"]])
+    want = speed_cap.speed_caps(
+        env.unwrapped, p, np.zeros(1), max(float(obs[ix["speed_mps"]]), v_max),
+        float(obs[ix["steer_rad"]]), (alpha, float(obs[ix["pitch_rad"]])),
+        prof.target_on_bank(steady_turn_ltr(math, p, 0.0, 0.0, alpha)), 0.6, v_max,
+        m.wheelbase_m, steer_max_rad=m.steer_max_rad, steer_rate_radps=m.steer_rate_radps,
+        counter_steer=speed_cap.EXIT_CORRECTION)[0]
+    assert v_prof == pytest.approx(min(want, v_max), abs=1e-12)
+    kappa, _ = env.unwrapped.path_preview(np.arange(0.0, 30.0))
+    assert np.abs(kappa).max() == pytest.approx(1 / 6, rel=0.05)   # the lane change in view
+    v_worst = worst.admissible_speed(p, v_max, 1 / 6, alpha, worst.limit)
+    assert v_worst < 5.0 < 6.0 < v_prof
+    env.close()
+
+
+def test_the_limiters_profile_brakes_before_a_bend_the_steering_reaches():
+    """On the smoke U-turn (a long arc the steering follows at any speed), far before the
+    arc the profile's bound is the braking envelope sqrt(v_arc^2 + 2 d s) to the arc's
+    steady turn, so it rises with the distance and with the braking ``profile_decel``."""
+    env = gym.make(ID, scenario="smoke_uturn", action_mode="absolute")
+    obs, _ = _driven_to(env, 1.0)
+    slow, fast = (SpeedLimiter(env, margin=0.2, profile_decel=d, prediction_feedback=False)
+                  for d in (0.3, 2.0))
+    v_slow, v_fast = slow.admissible_speed_now(obs, 6.9), fast.admissible_speed_now(obs, 6.9)
+    kappa, _ = env.unwrapped.path_preview(np.arange(0.0, 80.0))
+    assert np.abs(kappa).max() > 0.05 and np.abs(kappa[:3]).max() < 1e-9   # an arc ahead
+    assert v_slow < v_fast <= 6.9
+    env.close()
+
+
+def test_the_limiters_profile_and_feedback_options_are_checked():
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ValueError, match=r"profile_decel = 3.5 is outside the allowed range \[0, 3\]"):
+        SpeedLimiter(env, profile_decel=3.5)
+    with pytest.raises(ValueError, match="prediction_feedback = 1 must be true or false"):
+        SpeedLimiter(env, prediction_feedback=1)
+    from controllers.registry import ControllerSpecError, parse_simple_spec
+    assert parse_simple_spec("ppo(profile_decel=0.6,prediction_feedback=false)") == (
+        "ppo", {"profile_decel": 0.6, "prediction_feedback": False})
+    with pytest.raises(ControllerSpecError, match="prediction_feedback = 'no' is not a boolean"):
+        parse_simple_spec("speed_limiter(prediction_feedback=no)")
+    with pytest.raises(ControllerSpecError, match="profile_decel = -1 is outside"):
+        parse_simple_spec("speed_limiter(profile_decel=-1)")
+    env.close()
