@@ -29,11 +29,19 @@ SPEED_SHIELD_MARGIN = 0.2
 SPEED_SHIELD_BANK_ALLOWANCE = 0.05
 SPEED_SHIELD_ROUGHNESS = 1.0
 SPEED_SHIELD_LEAN_CORRECTION = 0.0
-# the speed shield's profile braking [m/s^2] (:class:`controllers.speed_limiter.SpeedLimiter`'s
-# ``profile_decel``): 0 off (the steady turn at the worst curvature ahead)
-SPEED_SHIELD_PROFILE_DECEL = 0.0
-# the speed shield's feedback from the estimator's predicted LTR (``ltr_pred_max``)
-SPEED_SHIELD_PREDICTION_FEEDBACK = True
+# the speed shield on the MPC's speed profile at the machine, braking at 0.4 m/s^2, without
+# the feedback from the estimator's predicted LTR (decision 77; SpeedLimiter's profile_decel
+# and prediction_feedback): the worst curvature ahead and the prediction (which over-reads a
+# lane change's short arcs) slowed the policy to ~3.5 m/s before lane changes, the speed at
+# which the driver's rate-limited pure pursuit overshoots most, and no exit term let it
+# drive off the path where a slope turns into a side slope. On the tuning seeds (the 59
+# above) 26 safe completions against 19 (18 of the oracle's 20 against 15), x1.104 of the
+# oracle's time against x1.137, none above 0.85 either way; on 150 episodes of generator
+# seeds 4000, 5000, 6000 1 tip-up against 1, 0 strikes against 0, 2 above 0.85 against 5,
+# 55 safe completions against 49. ppo(profile_decel=0,prediction_feedback=true) is decision
+# 76's shield
+SPEED_SHIELD_PROFILE_DECEL = 0.4
+SPEED_SHIELD_PREDICTION_FEEDBACK = False
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -101,8 +109,9 @@ class SB3Controller(TimedController):
     env's (residual = correction added to ``info["driver_action"]``). Two shields act on
     it, both on by default: the boom guard (``boom_guard_m``: :mod:`controllers.boom_guard`)
     and the speed shield (``speed_shield_margin``, :data:`SPEED_SHIELD_MARGIN`, with its
-    ``bank_allowance`` and ``roughness_scale``, on since decision 76, and the opt-in
-    ``lean_correction``: :func:`make_speed_shield`);
+    ``bank_allowance`` and ``roughness_scale``, on since decision 76, on the MPC's speed
+    profile without the prediction's feedback since decision 77 (``profile_decel``,
+    ``prediction_feedback``), and the opt-in ``lean_correction``: :func:`make_speed_shield`);
     ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare policy.
     """
 
@@ -168,7 +177,8 @@ class SB3Controller(TimedController):
     @classmethod
     def from_pretrained(cls, env, name: str = "ppo", **shields) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``); ``shields``:
-        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``roughness_scale``."""
+        ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``roughness_scale``,
+        ``lean_correction``, ``profile_decel``, ``prediction_feedback``."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
         return cls(env, p, norm if norm.is_file() else None, "residual", **shields)
