@@ -411,3 +411,23 @@ def _same(x, y) -> bool:
     if isinstance(x, (list, tuple)):
         return len(x) == len(y) and all(_same(a, b) for a, b in zip(x, y))
     return np.array_equal(x, y)
+
+
+@pytest.mark.skipif(not shipped_policy_path("ppo").is_file(), reason="no shipped policy")
+def test_the_shield_on_the_speed_profile_keeps_a_lane_change_on_the_tramline():
+    """Closed loop, ``gen_acc_s3_001`` (a tuning seed: a lane change of R 6 m arcs at
+    22.5 km/h). Decision 76's shield (the steady turn at the worst curvature ahead and the
+    estimator's prediction, ``ppo(profile_decel=0,prediction_feedback=true)``) slowed the
+    policy to ~3.5 m/s, where the driver's rate-limited pure pursuit overshoots: 2.55 m off
+    (2026-12-24). The default shield (decision 77: the MPC's speed profile, which sees that
+    the steering cannot follow the 3 m arcs at speed) keeps it within the 1 m tramline
+    (0.58 m, 17.4 s), no event, max |LTR| <= 0.6."""
+    from rollover_gym.bench.runner import Job, run_job
+    new = run_job(Job("ppo", "generated:accident:1:3", "gen_acc_s3_001", 0))
+    old = run_job(Job("ppo(profile_decel=0,prediction_feedback=true)", "generated:accident:1:3",
+                      "gen_acc_s3_001", 0))
+    assert not new.get("error") and not old.get("error")
+    assert new["safe_completion"] and new["max_path_error_m"] <= 1.0
+    assert new["max_abs_ltr_la_true"] <= 0.6 and new["completion_time_s"] <= 18.5
+    assert not new["tip_up"] and not new["boom_strike"] and new["min_boom_clearance_m"] > 0.0
+    assert old["max_path_error_m"] > 2.0 and not old["safe_completion"]
