@@ -226,11 +226,13 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
     if margin == 0.0:
         return None
     from .speed_limiter import (SpeedLimiter, check_bank_allowance, check_lean_correction,
-                                check_profile_decel, check_roughness_scale)
+                                check_prediction_feedback, check_profile_decel,
+                                check_roughness_scale)
     check_bank_allowance(bank_allowance)            # (their own names, not the margin's)
     check_roughness_scale(roughness_scale)
     check_lean_correction(lean_correction)
     check_profile_decel(profile_decel)
+    check_prediction_feedback(prediction_feedback)
     try:
         return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
                             roughness_scale=roughness_scale, lean_correction=lean_correction,

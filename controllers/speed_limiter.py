@@ -23,6 +23,7 @@ import numpy as np
 
 from estimator.models import terrain_bank_roll
 from rollover_gym.checks import check_range
+from rollover_gym.params import ParameterError
 from rollover_gym.envs.actions import ActionMap
 
 from .base import TimedController
@@ -50,10 +51,7 @@ class SpeedLimiter(TimedController):
                  profile_decel: float = 0.0, prediction_feedback: bool = True):
         super().__init__(env)
         self.profile_decel = check_profile_decel(profile_decel)
-        if not isinstance(prediction_feedback, (bool, np.bool_)):
-            raise ValueError(f"prediction_feedback = {prediction_feedback!r} must be true or "
-                             "false")
-        self.prediction_feedback = bool(prediction_feedback)
+        self.prediction_feedback = check_prediction_feedback(prediction_feedback)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
@@ -114,11 +112,6 @@ class SpeedLimiter(TimedController):
         the speed shield of a learned policy (``SB3Controller(speed_shield_margin=...)``)."""
         env, ix = self.env.unwrapped, self._idx
         v_drv = float(v_max_mps)
-        m = self.ctx.machine
-        steer_kappa = math.tan(obs[ix["steer_rad"]]) / m.wheelbase_m
-        kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
-                  obs[ix["curvature_far_1pm"]], steer_kappa]
-        kappa = max(kappas, key=abs)
         p = env.vehicle_params(float(obs[ix["tank_fill"]]),
                                          float(obs[ix["cylinder_output_m"]]))
         alpha = float(obs[ix["roll_rad"]])
@@ -133,8 +126,8 @@ class SpeedLimiter(TimedController):
                 obs[ix["yaw_rate_radps"]])[0])
         if self.profile_decel > 0.0:       # the MPC's speed profile at the machine
             v_adm = self.profile_speed(obs, p, v_drv, alpha, target)
-        else:
-            v_adm = self.admissible_speed(p, v_drv, float(kappa), alpha, target,
+        else:                              # the steady turn at the worst curvature ahead
+            v_adm = self.admissible_speed(p, v_drv, self.worst_curvature(obs), alpha, target,
                                           self.last_rough)
         # feedback from the estimator's own prediction: the turn's share of the LTR scales
         # with u^2, so u_adm = u sqrt((target - LTR_bank) / (LTR_pred - LTR_bank))
@@ -147,6 +140,14 @@ class SpeedLimiter(TimedController):
         self.min_v_adm = min(self.min_v_adm, v_adm)
         return v_adm
 
+
+    def worst_curvature(self, obs) -> float:
+        """The sharpest of the path preview's three curvatures and the steering's [1/m]."""
+        ix = self._idx
+        steer_kappa = math.tan(obs[ix["steer_rad"]]) / self.ctx.machine.wheelbase_m
+        kappas = [obs[ix["curvature_now_1pm"]], obs[ix["curvature_ahead_1pm"]],
+                  obs[ix["curvature_far_1pm"]], steer_kappa]
+        return float(max(kappas, key=abs))
 
     def profile_speed(self, obs, p, v_max_mps: float, alpha: float, target: float) -> float:
         """The speed profile's bound at the machine [m/s] (``profile_decel``, the module's
@@ -165,6 +166,13 @@ def check_profile_decel(decel_mps2: float) -> float:
     """``profile_decel``: 0 (off: the steady turn at the worst curvature ahead) to 3 m/s^2
     (the speed profile's braking)."""
     return check_range("profile_decel", decel_mps2, 0.0, 3.0)
+
+
+def check_prediction_feedback(value) -> bool:
+    """``prediction_feedback``: a boolean (the cap from the estimator's predicted LTR)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterError(f"prediction_feedback = {value!r} must be true or false")
+    return bool(value)
 
 
 def check_bank_allowance(allowance: float) -> float:
