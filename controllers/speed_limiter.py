@@ -23,8 +23,8 @@ import numpy as np
 
 from estimator.models import terrain_bank_roll
 from rollover_gym.checks import check_range
-from rollover_gym.params import ParameterError
 from rollover_gym.envs.actions import ActionMap
+from rollover_gym.params import ParameterError
 
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
@@ -139,7 +139,6 @@ class SpeedLimiter(TimedController):
         self.last_v_adm = v_adm
         self.min_v_adm = min(self.min_v_adm, v_adm)
         return v_adm
-
 
     def worst_curvature(self, obs) -> float:
         """The sharpest of the path preview's three curvatures and the steering's [1/m]."""
