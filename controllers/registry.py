@@ -158,18 +158,13 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
         kw[k] = int(val) if allowed[k] is int else val
     from .speed_limiter import (check_bank_allowance, check_lean_correction, check_profile_decel,
                                 check_roughness_scale)
-    try:
-        check_guard_m(kw.get("boom_guard_m", 0.0))
-        if "speed_shield_margin" in kw:
-            check_shield_margin(kw["speed_shield_margin"])
-        if "bank_allowance" in kw:
-            check_bank_allowance(kw["bank_allowance"])
-        if "roughness_scale" in kw:
-            check_roughness_scale(kw["roughness_scale"])
-        if "lean_correction" in kw:
-            check_lean_correction(kw["lean_correction"])
-        if "profile_decel" in kw:
-            check_profile_decel(kw["profile_decel"])
+    checks = {"boom_guard_m": check_guard_m, "speed_shield_margin": check_shield_margin,
+              "bank_allowance": check_bank_allowance, "roughness_scale": check_roughness_scale,
+              "lean_correction": check_lean_correction, "profile_decel": check_profile_decel}
+    try:                        # each option's range before any env exists (its own name)
+        for key, check in checks.items():
+            if key in kw:
+                check(kw[key])
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw

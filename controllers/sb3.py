@@ -225,18 +225,9 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
     if margin == 0.0:
         return None
-    from .speed_limiter import (SpeedLimiter, check_bank_allowance, check_lean_correction,
-                                check_prediction_feedback, check_profile_decel,
-                                check_roughness_scale)
-    check_bank_allowance(bank_allowance)            # (their own names, not the margin's)
-    check_roughness_scale(roughness_scale)
-    check_lean_correction(lean_correction)
-    check_profile_decel(profile_decel)
-    check_prediction_feedback(prediction_feedback)
-    try:
-        return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
-                            roughness_scale=roughness_scale, lean_correction=lean_correction,
-                            profile_decel=profile_decel,
-                            prediction_feedback=prediction_feedback)
-    except ValueError as e:
-        raise ValueError(f"speed_shield_margin = {margin!r}: {e}") from None
+    from .speed_limiter import SpeedLimiter
+    # every option is checked by the limiter under its own name (the margin as the shield's)
+    return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
+                        roughness_scale=roughness_scale, lean_correction=lean_correction,
+                        profile_decel=profile_decel, prediction_feedback=prediction_feedback,
+                        margin_name="speed_shield_margin")

@@ -48,14 +48,15 @@ class SpeedLimiter(TimedController):
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
                  boom_guard_m: float = 0.0, bank_allowance: float = 0.0,
                  roughness_scale: float = 0.0, lean_correction: float = 0.0,
-                 profile_decel: float = 0.0, prediction_feedback: bool = True):
+                 profile_decel: float = 0.0, prediction_feedback: bool = True,
+                 margin_name: str = "margin"):
         super().__init__(env)
         self.profile_decel = check_profile_decel(profile_decel)
         self.prediction_feedback = check_prediction_feedback(prediction_feedback)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
         if not 0.05 < self.limit < 1.0:
-            raise ValueError(f"margin = {margin!r} leaves no admissible LTR below the limit "
+            raise ValueError(f"{margin_name} = {margin!r} leaves no admissible LTR below the limit "
                              f"{self.ctx.ltr_limit}")
         self.bank_allowance = check_bank_allowance(bank_allowance)
         self.bank_ceiling = self.ctx.ltr_limit - BANK_CEILING_MARGIN
