@@ -508,3 +508,26 @@ def test_the_limiters_profile_and_feedback_options_are_checked():
     with pytest.raises(ControllerSpecError, match="profile_decel = -1 is outside"):
         parse_simple_spec("speed_limiter(profile_decel=-1)")
     env.close()
+
+
+def test_the_prediction_feedback_caps_only_when_it_is_on():
+    """The limiter's cap from the estimator's prediction, u sqrt((target - bank) / (pred -
+    bank)): with a prediction of 0.99 above the target 0.6 it lowers the admissible speed
+    below the speed now; ``prediction_feedback=False`` leaves the steady turn's (or the
+    profile's) bound as it is."""
+    env = gym.make(ID, scenario="smoke_uturn", action_mode="absolute")
+    obs, _ = _driven_to(env, 3.0)
+    ix = SpeedLimiter(env).ctx.obs_index
+    alarmed = np.array(obs, copy=True)
+    alarmed[ix["ltr_pred_max"]] = 0.99
+    u_now = float(obs[ix["speed_mps"]])
+    assert u_now > 1.0
+    for decel in (0.0, 0.4):
+        on = SpeedLimiter(env, margin=0.2, profile_decel=decel)
+        off = SpeedLimiter(env, margin=0.2, profile_decel=decel, prediction_feedback=False)
+        free = off.admissible_speed_now(alarmed, 6.9)
+        assert free == off.admissible_speed_now(obs, 6.9) > u_now
+        capped = on.admissible_speed_now(alarmed, 6.9)
+        bank = on.last_bank_ltr
+        assert capped == pytest.approx(u_now * math.sqrt((0.6 - bank) / (0.99 - bank)))
+    env.close()
