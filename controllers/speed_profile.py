@@ -40,6 +40,16 @@ import numpy as np
 from estimator import models as M
 from rollover_gym.envs.driver import LOOKAHEAD_MIN_M, LOOKAHEAD_TIME_S
 
+try:                    # the steered profile in C (controllers/_profile.c); optional at install
+    from . import _profile as _compiled
+except ImportError:     # pragma: no cover - a build without a C compiler
+    _compiled = None
+
+# :func:`steered_admissible_speeds` in C where the extension is built (the same speeds to
+# ~1e-15, tests/test_profile_c.py; ~2 ms less per MPC step, docs/benchmarks.md); False runs
+# the numpy function below, the reference
+COMPILED_PROFILE = True
+
 BISECTION_ITERATIONS = 18        # within a grid cell: 0.25 / 2^18 m/s
 STEERED_GRID_MPS = 0.25          # the speed scan's grid [m/s] (the admissible speeds)
 
@@ -241,6 +251,10 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
     after each bend (:func:`exit_counter_curvature`, ``lookahead`` the driver's (l_min [m],
     k [s]))."""
     kappa = np.asarray(kappa, dtype=float)
+    if COMPILED_PROFILE and _compiled is not None:
+        return _steered_compiled(p, v_max, kappa, alpha, target, steer0_rad, step_m,
+                                 wheelbase_m, steer_max_rad, rate_radps, bias, rough,
+                                 softening_mps, grid_mps, counter_steer, lookahead)
     alpha = np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape)[None, :]
     u = _speed_grid(v_max, grid_mps)[:, None]
     n_grid = u.shape[0]
@@ -269,4 +283,20 @@ def steered_admissible_speeds(p, v_max: float, kappa, alpha, target: float, *, s
     out = u[lo, 0] + share * (u[hi, 0] - u[lo, 0])
     out[last == n_grid - 1] = float(v_max)
     out[last < 0] = 0.0
+    return out
+
+
+def _steered_compiled(p, v_max, kappa, alpha, target, steer0_rad, step_m, wheelbase_m,
+                      steer_max_rad, rate_radps, bias, rough, softening_mps, grid_mps,
+                      counter_steer, lookahead) -> np.ndarray:
+    """:func:`steered_admissible_speeds` by the C extension (the same steps)."""
+    kappa = np.ascontiguousarray(kappa, dtype=float)
+    alpha = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha, dtype=float), kappa.shape))
+    out = np.empty_like(kappa)
+    _compiled.steered_speeds(
+        _speed_grid(v_max, grid_mps), kappa, alpha, out, float(v_max), float(target),
+        float(steer0_rad), float(step_m), float(wheelbase_m), float(steer_max_rad),
+        float(rate_radps), float(bias), float(rough), float(softening_mps), float(counter_steer),
+        float(lookahead[0]), float(lookahead[1]), BEND_CURVATURE, REACHED_RAD,
+        p.H, p.m, p.k_r, p.b_r, p.I_x, p.I_y, p.I_z, p.T_l, p.T_r)
     return out
