@@ -3,8 +3,12 @@ shield, ``controllers.sb3.make_speed_shield``): the float path of one curvature
 (``controllers.speed_profile.admissible_speed``, ``math``) against the numpy scan on a
 one-element array (``admissible_speeds``, what it called before 2026-12-24), on the same
 random states, alternated in rounds; and ``SpeedLimiter.admissible_speed_now`` on the
-observations of a closed-loop episode. Prints microseconds per call, the ratio per round
-(median and range) and whether both paths gave equal speeds.
+observations of a closed-loop episode. Then the steered speed profile (the MPC's
+``speed_profile`` and, at the machine, the policy's shield since decision 77) in C
+(``controllers/_profile.c``) against its numpy reference (``COMPILED_PROFILE = False``):
+per call on random paths of the MPC's profile length, and the shield's
+``admissible_speed_now`` on the same episode's observations. Prints microseconds per call,
+the ratio per round (median and range) and whether both paths gave equal speeds.
 Run: ``python perf/bench_speed_limiter.py [--states 2000] [--rounds 5]``."""
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import rollover_gym
-from controllers import SpeedLimiter
+from controllers import SpeedLimiter, speed_profile
 from controllers.speed_profile import admissible_speed, admissible_speeds
 
 ID = rollover_gym.ENV_ID
@@ -49,6 +53,54 @@ def episode_observations(scenario: str, steps: int):
     return env, limiter, observations
 
 
+def random_profiles(n: int, seed: int = 0) -> list[tuple]:
+    """(v_max, kappa, bank, target, steer0, counter_steer) of the MPC's profile: ~65 points
+    (3 s ahead at 25 km/h and the braking distance at 0.6 m/s^2), straights with up to
+    three arcs of R >= 3.3 m, a bank that changes along the path."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        kappa = np.zeros(65)
+        for _ in range(int(rng.integers(0, 4))):
+            a = int(rng.integers(0, 65))
+            kappa[a:a + int(rng.integers(1, 30))] += rng.uniform(-0.3, 0.3)
+        bank = rng.uniform(-0.3, 0.3) + np.cumsum(rng.normal(0.0, 0.01, 65))
+        out.append((float(rng.uniform(2.0, 6.94)), kappa, bank, float(rng.uniform(0.4, 0.7)),
+                    float(rng.uniform(-0.3, 0.3)), float(rng.choice([0.0, 1.0]))))
+    return out
+
+
+def compare_profiles(p, rounds: int, observations, env) -> None:
+    """The steered profile in C against numpy: per call, and the shield's step."""
+    m = env.unwrapped.control_context().machine
+    kw = dict(step_m=1.0, wheelbase_m=m.wheelbase_m, steer_max_rad=m.steer_max_rad,
+              rate_radps=m.steer_rate_radps)
+    profiles = random_profiles(300)
+    shield = SpeedLimiter(env, margin=0.2, profile_decel=0.4, prediction_feedback=False)
+    ratios, shield_ratios, equal = [], [], True
+    for r in range(rounds):
+        per_mode, speeds = {}, {}
+        for compiled in (True, False):
+            speed_profile.COMPILED_PROFILE = compiled
+            per_mode[compiled], speeds[compiled] = time_per_call_us(
+                lambda v, k, b, t, d0, cs: speed_profile.steered_admissible_speeds(
+                    p, v, k, b, t, steer0_rad=d0, counter_steer=cs, **kw), profiles)
+            t0 = time.perf_counter()
+            speeds[compiled].append([shield.admissible_speed_now(o, 5.0) for o in observations])
+            per_mode[compiled, "shield"] = (time.perf_counter() - t0) / len(observations) * 1e3
+        speed_profile.COMPILED_PROFILE = True
+        equal &= all(np.array_equal(a, b) for a, b in zip(speeds[True], speeds[False]))
+        ratios.append(per_mode[False] / per_mode[True])
+        shield_ratios.append(per_mode[False, "shield"] / per_mode[True, "shield"])
+        print(f"round {r}: steered profile C {per_mode[True]:.0f} us, numpy {per_mode[False]:.0f} "
+              f"us per call (x{ratios[-1]:.2f}); shield step C {per_mode[True, 'shield']:.3f} "
+              f"ms, numpy {per_mode[False, 'shield']:.3f} ms (x{shield_ratios[-1]:.2f})")
+    print(f"steered profile numpy / C: median x{np.median(ratios):.2f} (x{min(ratios):.2f}-"
+          f"x{max(ratios):.2f}); the shield's step x{np.median(shield_ratios):.2f} "
+          f"(x{min(shield_ratios):.2f}-x{max(shield_ratios):.2f}); equal speeds on "
+          f"{len(profiles)} profiles and {len(observations)} shield steps: {equal}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--states", type=int, default=2000)
@@ -75,6 +127,7 @@ def main() -> None:
     per_step = (time.perf_counter() - t0) / len(observations) * 1e3
     print(f"SpeedLimiter.admissible_speed_now: {per_step:.3f} ms per step "
           f"({len(observations)} observations of acc_field_uturn_downhill_cross30)")
+    compare_profiles(p, args.rounds, observations, env2)
     print(f"machine: {platform.platform()}, python {platform.python_version()}")
     env.close()
     env2.close()
