@@ -8,7 +8,8 @@ Run: python perf/bench_mpc.py [--variants ipopt,fatrop,fatrop+compiled] [--scena
 
 A variant is a solver name (``ipopt``, ``fatrop``, ``sqp``: one real-time iteration) with
 ``+compiled`` for the NLP's functions compiled to C (built once per machine into the cache
-before any episode is timed; the build time is printed), or an MPC spec as the bench takes
+before any episode is timed; the build time is printed), ``+numpy-profile`` for the speed
+profile's numpy reference instead of its C extension, or an MPC spec as the bench takes
 it, ``mpc(pin_max_iter=100)`` (``--variants`` splits at the commas outside parentheses)."""
 
 from __future__ import annotations
@@ -20,24 +21,35 @@ import gymnasium as gym
 import numpy as np
 
 import rollover_gym  # noqa: F401
-from controllers import MPCController, run_episode
+from controllers import MPCController, run_episode, speed_profile
 from rollover_gym.scenarios import list_scenarios
 
 
+FLAGS = ("compiled", "numpy-profile")
+
+
 def variant_options(variant: str) -> dict:
+    """The MPC's options of a variant; ``_numpy_profile`` (flag ``+numpy-profile``): the
+    speed profile by its numpy reference instead of the C extension (the same speeds)."""
     if variant.startswith("mpc("):          # a controller spec: mpc(pin_max_iter=100,...)
         from controllers.registry import parse_mpc_spec
         return parse_mpc_spec(variant)[1]
-    solver, _, flag = variant.partition("+")
-    kw = {"solver": solver, "compiled": flag == "compiled"}
-    if flag not in ("", "compiled"):
-        raise SystemExit(f"unknown variant flag {flag!r} in {variant!r}; allowed: +compiled")
+    solver, *flags = variant.split("+")
+    unknown = [f for f in flags if f not in FLAGS]
+    if unknown:
+        raise SystemExit(f"unknown variant flag {unknown[0]!r} in {variant!r}; allowed: "
+                         + ", ".join("+" + f for f in FLAGS))
+    kw = {"solver": solver, "compiled": "compiled" in flags}
+    if "numpy-profile" in flags:
+        kw["_numpy_profile"] = True
     if solver == "sqp":
         kw["max_iter"] = 1
     return kw
 
 
 def run_variant(name: str, kw: dict, rows: dict) -> None:
+    kw = dict(kw)
+    speed_profile.COMPILED_PROFILE = not kw.pop("_numpy_profile", False)
     env = gym.make(rollover_gym.ENV_ID, scenario=name)
     mpc = MPCController(env, **kw)
     per_step = []
@@ -75,7 +87,7 @@ def main() -> None:
     probe_env = gym.make(rollover_gym.ENV_ID, scenario="smoke_uturn")
     for v, kw in options.items():         # build (and compile into the cache) untimed
         t0 = time.perf_counter()
-        probe = MPCController(probe_env, **kw)
+        probe = MPCController(probe_env, **{k: x for k, x in kw.items() if k != "_numpy_profile"})
         print(f"# {v}: constructed in {time.perf_counter() - t0:.1f} s")
     print(f"# bench_mpc  {time.strftime('%Y-%m-%d %H:%M')}  {platform.machine()}  python "
           f"{platform.python_version()}  N = {probe.N} x {probe.dt} s, warm start, seed 0")
