@@ -4,7 +4,9 @@ Prints, alternating the variants so that they share the minutes of this VM's clo
 
 * physics steps/s of the simulator alone (field with bumps, asphalt), compiled kernel
   (rollover_gym/sim/_substep.c) and Python reference (``compiled_substep = False``);
-* env steps/s of one env (the bench_env scenario, residual actions 0);
+* env steps/s of one env (the bench_env scenario, residual actions 0), and the share of its
+  step spent in the physics substeps (the bound on what any cheaper physics can give one
+  env: Amdahl's law);
 * the limits of the design: ``stepSimulation`` alone on the same world (no Python per
   physics step: the raw PyBullet limit), and ``stepSimulation`` plus the physics step's
   PyBullet calls with their arguments prepared (the floor of any design that goes through
@@ -84,22 +86,41 @@ def sim_rate(sim: SprayerSim, seconds: float) -> float:
     return n * sim.n_sub / (time.perf_counter() - t0)
 
 
-def env_rate(compiled: bool, steps: int) -> float:
+def env_rate(compiled: bool, steps: int, physics_share: list | None = None) -> float:
+    """One env's steps/s; ``physics_share``: appended with the share of the env step's wall
+    time spent in the physics substeps (``_run_substeps``: the kernel or the Python loop)."""
     SprayerSim.compiled_substep = compiled
     env = gym.make(rollover_gym.ENV_ID, scenario=SCENARIO, action_mode="residual")
     env.reset(seed=0)
     a = np.zeros(3, np.float32)
     for _ in range(20):
         env.step(a)
+    spent = [0.0]
+    run, own = SprayerSim._run_substeps, "_run_substeps" in vars(SprayerSim)
+
+    def timed(self, *args, **kw):
+        t = time.perf_counter()
+        out = run(self, *args, **kw)
+        spent[0] += time.perf_counter() - t
+        return out
+    SprayerSim._run_substeps = timed
     t0 = time.perf_counter()
-    for _ in range(steps):
-        _, _, te, tr, _ = env.step(a)
-        if te or tr:
-            env.reset()
-    rate = steps / (time.perf_counter() - t0)
+    try:
+        for _ in range(steps):
+            _, _, te, tr, _ = env.step(a)
+            if te or tr:
+                env.reset()
+        wall = time.perf_counter() - t0
+    finally:
+        if own:
+            SprayerSim._run_substeps = run
+        else:
+            del SprayerSim._run_substeps        # the mixin's again
     env.close()
     SprayerSim.compiled_substep = True
-    return rate
+    if physics_share is not None:
+        physics_share.append(spent[0] / wall)
+    return steps / wall
 
 
 def pybullet_limits(n: int = 3000) -> tuple[float, float]:
@@ -177,12 +198,16 @@ def main() -> None:
               f"{best[True]:7.0f}  (x{best[True] / best[False]:.2f})")
         for s in sims.values():
             s.close()
-    env_best = {False: 0.0, True: 0.0}
+    env_best, share = {False: 0.0, True: 0.0}, []
     for _ in range(args.repeats):
         for c in (False, True):
-            env_best[c] = max(env_best[c], env_rate(c, args.steps))
+            env_best[c] = max(env_best[c], env_rate(c, args.steps, share if c else None))
     print(f"one env, env steps/s:          python {env_best[False]:7.0f}  compiled "
           f"{env_best[True]:7.0f}  (x{env_best[True] / env_best[False]:.2f})")
+    rest = 1.0 - float(np.median(share))
+    print(f"one env, compiled: the physics substeps {100 * (1 - rest):.0f} % of the env step "
+          f"(median of {len(share)}), the rest {100 * rest:.0f} %: physics at no cost at all "
+          f"(issue 15.3's reduced model at best) gives one env x{1 / rest:.2f}")
     raw, calls = pybullet_limits()
     print(f"limits, physics steps/s: stepSimulation alone {raw:7.0f}; with the step's PyBullet "
           f"calls {calls:7.0f} (= {12 / calls * 1e3:.2f} ms per env step of 12)")
