@@ -101,6 +101,26 @@ def test_each_branch_equals_the_reference(monkeypatch):
     assert np.all(c == 0.0)
 
 
+def test_non_finite_inputs_give_the_references_speeds(monkeypatch):
+    """A NaN or inf curvature or bank (a corrupt preview) gives what the numpy reference
+    gives, element for element (the C propagates NaN as numpy's maximum, minimum and clip
+    do): the NaN point admits 0 m/s in both (a NaN margin is not kept: the safe side); a
+    bank beyond the machine's capacity, 0 everywhere."""
+    p = MAPS.at(0.8, False, 0.5)
+    bend = np.r_[np.zeros(5), np.full(8, 0.1), np.zeros(10)]
+    cases = ((np.r_[np.zeros(5), np.nan, bend[6:]], 0.1),
+             (bend, np.r_[np.zeros(10), np.nan, np.zeros(12)]),
+             (np.r_[np.zeros(5), np.inf, np.zeros(10)], 0.0), (np.zeros(10), 1.5))
+    with np.errstate(all="ignore"):
+        for kappa, bank in cases:
+            c, ref = _both(monkeypatch, p, 6.94, kappa, bank, 0.6, steer0_rad=0.1,
+                           counter_steer=1.0, **KW)
+            assert np.array_equal(c, ref, equal_nan=True)
+            if np.isnan(np.sum(kappa) + np.sum(bank)):
+                assert c[np.isnan(kappa + bank)] == pytest.approx(0.0)
+    assert np.all(c == 0.0)
+
+
 def test_the_mpc_speed_caps_in_an_episode_equal_the_reference(monkeypatch):
     """:func:`controllers.mpc.speed_cap.speed_caps` as the MPC calls it (the path's
     preview, the bank turned with its heading, the exit's correction) 2 s before the lane
