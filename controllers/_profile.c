@@ -12,8 +12,9 @@
  *   kappa, alpha: the path's curvature [1/m] and bank [rad] at each point (float64, n)
  *   out: float64 (n), written: the admissible speed [m/s] at each point
  *
- * Each step mirrors the numpy one (same operations, same order); the trigonometry is the C
- * library's, numpy's may differ by an ulp. */
+ * Each step mirrors the numpy one (same operations, same order), evaluating only the margins
+ * the numpy result depends on (each point's grid speeds up to the first that breaks the
+ * constraint); the trigonometry is the C library's, numpy's may differ by an ulp. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
@@ -21,7 +22,6 @@
 
 #include "_rollout_gen.h"
 
-typedef int (*gen_fn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 
 typedef struct {
     double target, bias, rough, soft;
