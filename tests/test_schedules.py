@@ -99,3 +99,35 @@ def test_the_generators_boom_raise_is_by_position():
     for d in raised:
         assert all("s_m" in p and "t_s" not in p for p in d["boom"]["schedule"])
         assert generated(d["name"]).boom_by == "position"
+
+
+def test_the_speed_schedules_scalar_lookup_equals_the_array_lookup(tmp_path):
+    """``Scenario.speed_at`` on a float (the env's per-step call, by ``bisect``) gives what
+    its array lookup (``searchsorted``, side="right") gives: at every step point, between
+    them, before the path's start, beyond its end and at NaN / inf, on every shipped
+    scenario of the campaign and the accidents, on generated ones and on a schedule of
+    four steps (the step's own point takes the new speed)."""
+    from rollover_gym.scenarios import list_scenarios
+    data = yaml.safe_load(open(load("smoke_uturn").source))
+    data["name"] = "four_steps"
+    data["speed_kmh"] = [{"s_m": 0.0, "speed_kmh": 8.0}, {"s_m": 5.0, "speed_kmh": 12.0},
+                         {"s_m": 12.5, "speed_kmh": 4.0}, {"s_m": 20.0, "speed_kmh": 10.0}]
+    (tmp_path / "four_steps.yaml").write_text(yaml.safe_dump(data))
+    four = load(tmp_path / "four_steps.yaml")
+    assert four.speed_at(12.5) == pytest.approx(4.0 / 3.6) and four.speed_at(12.4) == (
+        pytest.approx(12.0 / 3.6))
+    names = list_scenarios("campaign") + list_scenarios("accident") + [
+        "gen_acc_s3_001", "gen_acc_s3_010", "gen_acc_s7_005", four]
+    checked = 0
+    for name in names:
+        sc = load(name)
+        length = sc.route().length_m
+        steps = [p[0] for p in sc.speed_points]
+        probes = list(np.linspace(-5.0, length + 5.0, 97)) + steps + [
+            s + 1e-9 for s in steps] + [s - 1e-9 for s in steps] + [np.nan, np.inf, -np.inf]
+        table = np.asarray(sc.speed_at(np.asarray(probes, dtype=float)), dtype=float)
+        for s, want in zip(probes, table):
+            got = sc.speed_at(float(s))
+            assert isinstance(got, float) and got == want, (name, s, got, want)
+            checked += 1
+    assert checked > 5000

@@ -43,6 +43,7 @@ Schema (every key is checked; unknown keys, wrong types and impossible values ra
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -121,6 +122,9 @@ class Scenario:
         point at or before s; before the first point, the first value). Scalar in, float
         out; array in, array out."""
         starts = [p[0] for p in self.speed_points]
+        if np.ndim(s_m) == 0:       # the env's per-step call: bisect_right = searchsorted's
+            i = bisect.bisect_right(starts, float(s_m)) - 1          # side="right" on floats
+            return float(self.speed_points[min(max(i, 0), len(starts) - 1)][1])
         values = np.array([p[1] for p in self.speed_points])
         i = np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, len(values) - 1)
         return float(values[i]) if np.ndim(s_m) == 0 else values[i]
