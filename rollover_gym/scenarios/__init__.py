@@ -126,8 +126,7 @@ class Scenario:
             i = bisect.bisect_right(starts, float(s_m)) - 1          # side="right" on floats
             return float(self.speed_points[min(max(i, 0), len(starts) - 1)][1])
         values = np.array([p[1] for p in self.speed_points])
-        i = np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, len(values) - 1)
-        return float(values[i]) if np.ndim(s_m) == 0 else values[i]
+        return values[np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, len(values) - 1)]
 
     def boom_at(self, t_s: float, s_m: float = 0.0) -> float:
         """Driver's boom height command [m] at time t [s] and path position s [m] (arc
