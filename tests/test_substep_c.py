@@ -99,6 +99,19 @@ def test_compiled_step_is_bit_identical_to_python(name):
         f"{name}: first difference at step {np.argwhere(ref != out)[0]}")
 
 
+def test_compiled_features_and_patches_equal_the_numpy_reference(monkeypatch):
+    """The kernel evaluates the features (contact normals) and the patches (tyre
+    coefficients) in C; the Python reference with the numpy features gives the same
+    episode bit for bit."""
+    from rollover_gym.sim import features
+    cfg = CASES["features_patches_open_tank"]
+    out = _episode(True, cfg, 170)
+    monkeypatch.setattr(features, "_features_at_c", None)
+    ref = _episode(False, cfg, 170)
+    assert np.array_equal(ref, out, equal_nan=True), (
+        f"first difference at step {np.argwhere(ref != out)[0]}")
+
+
 def test_compiled_step_with_a_lateral_push():
     """The disturbance's push (a Python call from the kernel) in the middle of a weave."""
     cfg = CASES["plane_passive_half"]

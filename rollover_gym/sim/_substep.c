@@ -25,8 +25,11 @@
 #include <Python.h>
 #include <math.h>
 
+#include "_features.h"
+
 #define MAX_SURFACES 64
 #define MAX_WAVES 256
+#define MAX_PATCHES 64
 #define N_SPRING 14
 
 typedef struct {
@@ -40,7 +43,7 @@ typedef struct {
     PyObject *args_wheels, *args_boom, *args_joints, *args_control;
     PyObject *kw_velocity, *kw_rays, *kw_client, *kw_control;
     PyObject *robot, *wheel_link[4], *world_frame;
-    PyObject *normal_fn, *surface_fn, *diverged;
+    PyObject *diverged;
     /* tyres */
     int tyres_ok, smooth_normals, n_surfaces;
     double r_wheel, ray_above, ray_below, kt, ct, dt, normal_update_m;
@@ -48,6 +51,13 @@ typedef struct {
     /* the field's analytic surface (terrain.py::Terrain.normal) when it has no features */
     int n_waves;
     double amp, slope_x, slope_y, waves[MAX_WAVES][3];
+    /* ... and its single features (_features.h), packed; NULL: none */
+    PyObject *feature_pack;
+    long n_features;
+    /* surface patches (patches.py): x, y, cos, sin of the heading, half length, half
+     * width; the tyre coefficients of patch i are tc[i + 1] */
+    int n_patches;
+    double patches[MAX_PATCHES][6];
     /* springs */
     int springs_ok, slant_mode, slosh_free;     /* slant: 0 locked, 1 passive, 2 active */
     double preload[4], bell_k, bell_c, stroke, arb, bump_k;
@@ -152,9 +162,9 @@ static void Kernel_dealloc(Kernel *k)
     Py_XDECREF(k->args_control); Py_XDECREF(k->kw_velocity); Py_XDECREF(k->kw_rays);
     Py_XDECREF(k->kw_client); Py_XDECREF(k->kw_control); Py_XDECREF(k->robot);
     for (i = 0; i < 4; i++) Py_XDECREF(k->wheel_link[i]);
-    Py_XDECREF(k->world_frame); Py_XDECREF(k->normal_fn); Py_XDECREF(k->surface_fn);
+    Py_XDECREF(k->world_frame);
     Py_XDECREF(k->diverged); Py_XDECREF(k->fn_step); Py_XDECREF(k->args_servo);
-    Py_XDECREF(k->kw_servo); Py_XDECREF(k->args_step);
+    Py_XDECREF(k->kw_servo); Py_XDECREF(k->args_step); Py_XDECREF(k->feature_pack);
     Py_TYPE(k)->tp_free((PyObject *)k);
 }
 
@@ -204,8 +214,6 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds)
         || !k->kw_velocity || !k->kw_rays || !k->kw_client || !k->kw_control)
         return -1;
     Py_INCREF(diverged); k->diverged = diverged;
-    Py_INCREF(Py_None); k->normal_fn = Py_None;
-    Py_INCREF(Py_None); k->surface_fn = Py_None;
     return 0;
 }
 
@@ -258,10 +266,36 @@ static PyObject *configure_tyres(Kernel *k, PyObject *d)
         if (item_doubles(seq, i, k->waves[i], 3)) { Py_DECREF(seq); return NULL; }
     Py_DECREF(seq);
     k->n_waves = (int)n;
-    fn = PyDict_GetItemString(d, "normal_fn");
-    Py_XINCREF(fn ? fn : Py_None); Py_XSETREF(k->normal_fn, fn ? fn : Py_None);
-    fn = PyDict_GetItemString(d, "surface_fn");
-    Py_XINCREF(fn ? fn : Py_None); Py_XSETREF(k->surface_fn, fn ? fn : Py_None);
+    coeffs = PyDict_GetItemString(d, "features");        /* optional: bytes (pack_features) */
+    if (coeffs != NULL && coeffs != Py_None) {
+        if (!PyBytes_Check(coeffs)
+            || PyBytes_GET_SIZE(coeffs) % (FEATURE_DOUBLES * (Py_ssize_t)sizeof(double))) {
+            PyErr_SetString(PyExc_TypeError, "substep kernel: 'features' must be the bytes of "
+                            "features.pack_features");
+            return NULL;
+        }
+        Py_INCREF(coeffs);
+        Py_XSETREF(k->feature_pack, coeffs);
+        k->n_features = (long)(PyBytes_GET_SIZE(coeffs) / (FEATURE_DOUBLES * sizeof(double)));
+    } else {
+        Py_CLEAR(k->feature_pack);
+        k->n_features = 0;
+    }
+    coeffs = PyDict_GetItemString(d, "patches");
+    if (coeffs == NULL) { PyErr_SetString(PyExc_KeyError, "substep kernel: missing 'patches'"); return NULL; }
+    seq = PySequence_Fast(coeffs, "patches");
+    if (seq == NULL) return NULL;
+    n = PySequence_Fast_GET_SIZE(seq);
+    if (n > MAX_PATCHES || n + 1 > k->n_surfaces) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "substep kernel: at most %d patches, each with its "
+                     "coefficients", MAX_PATCHES);
+        return NULL;
+    }
+    for (i = 0; i < n; i++)
+        if (item_doubles(seq, i, k->patches[i], 6)) { Py_DECREF(seq); return NULL; }
+    Py_DECREF(seq);
+    k->n_patches = (int)n;
     k->tyres_ok = 1;
     Py_RETURN_NONE;
 }
@@ -398,7 +432,7 @@ static int zero_wheel(PyObject *loads, PyObject *lifts, PyObject *ex_l, PyObject
             || set_float(ey_l, k, 0.0)) ? -1 : 0;
 }
 
-/* = Terrain.normal without features: the unit normal of the sum of waves at (x, y) */
+/* = Terrain.normal: the unit normal of the sum of waves and the features at (x, y) */
 static void wave_normal(const Kernel *k, double x, double y, double n[3])
 {
     double gx = k->slope_x, gy = k->slope_y, inv;
@@ -410,6 +444,12 @@ static void wave_normal(const Kernel *k, double x, double y, double n[3])
             gx += c * kx;
             gy += c * ky;
         }
+    }
+    if (k->n_features > 0) {
+        double f[3];
+        features_at((const double *)PyBytes_AS_STRING(k->feature_pack), k->n_features, x, y, f);
+        gx = gx + f[1];
+        gy = gy + f[2];
     }
     inv = 1.0 / sqrt(gx * gx + gy * gy + 1.0);
     n[0] = -gx * inv; n[1] = -gy * inv; n[2] = inv;
@@ -425,41 +465,27 @@ static int contact_normal(Kernel *k, PyObject *cache, int w, PyObject *hit, doub
     entry = PyList_GetItem(cache, w);                    /* borrowed */
     if (entry == NULL || item_double(entry, 0, &c[0]) || item_double(entry, 1, &c[1])) return -1;
     if (pow(hxy[0] - c[0], 2.0) + pow(hxy[1] - c[1], 2.0) > pow(k->normal_update_m, 2.0)) {
-        if (k->normal_fn == Py_None) {
-            wave_normal(k, hxy[0], hxy[1], n);
-            fresh = Py_BuildValue("(dd(ddd))", hxy[0], hxy[1], n[0], n[1], n[2]);
-            return (fresh == NULL || PyList_SetItem(cache, w, fresh)) ? -1 : 0;
-        }
-        cn = PyObject_CallFunction(k->normal_fn, "dd", hxy[0], hxy[1]);
-        if (cn == NULL) return -1;
-        fresh = Py_BuildValue("(ddO)", hxy[0], hxy[1], cn);
-        if (fresh == NULL || PyList_SetItem(cache, w, fresh)) { Py_DECREF(cn); return -1; }
-        if (PySequence_Size(cn) != 3) { Py_DECREF(cn); PyErr_SetString(PyExc_ValueError, "terrain normal needs 3 values"); return -1; }
-        for (int i = 0; i < 3; i++)
-            if (item_double(cn, i, &n[i])) { Py_DECREF(cn); return -1; }
-        Py_DECREF(cn);
-        return 0;
+        wave_normal(k, hxy[0], hxy[1], n);
+        fresh = Py_BuildValue("(dd(ddd))", hxy[0], hxy[1], n[0], n[1], n[2]);
+        return (fresh == NULL || PyList_SetItem(cache, w, fresh)) ? -1 : 0;
     }
     return item_doubles(entry, 2, n, 3);
 }
 
-static const TyreCoeffs *surface_at(Kernel *k, PyObject *hit, const TyreCoeffs *tc)
+/* = patches.py::surface_index_at: the coefficients under the hit point (the last patch
+ * that contains it, else the terrain's own) */
+static const TyreCoeffs *surface_at(Kernel *k, PyObject *hit)
 {
     double p[3];
-    PyObject *idx;
-    long i;
-    if (k->surface_fn == Py_None) return tc;
+    int i;
     if (item_doubles(hit, 3, p, 3)) return NULL;
-    idx = PyObject_CallFunction(k->surface_fn, "dd", p[0], p[1]);
-    if (idx == NULL) return NULL;
-    i = PyLong_AsLong(idx);
-    Py_DECREF(idx);
-    if (i == -1 && PyErr_Occurred()) return NULL;
-    if (i < 0 || i >= k->n_surfaces) {
-        PyErr_SetString(PyExc_IndexError, "substep kernel: surface index out of range");
-        return NULL;
+    for (i = k->n_patches - 1; i >= 0; i--) {
+        const double *q = k->patches[i];
+        double dx = p[0] - q[0], dy = p[1] - q[1];
+        if (fabs(q[2] * dx + q[3] * dy) <= q[4] && fabs(-q[3] * dx + q[2] * dy) <= q[5])
+            return &k->tc[i + 1];
     }
-    return &k->tc[i];
+    return &k->tc[0];
 }
 
 /* = TyreMixin._cast_wheel_rays + _apply_tyre_forces: the forces applied; returns the mean
@@ -522,7 +548,7 @@ static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loa
             if (zero_wheel(loads, lifts, ex_l, ey_l, w, k->ray_below)) goto done;
             continue;
         }
-        if (k->surface_fn != Py_None && (tc = surface_at(k, hit, tc)) == NULL) { Py_DECREF(hit); goto done; }
+        if (k->n_patches > 0 && (tc = surface_at(k, hit)) == NULL) { Py_DECREF(hit); goto done; }
         if (contact_normal(k, cache, w, hit, n) || item_double(hit, 2, &frac)) { Py_DECREF(hit); goto done; }
         Py_DECREF(hit);
         cosang = ax[3] * n[0] + ax[4] * n[1] + ax[5] * n[2];
@@ -1070,8 +1096,38 @@ static PyTypeObject KernelType = {
     .tp_methods = Kernel_methods,
 };
 
+/* features_at(pack, x, y) -> (z, dz/dx, dz/dy): features.py's scalar path */
+static PyObject *py_features_at(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
+{
+    double x, y, out[3];
+    Py_ssize_t size;
+    (void)mod;
+    if (nargs != 3 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "features_at(pack: bytes, x: float, y: float)");
+        return NULL;
+    }
+    size = PyBytes_GET_SIZE(args[0]);
+    if (size % (FEATURE_DOUBLES * (Py_ssize_t)sizeof(double))) {
+        PyErr_SetString(PyExc_ValueError, "features_at: pack is not whole features");
+        return NULL;
+    }
+    x = PyFloat_AsDouble(args[1]);
+    if (x == -1.0 && PyErr_Occurred()) return NULL;
+    y = PyFloat_AsDouble(args[2]);
+    if (y == -1.0 && PyErr_Occurred()) return NULL;
+    features_at((const double *)PyBytes_AS_STRING(args[0]),
+                (long)(size / (FEATURE_DOUBLES * (Py_ssize_t)sizeof(double))), x, y, out);
+    return Py_BuildValue("(ddd)", out[0], out[1], out[2]);
+}
+
+static PyMethodDef module_methods[] = {
+    {"features_at", (PyCFunction)(void (*)(void))py_features_at, METH_FASTCALL,
+     "features_at(pack, x, y) -> (z, dz/dx, dz/dy) of the packed terrain features"},
+    {NULL, NULL, 0, NULL}};
+
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_substep",
-                                    "The simulator's physics-step arithmetic in C.", -1, NULL};
+                                    "The simulator's physics-step arithmetic in C.", -1,
+                                    module_methods};
 
 PyMODINIT_FUNC PyInit__substep(void)
 {

@@ -21,7 +21,6 @@ import pybullet as pb
 from ..params import G_MPS2
 from .boom import SLANT_COMPLIANCE_ZETA, SLANT_GYRO_KD, SLANT_GYRO_KP
 from .chassis import BOOM_SERVO, DRIVE_KI, DRIVE_KP, STEER_2ZW, STEER_W2
-from .patches import surface_index_at
 from .truth import SimulationDivergedError
 from .tyres import NORMAL_UPDATE_M, RAY_ABOVE_M, RAY_BELOW_M
 from .world import GROUND_GROUP
@@ -80,12 +79,12 @@ class KernelMixin:
             "coefficients": [(tc.long_coeff, tc.corner_coeff, tc.mu, tc.sigma_x_m, tc.sigma_y_m,
                               tc.low_damping_s_per_m, tc.low_speed_mps)
                              for tc in self._tyre_coeffs],
-            # the sum of waves in C; a terrain with features calls Terrain.normal back
+            # the sum of waves and the features in C (_features.h)
             "amp": terrain._amp, "slope_x": terrain.sx, "slope_y": terrain.sy,
             "waves": terrain._waves if terrain._amp else [],
-            "normal_fn": terrain.normal if self._smooth_normals and terrain.features else None,
-            "surface_fn": ((lambda x, y: surface_index_at(patches, x, y)) if patches
-                           else None),
+            "features": terrain.feature_pack if terrain.features else None,   # (in C)
+            "patches": [(q.x_m, q.y_m, *q._axes, 0.5 * q.length_m, 0.5 * q.width_m)
+                        for q in patches],     # (in C: patches.py::surface_index_at)
         }
 
     def _spring_constants(self) -> dict:

@@ -28,6 +28,7 @@ checked by :class:`~rollover_gym.sim.terrain.TerrainConfig`).
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,11 @@ from ..checks import dataclass_from_mapping
 from ..params import ParameterError, check_range
 
 FEATURE_KINDS = ("bump", "ridge", "ditch", "kerb", "incline")
+
+try:                        # the scalar path in C (rollover_gym/sim/_features.h), optional
+    from ._substep import features_at as _features_at_c
+except ImportError:         # pragma: no cover - exercised where no compiler was found
+    _features_at_c = None
 
 
 @dataclass(frozen=True)
@@ -141,3 +147,26 @@ def feature_height_and_gradient(features, x, y):
         gx = gx + dz_ds * ct - dz_dd * st
         gy = gy + dz_ds * st + dz_dd * ct
     return z, gx, gy
+
+
+def pack_features(features) -> bytes:
+    """The features as the C path reads them (``_features.h``): per feature its kind's
+    index, x, y, the height factor (height, -depth, grade / 100), half the width, the
+    heading's cosine and sine, the length; the same floats the numpy path computes."""
+    out = array("d")
+    for f in features:
+        th = math.radians(f.heading_deg)
+        h = {"ditch": -f.height_m, "incline": f.grade_pct / 100.0}.get(f.kind, f.height_m)
+        out.extend((float(FEATURE_KINDS.index(f.kind)), f.x_m, f.y_m, h, 0.5 * f.width_m,
+                    math.cos(th), math.sin(th), f.length_m))
+    return out.tobytes()
+
+
+def features_at(features, pack: bytes, x: float, y: float) -> tuple[float, float, float]:
+    """:func:`feature_height_and_gradient` at one point, (z, dz/dx, dz/dy) as floats: in C
+    where the extension is built (bit for bit the numpy values; ~40 -> ~1 us), else numpy.
+    ``pack`` is :func:`pack_features` of ``features``."""
+    if _features_at_c is not None:
+        return _features_at_c(pack, x, y)
+    z, gx, gy = feature_height_and_gradient(features, x, y)
+    return float(z), float(gx), float(gy)

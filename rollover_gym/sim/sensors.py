@@ -13,8 +13,10 @@ from .frames import euler_zyx
 class SensorMixin:
     """Exact and noisy sensor readings of :class:`SprayerSim` (sample-and-hold per channel)."""
 
-    def exact_measurement(self) -> dict[str, float]:
-        """Noise-free sensor readings (the state the sensors measure)."""
+    def exact_measurement(self, boom_tips: bool = True) -> dict[str, float]:
+        """Noise-free sensor readings (the state the sensors measure). ``boom_tips=False``:
+        the two boom-height rays are not cast (their entries NaN; :meth:`read_sensors`
+        with noise replaces them by the levelling's own samples)."""
         m = self.mp
         origin, R, v, w = self._base
         roll, pitch, yaw = euler_zyx(self._platform_R @ R)   # attitude to gravity
@@ -23,7 +25,7 @@ class SensorMixin:
         q = self._spring_q
         bell = [m.bellows_nominal_height_m - qi for qi in q[:4]]
         steer_cyl = m.steer_cylinder_length_m(self.steer_rad)
-        tips = self._boom_sensor_distances()
+        tips = self._boom_sensor_distances() if boom_tips else (float("nan"), float("nan"))
         return {
             "t_s": self.t_s, "speed_mps": float(vb[0]), "vel_lat_mps": float(vb[1]),
             "acc_x_mps2": float(f[0]), "acc_y_mps2": float(f[1]), "acc_z_mps2": float(f[2]),
@@ -51,10 +53,10 @@ class SensorMixin:
 
     def read_sensors(self) -> dict[str, float]:
         """Sensor readings with noise, bias and sample-and-hold at each channel's rate."""
-        exact = self.exact_measurement()
         sc = self.config.sensors
         if not sc.noise:
-            return exact
+            return self.exact_measurement()
+        exact = self.exact_measurement(boom_tips=False)   # (the rays: ~30 us per step)
         out = dict(exact)
         for group, keys in self._GROUPS.items():
             ch: SensorChannel = getattr(sc, group)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import ParameterError, check_range, surface
-from .features import TerrainFeature, feature_height_and_gradient
+from .features import TerrainFeature, feature_height_and_gradient, features_at, pack_features
 from .patches import check_patches, surface_index_at
 
 TERRAIN_KINDS = ("plane", "field")
@@ -134,6 +134,7 @@ class Terrain:
         self._k = np.vstack([self._kx, self._ky])         # (2, K) wave vectors
         self._waves = list(zip(self._kx.tolist(), self._ky.tolist(), self._ph.tolist()))
         self.features = cfg.features
+        self.feature_pack = pack_features(self.features)   # the scalar path's (C) input
         self.patches = cfg.patches
         # the terrain's surface, then each patch's (the tyres index this tuple)
         self.surfaces = (self.surface, *(surface(p.surface) for p in cfg.patches))
@@ -153,7 +154,8 @@ class Terrain:
             arg = np.multiply.outer(x, self._kx) + np.multiply.outer(y, self._ky) + self._ph
             z = z + self._amp * np.sin(arg).sum(-1)
         if self.features:
-            z = z + feature_height_and_gradient(self.features, x, y)[0]
+            z = z + (features_at(self.features, self.feature_pack, float(x), float(y))[0]
+                     if z.ndim == 0 else feature_height_and_gradient(self.features, x, y)[0])
         return z
 
     def gradient(self, x, y):
@@ -185,8 +187,8 @@ class Terrain:
                 gx += c * kx
                 gy += c * ky
         if self.features:
-            _, fx, fy = feature_height_and_gradient(self.features, x, y)
-            gx, gy = gx + float(fx), gy + float(fy)
+            _, fx, fy = features_at(self.features, self.feature_pack, x, y)
+            gx, gy = gx + fx, gy + fy
         inv = 1.0 / math.sqrt(gx * gx + gy * gy + 1.0)
         return (-gx * inv, -gy * inv, inv)
 
@@ -199,12 +201,16 @@ class Terrain:
         if self._grid is None:
             return self.sx * x + self.sy * y
         x0, res, n, zz = self._grid
-        fx = np.clip((x - x0) / res, 0.0, n - 1.000001)
-        fy = np.clip((y - x0) / res, 0.0, n - 1.000001)
+        # (np.maximum / np.minimum: np.clip's values without its ~4 us of dispatch; the
+        # grid read through one flat index, zz[i, j] = flat[i n + j])
+        hi = n - 1.000001
+        fx = np.minimum(np.maximum((x - x0) / res, 0.0), hi)
+        fy = np.minimum(np.maximum((y - x0) / res, 0.0), hi)
         i, j = fx.astype(int), fy.astype(int)
         u, v = fx - i, fy - j
-        return ((1 - u) * (1 - v) * zz[i, j] + u * (1 - v) * zz[i + 1, j]
-                + (1 - u) * v * zz[i, j + 1] + u * v * zz[i + 1, j + 1])
+        flat, k = self._grid_flat, i * n + j
+        return ((1 - u) * (1 - v) * flat[k] + u * (1 - v) * flat[k + n]
+                + (1 - u) * v * flat[k + 1] + u * v * flat[k + n + 1])
 
     def normals(self, points) -> list[tuple[float, float, float]]:
         """:meth:`normal` at several (x, y, ...) points in one numpy evaluation."""
@@ -260,6 +266,7 @@ class Terrain:
                 numHeightfieldRows=n, numHeightfieldColumns=n)
             mid = 0.5 * (float(zz.max()) + float(zz.min()))
             self._grid = (float(xs[0]), res, n, zz)
+            self._grid_flat = np.ascontiguousarray(zz).reshape(-1)
             body = p.createMultiBody(0, shape, -1, (0, 0, mid), (0, 0, 0, 1))
             p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
         self.body_id = body
