@@ -24,6 +24,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <string.h>
 
 #include "_features.h"
 
@@ -734,6 +735,15 @@ static PyObject *springs(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     return do_springs(k, anchor, anchor_rate, tl, tr);
 }
 
+/* = frames.rotmat: the rotation matrix (row-major) of an (x, y, z, w) quaternion */
+static void quat_to_matrix(const double q[4], double M[9])
+{
+    double x = q[0], y = q[1], z = q[2], w = q[3];
+    M[0] = 1 - 2 * (y * y + z * z); M[1] = 2 * (x * y - z * w); M[2] = 2 * (x * z + y * w);
+    M[3] = 2 * (x * y + z * w); M[4] = 1 - 2 * (x * x + z * z); M[5] = 2 * (y * z - x * w);
+    M[6] = 2 * (x * z - y * w); M[7] = 2 * (y * z + x * w); M[8] = 1 - 2 * (x * x + y * y);
+}
+
 /* ---------------------------------------------------------------- slant valve (boom.py) */
 
 /* = BoomMixin._move_slant_anchor: the new anchor and its rate */
@@ -1120,7 +1130,101 @@ static PyObject *py_features_at(PyObject *mod, PyObject *const *args, Py_ssize_t
     return Py_BuildValue("(ddd)", out[0], out[1], out[2]);
 }
 
+/* = the geometry of world.py::_update_collision_gating (its numpy form is the reference):
+ * gate_clearance(points, counts, origin, R, link_states, grid, x0, res, n) -> tuple of the
+ * smallest sample clearance above the heightfield's bilinear height per collision body.
+ * points: (N, 3) float64 sample points (buffer), counts: points per body (the chassis
+ * first, in the base frame origin + R, R row-major 9 floats), link_states: getLinkStates
+ * (world position [4], quaternion [5]) of the other bodies; grid: (n * n) float64 heights,
+ * flat [i n + j] with i along x, from x0 every res (Terrain.height_fast_m). The frame
+ * products are written out (numpy's matmul sums them in its own order: agreement ~1e-15,
+ * and the gating compares the clearance with a 0.25 m threshold). */
+static PyObject *py_gate_clearance(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer pts = {0}, grid = {0};
+    PyObject *counts, *states, *out = NULL;
+    double origin[3], R[9], x0, res, hi;
+    long n, n_body, b, i, first = 0;
+    (void)mod;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "gate_clearance(points, counts, origin, R, "
+                        "link_states, grid, x0, res, n)");
+        return NULL;
+    }
+    counts = args[1]; states = args[4];
+    if (PyObject_GetBuffer(args[0], &pts, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    if (PyObject_GetBuffer(args[5], &grid, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
+    if (pts.itemsize != 8 || grid.itemsize != 8 || pts.len % 24) {
+        PyErr_SetString(PyExc_TypeError, "gate_clearance: points (N, 3) and grid of float64");
+        goto done;
+    }
+    for (i = 0; i < 3; i++) if (item_double(args[2], i, &origin[i])) goto done;
+    for (i = 0; i < 9; i++) if (item_double(args[3], i, &R[i])) goto done;
+    x0 = PyFloat_AsDouble(args[6]);
+    res = PyFloat_AsDouble(args[7]);
+    n = PyLong_AsLong(args[8]);
+    if (PyErr_Occurred()) goto done;
+    n_body = (long)PySequence_Size(counts);
+    if (n_body < 1 || PySequence_Size(states) != n_body - 1 || n < 2
+        || grid.len / 8 != (Py_ssize_t)n * n) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "gate_clearance: counts, link_states and the "
+                            "grid do not match");
+        goto done;
+    }
+    out = PyTuple_New(n_body);
+    if (out == NULL) goto done;
+    hi = n - 1.000001;
+    for (b = 0; b < n_body; b++) {
+        double o[3], M[9], best = INFINITY;
+        long count;
+        PyObject *c = PySequence_GetItem(counts, b);
+        if (c == NULL) { Py_CLEAR(out); goto done; }
+        count = PyLong_AsLong(c);
+        Py_DECREF(c);
+        if ((count == -1 && PyErr_Occurred()) || count < 1
+            || (first + count) * 24 > pts.len) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "gate_clearance: counts");
+            Py_CLEAR(out); goto done;
+        }
+        if (b == 0) {
+            memcpy(o, origin, sizeof o); memcpy(M, R, sizeof M);
+        } else {
+            PyObject *st = PySequence_GetItem(states, b - 1);
+            double q[4];
+            int bad = st == NULL || item_doubles(st, 4, o, 3) || item_doubles(st, 5, q, 4);
+            Py_XDECREF(st);
+            if (bad) { Py_CLEAR(out); goto done; }
+            quat_to_matrix(q, M);
+        }
+        for (i = first; i < first + count; i++) {
+            const double *sp = (const double *)pts.buf + 3 * i;
+            double x = M[0] * sp[0] + M[1] * sp[1] + M[2] * sp[2] + o[0];
+            double y = M[3] * sp[0] + M[4] * sp[1] + M[5] * sp[2] + o[1];
+            double z = M[6] * sp[0] + M[7] * sp[1] + M[8] * sp[2] + o[2];
+            double fx = f_clip((x - x0) / res, 0.0, hi), fy = f_clip((y - x0) / res, 0.0, hi);
+            long gi = (long)fx, gj = (long)fy, k;
+            double u = fx - gi, v = fy - gj, h, gap;
+            const double *zz = (const double *)grid.buf;
+            if (!(fx == fx) || !(fy == fy)) { best = NAN; continue; }
+            k = gi * n + gj;
+            h = ((1 - u) * (1 - v) * zz[k] + u * (1 - v) * zz[k + n]
+                 + (1 - u) * v * zz[k + 1] + u * v * zz[k + n + 1]);
+            gap = z - h;
+            if (!(gap >= best) && best == best) best = gap;       /* NaN sticks */
+        }
+        first += count;
+        PyTuple_SET_ITEM(out, b, PyFloat_FromDouble(best));
+    }
+done:
+    if (pts.obj) PyBuffer_Release(&pts);
+    if (grid.obj) PyBuffer_Release(&grid);
+    return out;
+}
+
 static PyMethodDef module_methods[] = {
+    {"gate_clearance", (PyCFunction)(void (*)(void))py_gate_clearance, METH_FASTCALL,
+     "the collision gating's smallest clearance per body (see world.py)"},
     {"features_at", (PyCFunction)(void (*)(void))py_features_at, METH_FASTCALL,
      "features_at(pack, x, y) -> (z, dz/dx, dz/dy) of the packed terrain features"},
     {NULL, NULL, 0, NULL}};

@@ -16,6 +16,11 @@ from .massprops import static_axle_loads_n
 from .urdf import (BOOM_SECTION_M, CORNERS, boom_slant_pivot_z_m, boom_truss_z_m,
                    chassis_collision_box, wing_sections)
 
+try:                        # the gating's geometry in C (rollover_gym/sim/_substep.c)
+    from ._substep import gate_clearance as _gate_clearance_c
+except ImportError:         # pragma: no cover - exercised where no compiler was found
+    _gate_clearance_c = None
+
 GROUND_GROUP, ROBOT_GROUP = 2, 1   # collision groups: tyre rays only see the ground
 GATE_PERIOD_S = 0.1                # collision-gating check period (>= one control period)
 
@@ -97,6 +102,8 @@ class WorldMixin:
         self._gate_links = [-1] + [k for k in samples if k >= 0]   # chassis first
         self._gate_samples = [samples[k] for k in self._gate_links]
         self._gate_offsets = np.cumsum([0] + [len(x) for x in self._gate_samples[:-1]])
+        self._gate_points = np.ascontiguousarray(np.vstack(self._gate_samples))   # (C path)
+        self._gate_counts = [len(x) for x in self._gate_samples]
         self._gate_on = {link: True for link in self._gate_links}
         # gating check every GATE_PERIOD_S (at least every control step)
         self._gate_every = max(1, int(round(GATE_PERIOD_S * self.config.ctrl_hz)))
@@ -136,13 +143,8 @@ class WorldMixin:
         ``GATE_PERIOD_S``), i.e. well before the body can reach the ground in one period.
         """
         p = self._client
-        origin, R, _, _ = self._base
-        frames = [(origin, R)]
-        for st in p.getLinkStates(self.robot, self._gate_links[1:], computeForwardKinematics=1):
-            frames.append((np.asarray(st[4]), rotmat(st[5])))
-        pts = np.vstack([S @ Rk.T + ok for S, (ok, Rk) in zip(self._gate_samples, frames)])
-        gap = pts[:, 2] - self.terrain.height_fast_m(pts[:, 0], pts[:, 1])
-        clearance = np.minimum.reduceat(gap, self._gate_offsets)
+        states = p.getLinkStates(self.robot, self._gate_links[1:], computeForwardKinematics=1)
+        clearance = self._gate_clearance(states)
         last = self._last_clearance
         rate = np.where(np.isfinite(last), np.abs(clearance - last), 0.0)
         self._last_clearance = clearance
@@ -151,6 +153,22 @@ class WorldMixin:
             if bool(on[k]) != self._gate_on[link]:
                 p.setCollisionFilterPair(self.robot, self.ground, link, -1, int(on[k]))
                 self._gate_on[link] = bool(on[k])
+
+    def _gate_clearance(self, states, compiled: bool = True) -> np.ndarray:
+        """The smallest clearance [m] of each collision body's sample points above the
+        ground (the heightfield's bilinear height, or the plane), chassis first; in C on a
+        heightfield where the extension is built (~150 -> ~15 us), else numpy."""
+        origin, R, _, _ = self._base
+        grid = self.terrain._grid
+        if compiled and _gate_clearance_c is not None and grid is not None:
+            x0, res, n, _ = grid
+            return np.array(_gate_clearance_c(
+                self._gate_points, self._gate_counts, origin.tolist(), R.ravel().tolist(),
+                states, self.terrain._grid_flat, x0, res, n))
+        frames = [(origin, R)] + [(np.asarray(st[4]), rotmat(st[5])) for st in states]
+        pts = np.vstack([S @ Rk.T + ok for S, (ok, Rk) in zip(self._gate_samples, frames)])
+        gap = pts[:, 2] - self.terrain.height_fast_m(pts[:, 0], pts[:, 1])
+        return np.minimum.reduceat(gap, self._gate_offsets)
 
     def link_mass_and_cog(self) -> tuple[float, np.ndarray]:
         """Total mass and CoG in the vehicle frame, read from PyBullet's link states."""
