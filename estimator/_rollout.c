@@ -119,9 +119,64 @@ static PyObject *rollout(PyObject *self, PyObject *args)
     return Py_BuildValue("dd", worst, t_hit);
 }
 
+/* = ObserverMixin._observer's loop of explicit Euler sub-steps (estimator/observer.py):
+ * observer(u, delta, r_meas, alpha_r, h, n_sub, corrected, s_meas, beta_ins, load_split,
+ *          K, K_beta, G, R, tau_f, s_min, c_lo, c_hi, m, L_f, L_r, I_z,
+ *          r_hat, beta, beta_d, F, C) -> (r_hat, beta, beta_d, F, C)
+ * on the generated yaw model, mirrored operation for operation. */
+static PyObject *observer(PyObject *self, PyObject *args)
+{
+    double u, delta, r_meas, a_r, h, s_meas, beta_ins, K, K_beta, G, R, tau_f, s_min;
+    double c_lo, c_hi, m, L_f, L_r, I_z, r_hat, beta, beta_d, F, C;
+    long n_sub, i;
+    int corrected, load_split;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "dddddlpddpddddddddddddddddd", &u, &delta, &r_meas, &a_r,
+                          &h, &n_sub, &corrected, &s_meas, &beta_ins, &load_split, &K,
+                          &K_beta, &G, &R, &tau_f, &s_min, &c_lo, &c_hi, &m, &L_f, &L_r,
+                          &I_z, &r_hat, &beta, &beta_d, &F, &C))
+        return NULL;
+    for (i = 0; i < n_sub; i++) {
+        double eps = r_hat - r_meas, C_f = C, C_r = C, s, beta_d_obs, out[2];
+        if (load_split) {                              /* models.axle_stiffness "load" */
+            double L = L_f + L_r;
+            C_f = 2.0 * C * L_r / L;
+            C_r = 2.0 * C * L_f / L;
+        }
+        {
+            double in[11] = {u, r_hat, beta, delta, C_f, C_r, m, L_f, L_r, I_z, a_r};
+            eval(rgest_yaw, in, 11, out, 2);
+        }
+        if (corrected) {
+            s = s_meas;
+            beta_d_obs = out[1] + K_beta * (beta - beta_ins);
+        } else {
+            s = delta - 2.0 * beta + (L_r - L_f) * r_hat / u;     /* models.slip_sum */
+            beta_d_obs = out[1];
+            if (fabs(s) >= s_min) {
+                double b = out[0] / C / s;
+                F = F + h * G * b * eps / (b * b + 1e-14);
+            } else {
+                F = C * s;
+            }
+        }
+        if (fabs(s) >= s_min) {
+            C = C + h * R * s * (F - C * s) / (s * s);
+            C = c_lo > C ? c_lo : C;                             /* min(max(C, lo), hi) */
+            C = c_hi < C ? c_hi : C;
+        }
+        r_hat = r_hat + h * (out[0] + K * eps);
+        beta = beta + h * beta_d_obs;
+        beta_d = beta_d + h / (tau_f + h) * (out[1] - beta_d);
+    }
+    return Py_BuildValue("ddddd", r_hat, beta, beta_d, F, C);
+}
+
 static PyMethodDef methods[] = {
     {"rollout", rollout, METH_VARARGS,
      "The corrected variant's prediction rollout: (max |LTR|, time to the limit)."},
+    {"observer", observer, METH_VARARGS,
+     "The yaw observer's sub-steps: (r_hat, beta, beta_d, F, C)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_rollout",

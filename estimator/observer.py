@@ -8,7 +8,7 @@ import math
 
 from . import models as M
 from .params import VehicleParams
-from .prediction import U_MIN
+from .prediction import U_MIN, _compiled
 
 S_MIN = 0.004               # [rad] stiffness fit frozen below this axle-slip sum
 U_BLEND = 2.0               # [m/s] below: the sideslip blends into the kinematic one
@@ -21,7 +21,12 @@ def _kinematic_beta(p: VehicleParams, delta: float, wheelbase_m: float) -> float
 
 
 class ObserverMixin:
-    """``_observer`` and its helpers of :class:`~estimator.ltr.LTREstimator`."""
+    """``_observer`` and its helpers of :class:`~estimator.ltr.LTREstimator`.
+    ``compiled_observer``: the sub-steps in C where the extension is built (the same
+    numbers, bit for bit, ``tests/test_rollout_c.py``); False runs the Python loop, the
+    reference."""
+
+    compiled_observer = True
 
     # ---- yaw observer (Richier et al. 2011, Figure 3 of the seed) -----------------------
     def _split(self, C: float, p: VehicleParams) -> tuple[float, float]:
@@ -56,6 +61,15 @@ class ObserverMixin:
         c_lo, c_hi = 0.2 * self._C0, 5.0 * self._C0
         n_sub = max(1, int(math.ceil(dt / 0.005)))
         h = dt / n_sub
+        if self.compiled_observer and _compiled is not None:
+            self._r_hat, self._beta, self._beta_d, self._F, self._C = _compiled.observer(
+                u, delta, r_meas, alpha_r, h, n_sub, corrected,
+                s_meas if corrected else 0.0, beta_ins if corrected else 0.0,
+                self.variant != "seed", g["K"], g["K_beta"], g["G"], g["R"], g["tau_f_s"],
+                S_MIN, c_lo, c_hi, p.m, p.L_f, p.L_r, p.I_z, self._r_hat, self._beta,
+                self._beta_d, self._F, self._C)
+            self._blend(u, beta_kin)
+            return
         C = self._C
         for _ in range(n_sub):
             eps = self._r_hat - r_meas

@@ -109,3 +109,22 @@ def test_the_generated_code_is_the_one_models_py_gives():
     if f"CasADi {ca.__version__}." not in text.splitlines()[0]:
         pytest.skip(f"the file was generated with another CasADi than {ca.__version__}")
     assert codegen.source() == text, "run `python -m estimator.codegen`"
+
+
+@pytest.mark.parametrize("variant", ["corrected", "seed"])
+@pytest.mark.parametrize("name", ["slalom", "cross_slope", "boom_moving"])
+def test_the_compiled_observer_is_bit_identical(variant, name, monkeypatch):
+    """The yaw observer's sub-steps in C (estimator/_rollout.c: observer) against the
+    Python loop of estimator/observer.py: every estimate's field, == (sideslip, lateral
+    force and cornering stiffness included), both variants (the seed's gradient step on
+    F and the corrected variant's measured slips), through standstill and the blend."""
+    from estimator import observer
+    stream = record_stream(name, 12.0)
+    runs = []
+    for compiled in (True, False):
+        monkeypatch.setattr(observer.ObserverMixin, "compiled_observer", compiled)
+        est = LTREstimator(MAPS, boom_folded=False, variant=variant)
+        runs.append([dataclasses.astuple(est.update(s)) for s in stream])
+    assert runs[0] == runs[1]
+    c = [r[6] for r in runs[0] if r[6] is not None]
+    assert len(set(c)) > 10                       # the stiffness fit ran (C changed)
