@@ -3,6 +3,7 @@
 Every tolerance is justified where it is asserted.
 """
 
+import copy
 import math
 import re
 
@@ -207,6 +208,32 @@ def test_sensors_noise_off_is_exact_and_noise_on_is_noisy():
         vals.append(noisy.read_sensors()["yaw_rate_radps"] - noisy.exact_measurement()["yaw_rate_radps"])
     assert np.std(vals) == pytest.approx(noisy.config.sensors.imu_gyro.noise_std, rel=0.2)
     noisy.close()
+
+
+def test_sensor_groups_resampled_in_one_draw_equal_each_channel_applied_in_turn():
+    """read_sensors draws the noise of every due group at once; the readings equal
+    SensorChannel.apply of each group in turn on a copy of the generator (bias, noise off
+    on one channel, a reading step, channels at 10, 20 and 100 Hz)."""
+    from rollover_gym.sim import SensorChannel
+    from rollover_gym.sim.sensors import SensorMixin
+    sensors = SensorConfig(imu_accel=SensorChannel(0.05, 0.2, 100.0, 0.01),
+                           imu_gyro=SensorChannel(0.0, -0.01, 20.0),
+                           rtk_position=SensorChannel(0.02, 0.5, 10.0, 0.05),
+                           bellows=SensorChannel(0.001, 0.0, 40.0))
+    sim = SprayerSim(SimConfig(sensors=sensors, settle_s=0.2), seed=3)
+    ref_rng, hold = copy.deepcopy(sim.rng), {}
+    for i in range(12):
+        sim.step(Command(2.0, 0.1 * (i % 3), 1.0))
+        exact = sim.exact_measurement()
+        for group, keys in SensorMixin._GROUPS.items():        # the definition, in turn
+            ch = getattr(sensors, group)
+            if group not in hold or sim.t_s - hold[group][0] >= 1.0 / ch.rate_hz - 1e-9:
+                hold[group] = (sim.t_s, ch.apply(np.array([exact[k] for k in keys]), ref_rng))
+        got = sim.read_sensors()
+        for group, keys in SensorMixin._GROUPS.items():
+            assert [got[k] for k in keys] == hold[group][1].tolist(), (i, group)
+    assert got["acc_x_mps2"] == pytest.approx(round(got["acc_x_mps2"] / 0.01) * 0.01)
+    sim.close()
 
 
 def test_rtk_sample_and_hold_rate():

@@ -57,17 +57,50 @@ class SensorMixin:
         if not sc.noise:
             return self.exact_measurement()
         exact = self.exact_measurement(boom_tips=False)   # (the rays: ~30 us per step)
+        hold = self._sensor_hold
+        due = tuple(group for group in self._GROUPS
+                    if group not in hold or self.t_s - hold[group][0]
+                    >= 1.0 / getattr(sc, group).rate_hz - 1e-9)
+        if due:
+            self._resample(due, exact)
         out = dict(exact)
         for group, keys in self._GROUPS.items():
-            ch: SensorChannel = getattr(sc, group)
-            last = self._sensor_hold.get(group)
-            if last is None or self.t_s - last[0] >= 1.0 / ch.rate_hz - 1e-9:
-                vals = ch.apply(np.array([exact[k] for k in keys]), self.rng)
-                last = (self.t_s, vals)
-                self._sensor_hold[group] = last
-            for k, v in zip(keys, last[1]):
-                out[k] = float(v)
+            out.update(zip(keys, hold[group][1]))
         # the boom-height sensors: the levelling controller's own samples (same sensors)
         out["boom_tip_left_m"], out["boom_tip_right_m"] = (float(v) for v in self._boom_reading)
         out["steer_rad"] = self.mp.steer_from_cylinder_rad(out["steer_cylinder_m"])
         return out
+
+    def _resample(self, due: tuple, exact: dict) -> None:
+        """New samples of the ``due`` groups: :meth:`SensorChannel.apply` of each in turn
+        (bias, N(0, noise_std), resolution), with the noise of all of them from one draw of
+        the generator (the same numbers: ``normal(0, s, n)`` is ``0 + s z`` on the next n
+        standard normals)."""
+        plan = self._sample_plans.get(due)
+        if plan is None:
+            plan = self._sample_plans[due] = self._sample_plan(due)
+        keys, bias, std, noisy, parts = plan
+        vals = np.array([exact[k] for k in keys]) + bias
+        if len(noisy):
+            vals[noisy] = vals[noisy] + (0.0 + std[noisy] * self.rng.standard_normal(len(noisy)))
+        for sl, res in parts:
+            if res > 0:
+                vals[sl] = np.round(vals[sl] / res) * res
+        values = vals.tolist()
+        for (sl, _), group in zip(parts, due):
+            self._sensor_hold[group] = (self.t_s, values[sl])
+
+    def _sample_plan(self, due: tuple):
+        """The keys, per-value bias and noise, the indices with noise and each group's
+        slice and resolution of one resampling of ``due``."""
+        sc = self.config.sensors
+        keys, bias, std, parts = [], [], [], []
+        for group in due:
+            ch: SensorChannel = getattr(sc, group)
+            n = len(self._GROUPS[group])
+            parts.append((slice(len(keys), len(keys) + n), ch.resolution))
+            keys += self._GROUPS[group]
+            bias += [ch.bias] * n
+            std += [ch.noise_std] * n
+        std = np.array(std)
+        return keys, np.array(bias), std, np.flatnonzero(std > 0), parts

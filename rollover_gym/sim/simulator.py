@@ -108,7 +108,8 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self.events: list[tuple[str, float]] = []
         self._tip_up = self._rollover = self._boom_strike = self._left_field = False
         self._update_truth()
-        self._sensor_hold: dict[str, tuple[float, np.ndarray]] = {}
+        self._sensor_hold: dict[str, tuple[float, list]] = {}
+        self._sample_plans: dict[tuple, tuple] = {}    # (sensors.py: per set of due groups)
 
     def _build_world(self, cfg: SimConfig) -> None:
         """The client, physics settings, terrain body (kept when unchanged) and machine body."""
