@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
 REQUIRED = ("t_s", "speed_mps", "acc_x_mps2", "acc_y_mps2", "yaw_rate_radps", "roll_rad",
             "pitch_rad", "steer_rad", "cylinder_output_m", "tank_fill")
 LIMITS = {"speed_mps": (-30.0, 30.0), "acc_x_mps2": (-50.0, 50.0), "acc_y_mps2": (-50.0, 50.0),
@@ -37,7 +39,12 @@ def checked_preview(curvature_ahead):
     if curvature_ahead is None:
         return None
     try:
-        k = tuple(float(v) for v in curvature_ahead)
+        if isinstance(curvature_ahead, np.ndarray):     # (the env's: one conversion)
+            if curvature_ahead.ndim != 1:
+                raise TypeError
+            k = tuple(curvature_ahead.astype(float).tolist())
+        else:
+            k = tuple(float(v) for v in curvature_ahead)
     except (TypeError, ValueError):
         raise ValueError("curvature_ahead must be a sequence of numbers [1/m]") from None
     if not k or not all(math.isfinite(v) and abs(v) <= 2.0 for v in k):

@@ -438,6 +438,14 @@ def test_prediction_band_spans_the_input_hypotheses():
     assert e.ltr_pred_high > e.ltr_pred_low          # the bend ahead differs from holding
     with pytest.raises(ValueError, match="curvature_ahead"):
         est.update(_meas(2.0), curvature_ahead=[0.0, float("nan")])
+    from estimator.measurement import checked_preview
+    ahead = np.array([0.0] * 5 + [0.12] * 20)     # the env hands an array: the same tuple
+    assert checked_preview(ahead) == checked_preview(ahead.tolist())
+    assert all(type(v) is float for v in checked_preview(ahead))
+    for bad in (np.zeros((2, 3)), np.array([0.1, np.inf]), np.array([3.0]), np.array([]),
+                np.array(["a"])):
+        with pytest.raises(ValueError, match="curvature_ahead"):
+            checked_preview(bad)
 
 
 @pytest.mark.parametrize("surface,slides", [("wet_grass", True), ("dry_grass", False)])

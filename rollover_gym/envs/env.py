@@ -315,7 +315,7 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
         if self._done:
             raise RuntimeError("the episode has ended (terminated or truncated); call "
                                "reset() before step()")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)     # (np.clip's values, ~3 us less)
 
     # ---- observation / info -------------------------------------------------------------
     def _path_errors(self) -> tuple[float, float]:

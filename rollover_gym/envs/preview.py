@@ -29,9 +29,9 @@ class PlanPreview:
         speed = self.scenario.speed_at(s)
         return kappa, speed
 
-    def _curvature_ahead(self) -> tuple | None:
-        """The curvature every metre for ``estimator.inputs="preview"`` (horizon): the
-        route's from half the driver's look-ahead on (``preview_filter="anticipate"``), or
+    def _curvature_ahead(self):
+        """The curvature [1/m] every metre, an (n,) array, for ``estimator.inputs="preview"``
+        (horizon; None otherwise): the route's from half the driver's look-ahead on (``preview_filter="anticipate"``), or
         the curvature a pure-pursuit driver steers on it (``"pure_pursuit"``,
         :func:`pure_pursuit_curvature`)."""
         if self.estimator.inputs != "preview":
@@ -39,10 +39,10 @@ class PlanPreview:
         n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2
         look_m = self.driver.lookahead_m(self._meas["speed_mps"])
         if self.cfg.estimator.preview_filter == "pure_pursuit":
-            return tuple(pure_pursuit_curvature(self.route, self._s, n, look_m))
+            return np.asarray(pure_pursuit_curvature(self.route, self._s, n, look_m))
         early_m = PREVIEW_ANTICIPATION * look_m
         s = np.clip(self._s + early_m + np.arange(n) * PREVIEW_STEP_M, 0.0, self.route.length_m)
-        return tuple(self.route.curvature_at(s))       # (path_preview adds the speed plan)
+        return self.route.curvature_at(s)       # an array (path_preview adds the speed plan)
 
     def boom_preview(self, ahead_s, ahead_m=None) -> np.ndarray:
         """The driver's boom-height plan [m] at ``ahead_s`` [s] from now; a schedule by

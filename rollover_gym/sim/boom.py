@@ -171,11 +171,9 @@ class BoomMixin:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
         straight below it [m] (negative: the tip is in the ground)."""
         st = self._pb_link_states(self.robot, self._boom_tip_links)
-        out = np.empty(2)
-        for k, (s_, pt) in enumerate(zip(st, self._boom_tip_pts)):
-            p = np.asarray(s_[4]) + rotmat(s_[5]) @ pt
-            out[k] = p[2] - float(self.terrain.height_m(p[0], p[1]))
-        return out
+        tips = np.array([np.asarray(s_[4]) + rotmat(s_[5]) @ pt
+                         for s_, pt in zip(st, self._boom_tip_pts)])
+        return tips[:, 2] - self.terrain.height_m(tips[:, 0], tips[:, 1])  # (both at once)
 
 
 def boom_roll_inertia(m: MachineParams, tank_fill: float, boom_height_m: float,
