@@ -53,23 +53,28 @@ class ObserverMixin:
         if abs(u) < U_MIN or u < 0:
             self._observer_frozen(beta_kin, r_meas, p)
             return
+        s_meas = beta_ins = 0.0
         if corrected:
             vy = z["vel_lat_mps"]
             beta_ins = math.atan2(vy + r_meas * p.L_r, u)     # sideslip at the CoG
             s_meas = -2.0 * math.atan2(vy, u)                  # 2 beta_r (rear axle)
             self._F = p.m * self._ay
-        c_lo, c_hi = 0.2 * self._C0, 5.0 * self._C0
         n_sub = max(1, int(math.ceil(dt / 0.005)))
-        h = dt / n_sub
+        inputs = (u, delta, r_meas, alpha_r, dt / n_sub, n_sub, corrected, s_meas, beta_ins)
         if self.compiled_observer and _compiled is not None:
             self._r_hat, self._beta, self._beta_d, self._F, self._C = _compiled.observer(
-                u, delta, r_meas, alpha_r, h, n_sub, corrected,
-                s_meas if corrected else 0.0, beta_ins if corrected else 0.0,
-                self.variant != "seed", g["K"], g["K_beta"], g["G"], g["R"], g["tau_f_s"],
-                S_MIN, c_lo, c_hi, p.m, p.L_f, p.L_r, p.I_z, self._r_hat, self._beta,
-                self._beta_d, self._F, self._C)
-            self._blend(u, beta_kin)
-            return
+                *inputs, self.variant != "seed", g["K"], g["K_beta"], g["G"], g["R"],
+                g["tau_f_s"], S_MIN, 0.2 * self._C0, 5.0 * self._C0, p.m, p.L_f, p.L_r,
+                p.I_z, self._r_hat, self._beta, self._beta_d, self._F, self._C)
+        else:
+            self._observer_substeps(p, *inputs)
+        self._blend(u, beta_kin)
+
+    def _observer_substeps(self, p: VehicleParams, u, delta, r_meas, alpha_r, h, n_sub,
+                           corrected, s_meas, beta_ins) -> None:
+        """The observer's explicit Euler sub-steps of h (the reference of the C loop)."""
+        g = self.gains
+        c_lo, c_hi = 0.2 * self._C0, 5.0 * self._C0
         C = self._C
         for _ in range(n_sub):
             eps = self._r_hat - r_meas
@@ -98,7 +103,6 @@ class ObserverMixin:
             # since the model's beta_d amplifies the INS noise by (C_f + C_r)/(m u)
             self._beta_d += h / (g["tau_f_s"] + h) * (beta_d - self._beta_d)
         self._C = C
-        self._blend(u, beta_kin)
 
     def _blend(self, u: float, beta_kin: float) -> None:
         """Between U_MIN and U_BLEND the roll model's sideslip and its rate blend linearly
