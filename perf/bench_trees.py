@@ -3,8 +3,8 @@
 This VM's speed drifts by ±30 % over minutes and by up to ×1.5 for seconds, so a ratio of
 two trees means something only when both ran within seconds of each other: each round runs
 every tree once (a subprocess on that tree's code: best of 2 × ``--steps`` env steps on
-``--scenario``, residual actions 0), and the ratio to the first tree is taken per round; the
-median and range over the rounds are printed.
+``--scenario``, residual actions 0), and the ratios to the first tree and to the tree
+before are taken per round; their median and range over the rounds are printed.
 
 Run: ``python perf/bench_trees.py --trees ../old,../start,. [--scenario NAME ...]
 [--rounds 16] [--steps 400]``; each tree needs its C extensions built in place
@@ -82,10 +82,11 @@ def main() -> None:
     for scenario in args.scenario or ["field_uturn_6kmh_full_boom_high"]:
         print(scenario)
         rates = compare(trees, scenario, args.rounds, args.steps)
-        base = rates[trees[0]]
-        for t in trees[1:]:
-            ratios = [a / b for a, b in zip(rates[t], base)]
-            print(f"  {t} / {trees[0]}: x{statistics.median(ratios):.3f} median "
+        pairs = [(t, trees[0]) for t in trees[1:]] + [
+            (t, prev) for prev, t in zip(trees[1:], trees[2:])]     # and each on the one before
+        for t, ref in pairs:
+            ratios = [a / b for a, b in zip(rates[t], rates[ref])]
+            print(f"  {t} / {ref}: x{statistics.median(ratios):.3f} median "
                   f"(x{min(ratios):.2f}-{max(ratios):.2f}); {statistics.median(rates[t]):.0f} "
                   f"env steps/s median")
 
