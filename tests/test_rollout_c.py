@@ -128,3 +128,37 @@ def test_the_compiled_observer_is_bit_identical(variant, name, monkeypatch):
     assert runs[0] == runs[1]
     c = [r[6] for r in runs[0] if r[6] is not None]
     assert len(set(c)) > 10                       # the stiffness fit ran (C changed)
+
+
+def test_the_compiled_observer_substeps_on_crafted_states():
+    """The C sub-steps against ``_observer_substeps`` from states that reach both
+    stiffness clamps (c_lo, c_hi), the frozen fit (|s| < S_MIN) and the seed's F step:
+    r_hat, beta, beta_d, F and C ==."""
+    from estimator import observer
+    est = LTREstimator(MAPS, boom_folded=False)
+    p = est.vehicle_params(0.5, 0.4)
+    C0 = 6.0 * p.m * 9.81 / 2.0
+    g = est.gains
+    rng = random.Random(4)
+    cases = []
+    for variant in ("corrected", "seed"):
+        for C, F, s_meas in ((4.9 * C0, 50.0 * C0, 0.05), (0.21 * C0, -3.0 * C0, 0.05),
+                             (C0, C0 * 0.001, 0.001), (C0, 0.02 * C0, -0.03)):
+            for _ in range(5):
+                cases.append((variant, C, F * rng.uniform(0.5, 1.5), s_meas,
+                              rng.uniform(1.2, 9.0), rng.uniform(-0.5, 0.5)))
+    hit = {"hi": 0, "lo": 0}
+    for variant, C, F, s_meas, u, delta in cases:
+        est.variant = variant
+        state = dict(_r_hat=0.1, _beta=0.02, _beta_d=0.0, _F=F, _C=C, _C0=C0)
+        inputs = (u, delta, 0.05, 0.1, 0.005, 10, variant == "corrected", s_meas, 0.01)
+        est.__dict__.update(state)
+        est._observer_substeps(p, *inputs)
+        ref = (est._r_hat, est._beta, est._beta_d, est._F, est._C)
+        out = prediction._compiled.observer(
+            *inputs, variant != "seed", g["K"], g["K_beta"], g["G"], g["R"], g["tau_f_s"],
+            observer.S_MIN, 0.2 * C0, 5.0 * C0, p.m, p.L_f, p.L_r, p.I_z, 0.1, 0.02, 0.0, F, C)
+        assert out == ref, (variant, C / C0, F / C0, s_meas, u, delta)
+        hit["hi"] += ref[4] == 5.0 * C0
+        hit["lo"] += ref[4] == 0.2 * C0
+    assert hit["hi"] and hit["lo"]
