@@ -65,7 +65,8 @@ class Estimate:
     quality: float = 1.0          # 1 all channels fine, 0.5 an optional one dropped out
     #                               (degraded), 0 held (a required channel unusable)
     faults: tuple = ()            # the channels at fault in this sample (names)
-    sliding: bool = False         # the tyres saturate: the roll forcing is the measured one
+    sliding: bool = False         # the tyres saturate (the roll forcing is the measured
+    #                               one) or the rear axle slides sideways (INS)
     height_scale: float = 1.0     # H used / H of the maps (offset_correction, estimator.offset)
 
 
@@ -193,6 +194,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self.stuck_samples = 0       # of which a required channel was stuck
         self._stuck = StuckDetector()
         self._slide = 0.0            # 0..1: the tyres saturate (low friction), see _slide_blend
+        self._rear_slide = 0.0       # 0..1: the rear axle slides sideways, see _rear_slip
         self.height = HeightCorrector(self.height_scale0)   # online H correction
         self.last: Estimate | None = None
 
@@ -258,6 +260,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         dt = 0.01 if self._t is None else min(t - self._t, 0.2)
         g = self.gains
         self._input_rates(z, dt)
+        self._rear_slip(z, dt)
         alpha_r, alpha_p = self._bank_angles(z, p)
         a_y = (self._terrain_lateral_force(z, alpha_r) if self.variant == "corrected"
                else z["acc_y_mps2"])
@@ -283,11 +286,12 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         self._t = t
         now = max(abs(la), abs(lo))
         pred, ttl, low, high = self._pred
+        sliding = self._slide > 0.5 or self._rear_slide > 0.5
         est = Estimate(t, la, lo, phi, self._beta_out, self._F, self._C, max(pred, now),
                        ttl if now < self.ltr_limit else 0.0, ltr_pred_low=max(low, now),
                        ltr_pred_high=max(high, now),
-                       quality=0.5 if (dropped or self._slide > 0.5) else 1.0,
-                       faults=dropped, sliding=self._slide > 0.5,
+                       quality=0.5 if (dropped or sliding) else 1.0,
+                       faults=dropped, sliding=sliding,
                        height_scale=self.height.scale)
         self.last = est
         return est

@@ -12,6 +12,12 @@ from .prediction import U_MIN, _compiled
 
 S_MIN = 0.004               # [rad] stiffness fit frozen below this axle-slip sum
 U_BLEND = 2.0               # [m/s] below: the sideslip blends into the kinematic one
+# the rear axle slides sideways: |v_y| (INS, rear axle) above the larger of a floor and a
+# slip of tan 7 deg of the speed, held 0.2 s (a low-pass): a rolling rear axle has v_y = u
+# tan(beta_r), |beta_r| of 1-3 deg in the campaign's turns (max 0.47 of this bound, driver)
+REAR_SLIP_VY_MIN_MPS = 0.3
+REAR_SLIP_RATIO = 0.12
+REAR_SLIP_TAU_S = 0.2
 
 
 def _kinematic_beta(p: VehicleParams, delta: float, wheelbase_m: float) -> float:
@@ -103,6 +109,19 @@ class ObserverMixin:
             # since the model's beta_d amplifies the INS noise by (C_f + C_r)/(m u)
             self._beta_d += h / (g["tau_f_s"] + h) * (beta_d - self._beta_d)
         self._C = C
+
+    def _rear_slip(self, z, dt: float) -> None:
+        """The kinematic sliding indicator (``_rear_slide``, 0..1): the INS's lateral
+        velocity of the rear axle beyond :data:`REAR_SLIP_VY_MIN_MPS` or
+        :data:`REAR_SLIP_RATIO` of the speed. It sees what the forcing comparison of
+        ``_slide_blend`` cannot: a machine standing or crawling across a slope steeper
+        than the grip slides at a steady speed, and a steady slide leaves the IMU's lateral
+        specific force where it was (gen_acc_s4000_005: 21.0 s against 23.4 s)."""
+        if "vel_lat_mps" not in z:
+            return
+        bound = max(REAR_SLIP_VY_MIN_MPS, REAR_SLIP_RATIO * abs(z["speed_mps"]))
+        target = 1.0 if abs(z["vel_lat_mps"]) > bound else 0.0
+        self._rear_slide += dt / (REAR_SLIP_TAU_S + dt) * (target - self._rear_slide)
 
     def _blend(self, u: float, beta_kin: float) -> None:
         """Between U_MIN and U_BLEND the roll model's sideslip and its rate blend linearly

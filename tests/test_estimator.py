@@ -477,6 +477,31 @@ def test_a_sliding_machine_raises_no_rollover_alarm(surface, slides):
     assert bool(a[:, 4].any()) == slides
 
 
+@pytest.mark.parametrize("surface,slides", [("wet_grass", True), ("dry_grass", False)])
+def test_a_machine_sliding_at_standstill_is_flagged_by_its_rear_axle(surface, slides):
+    """Parked across a 35 % slope, full tank: on wet grass (mu 0.3 < tan 19 deg) the
+    machine slides sideways at up to 3 m/s, which leaves the IMU's lateral specific force
+    where it was; the rear axle's lateral velocity (INS) flags it 0.15 s after the slide
+    passes 0.3 m/s (the forcing comparison alone: 0.75 s). Dry grass holds: never flagged."""
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(kind="field", surface=surface,
+                                                     cross_slope_pct=35.0, size_m=120.0),
+                               tank_fill=1.0, settle_s=0.3), seed=0)
+    est = LTREstimator(MAPS)
+    slide_t = flag_t = None
+    for _ in range(60):
+        tr = sim.step(Command(0.0, 0.0, 1.0))
+        e = est.update(sim.read_sensors())
+        if slide_t is None and abs(tr.lat_speed_mps) > 0.3:
+            slide_t = tr.t_s
+        if flag_t is None and e.sliding:
+            flag_t = tr.t_s
+            assert e.quality == 0.5
+    sim.close()
+    assert (slide_t is not None) == slides and (flag_t is not None) == slides
+    if slides:
+        assert flag_t - slide_t <= 0.3
+
+
 class _Route:
     """A route of given curvature (the part of :class:`Route` the preview uses)."""
 
