@@ -37,26 +37,15 @@ from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
 from rollover_gym.sim.compiled import compiled_available
 from rollover_gym.sim.world import GROUND_GROUP
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_trees import ENV_RATE  # noqa: E402 (one env in a subprocess: the same snippet)
+
 SCENARIO = "field_uturn_6kmh_full_boom_high"
 CASES = {
     "field": TerrainConfig(kind="field", surface="natural_soil", cross_slope_pct=5.0,
                            bump_amplitude_m=0.05, bump_wavelength_m=8.0, size_m=200.0, seed=0),
     "asphalt": TerrainConfig(kind="plane", surface="asphalt"),
 }
-ENV_RATE = """
-import time, numpy as np, gymnasium as gym, rollover_gym
-env = gym.make(rollover_gym.ENV_ID, scenario={scenario!r}, action_mode="residual")
-env.reset(seed=0)
-a = np.zeros(3, np.float32)
-for _ in range(20):
-    env.step(a)
-t0 = time.perf_counter()
-for _ in range({steps}):
-    _, _, te, tr, _ = env.step(a)
-    if te or tr:
-        env.reset()
-print({steps} / (time.perf_counter() - t0))
-"""
 PPO_RATE = """
 import tempfile, time
 from train.train import train
