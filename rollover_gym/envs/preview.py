@@ -31,9 +31,9 @@ class PlanPreview:
 
     def _curvature_ahead(self):
         """The curvature [1/m] every metre, an (n,) array, for ``estimator.inputs="preview"``
-        (horizon; None otherwise): the route's from half the driver's look-ahead on (``preview_filter="anticipate"``), or
-        the curvature a pure-pursuit driver steers on it (``"pure_pursuit"``,
-        :func:`pure_pursuit_curvature`)."""
+        (horizon; None otherwise): the route's from half the driver's look-ahead on
+        (``preview_filter="anticipate"``), or the curvature a pure-pursuit driver steers on
+        it (``"pure_pursuit"``, :func:`pure_pursuit_curvature`)."""
         if self.estimator.inputs != "preview":
             return None
         n = int(math.ceil(self.actions.speed_max_mps * self._horizon / PREVIEW_STEP_M)) + 2

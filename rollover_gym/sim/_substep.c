@@ -20,6 +20,8 @@
  * .slant_anchor(roll_ref, anchor) -> (anchor, anchor_rate)
  * .configure_run(dict)  .run(sim, speed_cmd, steer_cmd, boom_cmd, first, count)
  *        the physics steps first .. first + count - 1 of a control period (SprayerSim.step)
+ * and two module functions: features_at(pack, x, y) (the terrain features at one point,
+ * _features.h) and gate_clearance(...) (the collision gating's geometry, world.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -49,7 +51,7 @@ typedef struct {
     int tyres_ok, smooth_normals, n_surfaces;
     double r_wheel, ray_above, ray_below, kt, ct, dt, normal_update_m;
     TyreCoeffs tc[MAX_SURFACES];
-    /* the field's analytic surface (terrain.py::Terrain.normal) when it has no features */
+    /* the field's analytic surface (terrain.py::Terrain.normal): slopes and waves */
     int n_waves;
     double amp, slope_x, slope_y, waves[MAX_WAVES][3];
     /* ... and its single features (_features.h), packed; NULL: none */
@@ -222,7 +224,7 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds)
 
 static PyObject *configure_tyres(Kernel *k, PyObject *d)
 {
-    PyObject *coeffs, *seq, *fn;
+    PyObject *coeffs, *seq;
     Py_ssize_t i, n;
     double smooth;
     if (!PyDict_Check(d)) { PyErr_SetString(PyExc_TypeError, "configure_tyres needs a dict"); return NULL; }
@@ -1203,10 +1205,12 @@ static PyObject *py_gate_clearance(PyObject *mod, PyObject *const *args, Py_ssiz
             double y = M[3] * sp[0] + M[4] * sp[1] + M[5] * sp[2] + o[1];
             double z = M[6] * sp[0] + M[7] * sp[1] + M[8] * sp[2] + o[2];
             double fx = f_clip((x - x0) / res, 0.0, hi), fy = f_clip((y - x0) / res, 0.0, hi);
-            long gi = (long)fx, gj = (long)fy, k;
-            double u = fx - gi, v = fy - gj, h, gap;
+            double u, v, h, gap;
             const double *zz = (const double *)grid.buf;
-            if (!(fx == fx) || !(fy == fy)) { best = NAN; continue; }
+            long gi, gj, k;
+            if (!(fx == fx) || !(fy == fy)) { best = NAN; continue; }   /* (before the casts) */
+            gi = (long)fx; gj = (long)fy;
+            u = fx - gi; v = fy - gj;
             k = gi * n + gj;
             h = ((1 - u) * (1 - v) * zz[k] + u * (1 - v) * zz[k + n]
                  + (1 - u) * v * zz[k + 1] + u * v * zz[k + n + 1]);
