@@ -213,7 +213,7 @@ def test_sensors_noise_off_is_exact_and_noise_on_is_noisy():
 def test_sensor_groups_resampled_in_one_draw_equal_each_channel_applied_in_turn():
     """read_sensors draws the noise of every due group at once; the readings equal
     SensorChannel.apply of each group in turn on a copy of the generator (bias, noise off
-    on one channel, a reading step, channels at 10, 20 and 100 Hz)."""
+    on one channel, reading steps, channels at 10, 20, 40 and 100 Hz)."""
     from rollover_gym.sim import SensorChannel
     from rollover_gym.sim.sensors import SensorMixin
     sensors = SensorConfig(imu_accel=SensorChannel(0.05, 0.2, 100.0, 0.01),
