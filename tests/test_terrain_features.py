@@ -200,7 +200,9 @@ def test_surface_at_and_bad_patches():
              r"terrain.patches\[0\]: missing key\(s\) \['width_m'\]"),
             ([dict(surface="wet_grass", x_m=0, y_m=0, length_m=0.1, width_m=2)],
              r"terrain.patches\[0\].length_m = 0.1 is outside the allowed range"),
-            ("wet", "terrain.patches must be a list")]:
+            ("wet", "terrain.patches must be a list"),
+            ([dict(surface="wet_grass", x_m=float(i), y_m=0, length_m=1, width_m=1)
+              for i in range(64)], "terrain.patches has 64 patches; at most 63")]:
         with pytest.raises(ParameterError, match=needle):
             TerrainConfig(patches=patches)
 

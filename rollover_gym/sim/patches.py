@@ -53,10 +53,16 @@ class SurfacePatch:
                 and abs(-st * dx + ct * dy) <= 0.5 * self.width_m)
 
 
+MAX_PATCHES = 63    # the compiled tyres hold 64 surfaces: the terrain's own and 63 patches
+
+
 def check_patches(specs) -> tuple[SurfacePatch, ...]:
     """``terrain.patches`` as a tuple of SurfacePatch (mappings converted)."""
     if not isinstance(specs, (list, tuple)):
         raise ParameterError(f"terrain.patches must be a list, got {type(specs).__name__}")
+    if len(specs) > MAX_PATCHES:
+        raise ParameterError(f"terrain.patches has {len(specs)} patches; at most "
+                             f"{MAX_PATCHES} (merge neighbouring strips of one surface)")
     try:
         return tuple(SurfacePatch.from_spec(p, i) for i, p in enumerate(specs))
     except ParameterError as e:
