@@ -47,7 +47,7 @@ class TerrainConfig:
     patches                 -      strips of another surface under the tyres, a tuple of
                                    :class:`~rollover_gym.sim.patches.SurfacePatch` or of
                                    mappings (surface, x_m, y_m, length_m, width_m,
-                                   heading_deg); any kind
+                                   heading_deg); any kind; at most 63
     ======================  =====  ==========================================================
     """
 
