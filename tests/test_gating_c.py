@@ -47,10 +47,10 @@ def test_gate_clearance_matches_numpy_over_an_episode():
 def test_gate_clearance_rejects_bad_input():
     sim = SprayerSim(SimConfig(terrain=FIELD, settle_s=0.0), seed=0)
     origin, R, _, _ = sim._base
-    x0, res, n, _ = sim.terrain._grid
+    x0, res, n, flat = sim.terrain.heightfield()
     states = sim._client.getLinkStates(sim.robot, sim._gate_links[1:])
     args = [sim._gate_points, sim._gate_counts, origin.tolist(), R.ravel().tolist(), states,
-            sim.terrain._grid_flat, x0, res, n]
+            flat, x0, res, n]
     ok = world._gate_clearance_c(*args)
     assert len(ok) == len(sim._gate_links) and all(np.isfinite(ok))
     with pytest.raises(ValueError, match="do not match"):

@@ -21,6 +21,7 @@ import pybullet as pb
 from ..params import G_MPS2
 from .boom import SLANT_COMPLIANCE_ZETA, SLANT_GYRO_KD, SLANT_GYRO_KP
 from .chassis import BOOM_SERVO, DRIVE_KI, DRIVE_KP, STEER_2ZW, STEER_W2
+from .patches import pack_patches
 from .truth import SimulationDivergedError
 from .tyres import NORMAL_UPDATE_M, RAY_ABOVE_M, RAY_BELOW_M
 from .world import GROUND_GROUP
@@ -71,7 +72,6 @@ class KernelMixin:
 
     def _tyre_constants(self) -> dict:
         m, terrain = self.mp, self.terrain
-        patches = terrain.patches
         return {
             "r_wheel": m.wheel_radius_m, "ray_above": RAY_ABOVE_M, "ray_below": RAY_BELOW_M,
             "kt": m.tyre_stiffness_npm, "ct": m.tyre_damping_nspm, "dt": self.dt,
@@ -83,8 +83,7 @@ class KernelMixin:
             "amp": terrain._amp, "slope_x": terrain.sx, "slope_y": terrain.sy,
             "waves": terrain._waves if terrain._amp else [],
             "features": terrain.feature_pack if terrain.features else None,   # (in C)
-            "patches": [(q.x_m, q.y_m, *q._axes, 0.5 * q.length_m, 0.5 * q.width_m)
-                        for q in patches],     # (in C: patches.py::surface_index_at)
+            "patches": pack_patches(terrain.patches),   # (in C: patches.py::surface_index_at)
         }
 
     def _spring_constants(self) -> dict:

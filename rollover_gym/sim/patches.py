@@ -69,6 +69,13 @@ def check_patches(specs) -> tuple[SurfacePatch, ...]:
         raise ParameterError(f"terrain.{e}") from None
 
 
+def pack_patches(patches) -> list[tuple[float, ...]]:
+    """The patches as the compiled tyres read them (``_substep.c::surface_at``): centre,
+    the heading's cosine and sine, half the length and the width, the floats
+    :meth:`SurfacePatch.contains` compares with."""
+    return [(q.x_m, q.y_m, *q._axes, 0.5 * q.length_m, 0.5 * q.width_m) for q in patches]
+
+
 def surface_index_at(patches, x: float, y: float) -> int:
     """0 for the terrain's own surface, i + 1 for patches[i] (the last that contains the
     point wins)."""

@@ -212,6 +212,14 @@ class Terrain:
         return ((1 - u) * (1 - v) * flat[k] + u * (1 - v) * flat[k + n]
                 + (1 - u) * v * flat[k + 1] + u * v * flat[k + n + 1])
 
+    def heightfield(self) -> tuple[float, float, int, np.ndarray] | None:
+        """(origin x = y [m], spacing [m], n, the n * n heights flat, [i n + j] with i along
+        x) of the grid :meth:`height_fast_m` interpolates; None for a plane (no grid)."""
+        if self._grid is None:
+            return None
+        x0, res, n, _ = self._grid
+        return x0, res, n, self._grid_flat
+
     def normals(self, points) -> list[tuple[float, float, float]]:
         """:meth:`normal` at several (x, y, ...) points in one numpy evaluation."""
         xy = np.asarray(points, dtype=float)[:, :2]

@@ -101,9 +101,9 @@ class WorldMixin:
         samples = collision_sample_points(self.mp, self.link)
         self._gate_links = [-1] + [k for k in samples if k >= 0]   # chassis first
         self._gate_samples = [samples[k] for k in self._gate_links]
-        self._gate_offsets = np.cumsum([0] + [len(x) for x in self._gate_samples[:-1]])
-        self._gate_points = np.ascontiguousarray(np.vstack(self._gate_samples))   # (C path)
         self._gate_counts = [len(x) for x in self._gate_samples]
+        self._gate_offsets = np.cumsum([0] + self._gate_counts[:-1])
+        self._gate_points = np.ascontiguousarray(np.vstack(self._gate_samples))   # (C path)
         self._gate_on = {link: True for link in self._gate_links}
         # gating check every GATE_PERIOD_S (at least every control step)
         self._gate_every = max(1, int(round(GATE_PERIOD_S * self.config.ctrl_hz)))
@@ -157,14 +157,14 @@ class WorldMixin:
     def _gate_clearance(self, states, compiled: bool = True) -> np.ndarray:
         """The smallest clearance [m] of each collision body's sample points above the
         ground (the heightfield's bilinear height, or the plane), chassis first; in C on a
-        heightfield where the extension is built (~150 -> ~15 us), else numpy."""
+        heightfield where the extension is built (~150 -> ~23 us), else numpy."""
         origin, R, _, _ = self._base
-        grid = self.terrain._grid
+        grid = self.terrain.heightfield()
         if compiled and _gate_clearance_c is not None and grid is not None:
-            x0, res, n, _ = grid
+            x0, res, n, flat = grid
             return np.array(_gate_clearance_c(
                 self._gate_points, self._gate_counts, origin.tolist(), R.ravel().tolist(),
-                states, self.terrain._grid_flat, x0, res, n))
+                states, flat, x0, res, n))
         frames = [(origin, R)] + [(np.asarray(st[4]), rotmat(st[5])) for st in states]
         pts = np.vstack([S @ Rk.T + ok for S, (ok, Rk) in zip(self._gate_samples, frames)])
         gap = pts[:, 2] - self.terrain.height_fast_m(pts[:, 0], pts[:, 1])
