@@ -72,14 +72,17 @@ def _trace3(venv, actions, seeds=(3, 4, 5)):
     return out
 
 
-def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset():
+@pytest.mark.parametrize("info_keys", [None, ("cost", "ltr_la_true")])
+def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset(info_keys):
     """3 envs on 2 workers (2 + 1) step bit for bit like SyncVectorEnv, including the
-    autoreset after an episode ends (smoke_static ends after its time limit)."""
+    autoreset after an episode ends (smoke_static ends after its time limit); with
+    ``info_keys`` (the envs' infos filtered in the workers) the named entries the same."""
     from rollover_gym.envs.batched import make_batched_vector_env
     rng = np.random.default_rng(0)
     actions = rng.uniform(-0.3, 0.3, (110, 3, 3)).astype(np.float32)
     kw = dict(scenario="smoke_static", action_mode="residual")
-    fast = _trace3(make_batched_vector_env(3, num_workers=2, **kw), actions)
+    fast = _trace3(make_batched_vector_env(3, num_workers=2, info_keys=info_keys, **kw),
+                   actions)
     sync = _trace3(gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, **kw)] * 3), actions)
     assert any(np.any(s[2] | s[3]) for s in sync[1:]), "no episode ended: autoreset untested"
     for a, b in zip(fast, sync):

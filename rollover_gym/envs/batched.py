@@ -59,12 +59,39 @@ def _lean(info: dict, keys: frozenset | None) -> dict:
     return out
 
 
+class _LeanInfo(gym.Wrapper):
+    """An env whose ``info`` holds only ``keys``: filtered before ``SyncVectorEnv`` turns
+    each entry of each env into a vector entry (~80 arrays and masks for the full info;
+    that merge was ~10 % of a worker's step with 8 envs, 2026-12-24)."""
+
+    def __init__(self, env: gym.Env, keys: frozenset) -> None:
+        super().__init__(env)
+        self._keys = keys
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {k: v for k, v in info.items()
+                                                    if k in self._keys}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs, {k: v for k, v in info.items() if k in self._keys}
+
+
+def _lean_env_fn(env_fn: Callable[[], gym.Env], keys: frozenset | None):
+    """``env_fn`` whose env reports only ``keys`` (``None``: ``env_fn`` itself)."""
+    if keys is None:
+        return env_fn
+    return lambda: _LeanInfo(env_fn(), keys)
+
+
 def _worker(pipe, parent_pipe, env_fns, info_keys, spin_s, autoreset_mode) -> None:
     parent_pipe.close()
     recv_pipe = _SpinningPipe(pipe, spin_s) if spin_s > 0 else pipe
     envs = None
     try:
-        envs = gym.vector.SyncVectorEnv(env_fns, autoreset_mode=autoreset_mode)
+        envs = gym.vector.SyncVectorEnv([_lean_env_fn(f, info_keys) for f in env_fns],
+                                        autoreset_mode=autoreset_mode)
         while True:
             cmd, data = recv_pipe.recv()
             try:
@@ -79,7 +106,8 @@ def _worker(pipe, parent_pipe, env_fns, info_keys, spin_s, autoreset_mode) -> No
                     pipe.send(("ok", envs.call(name, *args, **kwargs)))
                 elif cmd == "apply":            # fn(env, *args) on each env of the slice
                     fn, args = data
-                    pipe.send(("ok", [fn(env, *args) for env in envs.envs]))
+                    pipe.send(("ok", [fn(env.env if isinstance(env, _LeanInfo) else env, *args)
+                                      for env in envs.envs]))
                 elif cmd == "close":
                     pipe.send(("ok", None))
                     break
