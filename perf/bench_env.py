@@ -52,11 +52,14 @@ def vector(steps: int, low_latency: bool, n: int = 2) -> float:
                                            action_mode="residual"), steps)
 
 
-def batched(steps: int, n: int, workers: int = 2, info_keys=None) -> float:
-    """:class:`BatchedVectorEnv`: ``n`` envs on ``workers`` processes, one message each."""
+def batched(steps: int, n: int, workers: int = 2, info_keys=None,
+            main_slice: bool = False) -> float:
+    """:class:`BatchedVectorEnv`: ``n`` envs on ``workers`` processes, one message each
+    (``main_slice``: the main process one of them)."""
     return vector_env_rate(make_batched_vector_env(n, ID, num_workers=workers,
-                                                   info_keys=info_keys, scenario=SCENARIO,
-                                                   action_mode="residual"), steps)
+                                                   info_keys=info_keys, main_slice=main_slice,
+                                                   scenario=SCENARIO, action_mode="residual"),
+                           steps)
 
 
 def single_at(steps: int, sim_hz: int) -> float:
@@ -132,12 +135,12 @@ def lockstep_round_trip_ms(work_s: float, n: int = 2, rounds: int = 500) -> floa
 
 def alternate(rounds: int, steps: int) -> None:
     """Ratios over one env measured within each of ``rounds`` back-to-back rounds."""
-    cases = {"BatchedVectorEnv 16 envs / 2 workers, info_keys=('cost',)":
+    cases = {"BatchedVectorEnv 16 envs, main process + 1 worker, info_keys=('cost',)":
+             lambda: batched(steps, 16, info_keys=("cost",), main_slice=True),
+             "BatchedVectorEnv 16 envs / 2 worker processes, info_keys=('cost',)":
              lambda: batched(steps, 16, info_keys=("cost",)),
-             "BatchedVectorEnv 8 envs / 2 workers, info_keys=('cost',)":
-             lambda: batched(steps, 8, info_keys=("cost",)),
-             "BatchedVectorEnv 4 envs / 2 workers, info_keys=('cost',)":
-             lambda: batched(steps, 4, info_keys=("cost",)),
+             "BatchedVectorEnv 8 envs, main process + 1 worker, info_keys=('cost',)":
+             lambda: batched(steps, 8, info_keys=("cost",), main_slice=True),
              "AsyncVectorEnv x 2, low_latency_worker": lambda: vector(steps, low_latency=True),
              "ceiling: 2 independent processes": lambda: two_independent(steps // 2)}
     ratios: dict[str, list[float]] = {k: [] for k in cases}

@@ -72,17 +72,19 @@ def _trace3(venv, actions, seeds=(3, 4, 5)):
     return out
 
 
-@pytest.mark.parametrize("info_keys", [None, ("cost", "ltr_la_true")])
-def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset(info_keys):
+@pytest.mark.parametrize("info_keys, main_slice", [(None, False), (("cost", "ltr_la_true"), False),
+                                                  (("cost", "ltr_la_true"), True)])
+def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset(info_keys, main_slice):
     """3 envs on 2 workers (2 + 1) step bit for bit like SyncVectorEnv, including the
     autoreset after an episode ends (smoke_static ends after its time limit); with
-    ``info_keys`` (the envs' infos filtered in the workers) the named entries the same."""
+    ``info_keys`` (the envs' infos filtered in the workers) the named entries the same;
+    with ``main_slice`` (the first 2 envs stepped by this process) the same again."""
     from rollover_gym.envs.batched import make_batched_vector_env
     rng = np.random.default_rng(0)
     actions = rng.uniform(-0.3, 0.3, (110, 3, 3)).astype(np.float32)
     kw = dict(scenario="smoke_static", action_mode="residual")
-    fast = _trace3(make_batched_vector_env(3, num_workers=2, info_keys=info_keys, **kw),
-                   actions)
+    fast = _trace3(make_batched_vector_env(3, num_workers=2, info_keys=info_keys,
+                                           main_slice=main_slice, **kw), actions)
     sync = _trace3(gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, **kw)] * 3), actions)
     assert any(np.any(s[2] | s[3]) for s in sync[1:]), "no episode ended: autoreset untested"
     for a, b in zip(fast, sync):
@@ -90,9 +92,11 @@ def test_batched_vector_env_matches_sync_vector_env_across_an_autoreset(info_key
             assert np.array_equal(x, y)
 
 
-def test_batched_vector_env_sends_only_the_requested_info_and_reraises_env_errors():
+@pytest.mark.parametrize("main_slice", [False, True])
+def test_batched_vector_env_sends_only_the_requested_info_and_reraises_env_errors(main_slice):
     from rollover_gym.envs.batched import make_batched_vector_env
-    venv = make_batched_vector_env(2, num_workers=2, info_keys=("cost",), scenario="smoke_uturn")
+    venv = make_batched_vector_env(2, num_workers=2, info_keys=("cost",), scenario="smoke_uturn",
+                                   main_slice=main_slice)
     try:
         obs, info = venv.reset(seed=0)
         assert obs.shape == (2,) + venv.single_observation_space.shape
@@ -100,6 +104,11 @@ def test_batched_vector_env_sends_only_the_requested_info_and_reraises_env_error
         assert set(info) == {"cost", "_cost"} and info["cost"].shape == (2,)
         with pytest.raises(ValueError, match="finite"):
             venv.step(np.full((2, 3), np.nan, np.float32))
+        bad = np.zeros((2, 3), np.float32)
+        bad[1] = np.nan                      # only the worker's env: its error, re-raised
+        with pytest.raises(ValueError, match="finite"):
+            venv.step(bad)
+        assert len(venv.call("scenario")) == 2       # both slices still answer
     finally:
         venv.close()
 

@@ -2,14 +2,16 @@
 
 Lock-step vector envs pay one pipe round trip per env step and worker, and on a 2-vCPU
 VM a round trip costs about as much as an env step (``docs/benchmarks.md``: two workers
-that only burn 1.5 ms per message reach x1.59 at best). :class:`BatchedVectorEnv` starts
-``num_workers`` processes (default: one per core), gives each a slice of the envs
-(Gymnasium's ``SyncVectorEnv`` inside the worker) and sends ONE message per worker and
-step for the whole slice; with 4 envs on 2 workers a worker wakes up half as often per
-env step. ``info_keys`` keeps only the named ``info`` entries in the workers (an env's
-info has ~40 entries; training needs few), which shrinks what is pickled. On 2 cores, 16
-envs on 2 workers with ``info_keys=("cost",)`` step ×1.81 of one env at the median (8 envs:
-×1.67; the 2-process ceiling ×1.94; ``docs/benchmarks.md``, 2026-12-24).
+that only burn 1.5 ms per message reach x1.59 at best). :class:`BatchedVectorEnv` splits
+the envs into ``num_workers`` slices (default: one per core), each a Gymnasium
+``SyncVectorEnv``: the first stepped by the calling process itself (``main_slice``, the
+default), the others by worker processes, ONE message per worker and step for its whole
+slice; with 16 envs on 2 cores the main process steps 8 while the one worker steps 8.
+``info_keys`` keeps only the named ``info`` entries (filtered in each env before the
+slice's vector info is built: an env's info has ~40 entries, training needs few). On 2
+cores, 16 envs with ``info_keys=("cost",)`` step ×1.84 of one env at the median (two
+worker processes and an idle main process ×1.78 in the same rounds; the 2-process
+ceiling ×1.97; ``docs/benchmarks.md``, 2026-12-24).
 
 Same episodes as ``SyncVectorEnv`` with the same seeds, bit for bit (test): the workers
 run Gymnasium's own ``SyncVectorEnv`` and its autoreset (``NEXT_STEP``), and env ``i``
@@ -85,34 +87,42 @@ def _lean_env_fn(env_fn: Callable[[], gym.Env], keys: frozenset | None):
     return lambda: _LeanInfo(env_fn(), keys)
 
 
+def _execute(envs: gym.vector.SyncVectorEnv, cmd: str, data, info_keys) -> Any:
+    """One command on a slice of envs (in a worker, or in the main process for
+    ``main_slice``): what goes back to the main process."""
+    if cmd == "step":
+        obs, rew, term, trunc, info = envs.step(data)
+        return obs, rew, term, trunc, _lean(info, info_keys)
+    if cmd == "reset":
+        obs, info = envs.reset(seed=data[0], options=data[1])
+        return obs, _lean(info, info_keys)
+    if cmd == "call":
+        name, args, kwargs = data
+        return envs.call(name, *args, **kwargs)
+    if cmd == "apply":            # fn(env, *args) on each env of the slice
+        fn, args = data
+        return [fn(env.env if isinstance(env, _LeanInfo) else env, *args) for env in envs.envs]
+    raise ValueError(f"unknown command {cmd!r}")
+
+
+def _slice_envs(env_fns, info_keys, autoreset_mode) -> gym.vector.SyncVectorEnv:
+    return gym.vector.SyncVectorEnv([_lean_env_fn(f, info_keys) for f in env_fns],
+                                    autoreset_mode=autoreset_mode)
+
+
 def _worker(pipe, parent_pipe, env_fns, info_keys, spin_s, autoreset_mode) -> None:
     parent_pipe.close()
     recv_pipe = _SpinningPipe(pipe, spin_s) if spin_s > 0 else pipe
     envs = None
     try:
-        envs = gym.vector.SyncVectorEnv([_lean_env_fn(f, info_keys) for f in env_fns],
-                                        autoreset_mode=autoreset_mode)
+        envs = _slice_envs(env_fns, info_keys, autoreset_mode)
         while True:
             cmd, data = recv_pipe.recv()
+            if cmd == "close":
+                pipe.send(("ok", None))
+                break
             try:
-                if cmd == "step":
-                    obs, rew, term, trunc, info = envs.step(data)
-                    pipe.send(("ok", (obs, rew, term, trunc, _lean(info, info_keys))))
-                elif cmd == "reset":
-                    obs, info = envs.reset(seed=data[0], options=data[1])
-                    pipe.send(("ok", (obs, _lean(info, info_keys))))
-                elif cmd == "call":
-                    name, args, kwargs = data
-                    pipe.send(("ok", envs.call(name, *args, **kwargs)))
-                elif cmd == "apply":            # fn(env, *args) on each env of the slice
-                    fn, args = data
-                    pipe.send(("ok", [fn(env.env if isinstance(env, _LeanInfo) else env, *args)
-                                      for env in envs.envs]))
-                elif cmd == "close":
-                    pipe.send(("ok", None))
-                    break
-                else:
-                    raise ValueError(f"unknown command {cmd!r}")
+                pipe.send(("ok", _execute(envs, cmd, data, info_keys)))
             except Exception as e:          # noqa: BLE001 - re-raised in the main process
                 pipe.send(("error", (type(e), str(e), traceback.format_exc())))
     finally:
@@ -154,13 +164,16 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
     workers send back (``None``: all). ``spin_s``: how long a waiting worker polls its pipe
     before it blocks (0 = block at once), 0..0.1 s. ``autoreset_mode``: Gymnasium's
     (``NEXT_STEP`` default, ``SAME_STEP`` for Stable-Baselines3's semantics).
+    ``main_slice``: the calling process steps the first slice itself while the
+    ``num_workers - 1`` worker processes step theirs (one process per core, none of them
+    waiting on a pipe for half the envs; same episodes).
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], num_workers: int | None = None,
                  *, info_keys: Sequence[str] | None = None, spin_s: float = DEFAULT_SPIN_S,
                  context: str = "spawn",
-                 autoreset_mode: gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP
-                 ) -> None:
+                 autoreset_mode: gym.vector.AutoresetMode = gym.vector.AutoresetMode.NEXT_STEP,
+                 main_slice: bool = True) -> None:
         n = len(env_fns)
         if n < 1:
             raise ValueError("env_fns must hold at least one env constructor")
@@ -184,11 +197,13 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         probe.close()
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
-        keys = None if info_keys is None else frozenset(info_keys)
+        keys = self._keys = None if info_keys is None else frozenset(info_keys)
         ctx = mp.get_context(context)
         self._pipes, self._procs = [], []
-        start = 0
-        for size in self.sizes:
+        self._local = (_slice_envs(env_fns[:self.sizes[0]], keys, autoreset_mode)
+                       if main_slice else None)
+        start = self.sizes[0] if main_slice else 0
+        for size in self.sizes[1 if main_slice else 0:]:
             parent, child = ctx.Pipe()
             proc = ctx.Process(target=_worker, daemon=True, args=(
                 child, parent, [CloudpickleWrapper(f) for f in env_fns[start:start + size]],
@@ -205,7 +220,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         """Every worker's answer; the first error is raised as its own type (as
         ``AsyncVectorEnv`` does), after all workers have answered."""
         results, error = [], None
-        for w, pipe in enumerate(self._pipes):
+        for w, pipe in enumerate(self._pipes, start=int(self._local is not None)):
             try:
                 status, payload = pipe.recv()
             except (EOFError, ConnectionResetError) as e:
@@ -224,11 +239,29 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         return results
 
     def _send(self, cmd: str, per_worker: Sequence) -> list:
+        """``cmd`` on every slice: sent to the workers, then run on the main process's
+        slice (``main_slice``) while they work; its error wins over theirs (slice 0)."""
         if self.closed:
             raise RuntimeError("the BatchedVectorEnv is closed")
-        for pipe, data in zip(self._pipes, per_worker):
+        if self._local is None:
+            for pipe, data in zip(self._pipes, per_worker):
+                pipe.send((cmd, data))
+            return self._gather()
+        for pipe, data in zip(self._pipes, per_worker[1:]):
             pipe.send((cmd, data))
-        return self._gather()
+        local, local_error = None, None
+        try:
+            local = _execute(self._local, cmd, per_worker[0], self._keys)
+        except Exception as e:              # noqa: BLE001 - raised once the workers answered
+            local_error = e
+        try:
+            rest = self._gather()
+        except Exception:
+            if local_error is None:
+                raise
+        if local_error is not None:
+            raise local_error
+        return [local] + rest
 
     def _split(self, values) -> list:
         out, start = [], 0
@@ -258,7 +291,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
                 np.concatenate(trunc), merge_infos(list(infos), self.sizes))
 
     def call(self, name: str, *args, **kwargs) -> tuple:
-        parts = self._send("call", [(name, args, kwargs)] * len(self._pipes))
+        parts = self._send("call", [(name, args, kwargs)] * len(self.sizes))
         return tuple(x for p in parts for x in p)
 
     def get_attr(self, name: str) -> tuple:
@@ -266,12 +299,14 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
 
     def apply(self, fn: Callable, *args) -> list:
         """``[fn(env, *args) for env in envs]`` in the workers (``fn`` picklable)."""
-        parts = self._send("apply", [(fn, args)] * len(self._pipes))
+        parts = self._send("apply", [(fn, args)] * len(self.sizes))
         return [x for p in parts for x in p]
 
     def close_extras(self, **kwargs) -> None:
         if getattr(self, "closed", True):
             return
+        if self._local is not None:
+            self._local.close()
         for pipe, proc in zip(self._pipes, self._procs):
             try:
                 if proc.is_alive():
@@ -291,10 +326,10 @@ def make_batched_vector_env(num_envs: int, env_id: str = ENV_ID, *,
                             num_workers: int | None = None,
                             info_keys: Sequence[str] | None = None,
                             spin_s: float = DEFAULT_SPIN_S, context: str = "spawn",
-                            **env_kwargs) -> BatchedVectorEnv:
+                            main_slice: bool = True, **env_kwargs) -> BatchedVectorEnv:
     """:class:`BatchedVectorEnv` of ``num_envs`` copies of ``gym.make(env_id, **env_kwargs)``."""
     if not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
     fns = [functools.partial(_make_env, env_id, dict(env_kwargs)) for _ in range(num_envs)]
     return BatchedVectorEnv(fns, num_workers, info_keys=info_keys, spin_s=spin_s,
-                            context=context)
+                            context=context, main_slice=main_slice)
