@@ -36,8 +36,9 @@ def main() -> None:
             train("ppo", seed=0, n_timesteps=a.steps, vec_env=vec, out_dir=d,
                   overrides={"eval_freq": 10 ** 9, "n_envs": n_envs})
             dt = time.perf_counter() - t0
-        workers = 1 if vec == "dummy" else 2
-        print(f"{vec:8s} x {n_envs} envs ({workers} worker process{'es' if workers > 1 else ''}): "
+        procs = {"dummy": "1 process", "subproc": f"{n_envs} worker processes",
+                 "batched": "the main process + 1 worker"}[vec]
+        print(f"{vec:8s} x {n_envs} envs ({procs}): "
               f"{a.steps / dt:7.0f} env steps/s  ({dt:.1f} s)")
 
 

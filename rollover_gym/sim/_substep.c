@@ -43,7 +43,7 @@ typedef struct {
     PyObject_HEAD
     PyObject *fn_link_states, *fn_link_state, *fn_rays, *fn_force, *fn_joint_states,
         *fn_joint_control;
-    PyObject *args_wheels, *args_boom, *args_joints, *args_control;
+    PyObject *args_wheels, *args_boom, *args_wheels_boom, *args_joints, *args_control;
     PyObject *kw_velocity, *kw_rays, *kw_client, *kw_control;
     PyObject *robot, *wheel_link[4], *world_frame;
     PyObject *diverged;
@@ -162,6 +162,7 @@ static void Kernel_dealloc(Kernel *k)
     Py_XDECREF(k->fn_link_states); Py_XDECREF(k->fn_link_state); Py_XDECREF(k->fn_rays);
     Py_XDECREF(k->fn_force); Py_XDECREF(k->fn_joint_states); Py_XDECREF(k->fn_joint_control);
     Py_XDECREF(k->args_wheels); Py_XDECREF(k->args_boom); Py_XDECREF(k->args_joints);
+    Py_XDECREF(k->args_wheels_boom);
     Py_XDECREF(k->args_control); Py_XDECREF(k->kw_velocity); Py_XDECREF(k->kw_rays);
     Py_XDECREF(k->kw_client); Py_XDECREF(k->kw_control); Py_XDECREF(k->robot);
     for (i = 0; i < 4; i++) Py_XDECREF(k->wheel_link[i]);
@@ -206,6 +207,12 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds)
         if ((k->wheel_link[i] = PySequence_GetItem(wheels, i)) == NULL) { Py_DECREF(torque); return -1; }
     k->args_wheels = Py_BuildValue("(OO)", robot, wheels);
     k->args_boom = Py_BuildValue("(OO)", robot, boom);
+    {   /* the four wheels and the boom centre in one getLinkStates (run: levelling) */
+        PyObject *both = PySequence_List(wheels);
+        if (both == NULL || PyList_Append(both, boom)) { Py_XDECREF(both); Py_DECREF(torque); return -1; }
+        k->args_wheels_boom = Py_BuildValue("(OO)", robot, both);
+        Py_DECREF(both);
+    }
     k->args_joints = Py_BuildValue("(OO)", robot, joints);
     k->args_control = Py_BuildValue("(OOO)", robot, joints, torque);
     Py_DECREF(torque);
@@ -213,7 +220,7 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds)
     k->kw_rays = Py_BuildValue("{s:O,s:O}", "collisionFilterMask", mask, "physicsClientId", cid);
     k->kw_client = Py_BuildValue("{s:O}", "physicsClientId", cid);
     k->kw_control = Py_BuildValue("{s:O,s:O}", "forces", Py_None, "physicsClientId", cid);
-    if (!k->args_wheels || !k->args_boom || !k->args_joints || !k->args_control
+    if (!k->args_wheels || !k->args_boom || !k->args_wheels_boom || !k->args_joints || !k->args_control
         || !k->kw_velocity || !k->kw_rays || !k->kw_client || !k->kw_control)
         return -1;
     Py_INCREF(diverged); k->diverged = diverged;
@@ -495,7 +502,7 @@ static const TyreCoeffs *surface_at(Kernel *k, PyObject *hit)
  * longitudinal contact speed (a float) or None (no wheel in contact), NULL on error */
 static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loads,
                           PyObject *lifts, PyObject *ex_l, PyObject *ey_l, PyObject *pts,
-                          PyObject *cache, double t_s)
+                          PyObject *cache, double t_s, PyObject *link_states)
 {
     PyObject *st = NULL, *hits = NULL, *starts = NULL, *ends = NULL, *ray_args = NULL;
     PyObject *result = NULL;
@@ -503,7 +510,8 @@ static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loa
     double a, b, ray_len, v_sum = 0.0;
     int w, n_contact = 0;
     const TyreCoeffs *tc = &k->tc[0];
-    st = PyObject_Call(k->fn_link_states, k->args_wheels, k->kw_velocity);
+    if (link_states != NULL) { Py_INCREF(link_states); st = link_states; }  /* (run's fetch) */
+    else st = PyObject_Call(k->fn_link_states, k->args_wheels, k->kw_velocity);
     if (st == NULL) return NULL;
     starts = PyList_New(4); ends = PyList_New(4);
     if (starts == NULL || ends == NULL) goto done;
@@ -636,7 +644,8 @@ static PyObject *tyres(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     parked = args[0] == Py_None;
     if (!parked && (fx_demand = PyFloat_AsDouble(args[0])) == -1.0 && PyErr_Occurred()) return NULL;
     if (check_lists(args + 1, 6)) return NULL;
-    return do_tyres(k, parked, fx_demand, args[1], args[2], args[3], args[4], args[5], args[6], t_s);
+    return do_tyres(k, parked, fx_demand, args[1], args[2], args[3], args[4], args[5], args[6], t_s,
+                    NULL);
 }
 
 /* ---------------------------------------------------------------- springs (chassis.py) */
@@ -749,12 +758,14 @@ static void quat_to_matrix(const double q[4], double M[9])
 /* ---------------------------------------------------------------- slant valve (boom.py) */
 
 /* = BoomMixin._move_slant_anchor: the new anchor and its rate */
-static int do_slant(Kernel *k, double ref, double anchor, double *q0_out, double *rate_out)
+static int do_slant(Kernel *k, double ref, double anchor, double *q0_out, double *rate_out,
+                    PyObject *boom_state)
 {
     PyObject *st;
     double q[4], w[3], phi_b, rate_b, rate, q0, r_max, lim;
     double R00, R10, R20, R21, R22;
-    st = PyObject_Call(k->fn_link_state, k->args_boom, k->kw_velocity);
+    if (boom_state != NULL) { Py_INCREF(boom_state); st = boom_state; }   /* (run's fetch) */
+    else st = PyObject_Call(k->fn_link_state, k->args_boom, k->kw_velocity);
     if (st == NULL) return -1;
     if (item_doubles(st, 5, q, 4) || item_doubles(st, 7, w, 3)) { Py_DECREF(st); return -1; }
     Py_DECREF(st);
@@ -785,7 +796,7 @@ static PyObject *slant_anchor(Kernel *k, PyObject *const *args, Py_ssize_t nargs
     if (!k->slant_ok) { PyErr_SetString(PyExc_RuntimeError, "configure_slant first"); return NULL; }
     ref = PyFloat_AsDouble(args[0]); anchor = PyFloat_AsDouble(args[1]);
     if (PyErr_Occurred()) return NULL;
-    if (do_slant(k, ref, anchor, &q0, &rate)) return NULL;
+    if (do_slant(k, ref, anchor, &q0, &rate, NULL)) return NULL;
     return Py_BuildValue("(dd)", q0, rate);
 }
 
@@ -937,9 +948,11 @@ static int list_doubles(PyObject *list, double *out, int n)
     return 0;
 }
 
-/* one physics step of the loop: SprayerSim._substep with its LTR trace (not the base read) */
+/* one physics step of the loop: SprayerSim._substep with its LTR trace (not the base read);
+ * link_states: the wheels' (and the boom's) states fetched by run, or NULL */
 static int physics_step(Kernel *k, PyObject *sim, RunState *st, PyObject *const *lists,
-                        double speed_cmd, double steer_cmd, double boom_cmd, PyObject **q_last)
+                        double speed_cmd, double steer_cmd, double boom_cmd, PyObject **q_last,
+                        PyObject *link_states)
 {
     double *x = st->x, fx = 0.0;
     int driven;
@@ -947,7 +960,7 @@ static int physics_step(Kernel *k, PyObject *sim, RunState *st, PyObject *const 
     if (actuators(k, st, speed_cmd, steer_cmd, boom_cmd)) return -1;
     driven = drive_force(k, st, &fx);
     v = do_tyres(k, !driven, fx, lists[0], lists[1], lists[2], lists[3], lists[4], lists[5],
-                 x[S_T]);
+                 x[S_T], link_states);
     if (v == NULL) return -1;
     if (v != Py_None) x[S_WHEEL_SPEED] = PyFloat_AsDouble(v);
     Py_DECREF(v);
@@ -965,8 +978,9 @@ static int physics_step(Kernel *k, PyObject *sim, RunState *st, PyObject *const 
     return 0;
 }
 
-/* = BoomMixin._level_boom (the sensor sample is the Python _sample_levelling) */
-static int level_boom(Kernel *k, PyObject *sim, RunState *st)
+/* = BoomMixin._level_boom (the sensor sample is the Python _sample_levelling); boom_state:
+ * the boom centre's link state after this physics step (NULL: fetched here) */
+static int level_boom(Kernel *k, PyObject *sim, RunState *st, PyObject *boom_state)
 {
     double *x = st->x;
     st->level_count += 1;
@@ -981,7 +995,8 @@ static int level_boom(Kernel *k, PyObject *sim, RunState *st)
     }
     if (k->active_levelling) {
         x[S_ROLL_REF] += (x[S_ROLL_DESIRED] - x[S_ROLL_REF]) * k->dt / k->level_tau;
-        return do_slant(k, x[S_ROLL_REF], x[S_ANCHOR], &x[S_ANCHOR], &x[S_ANCHOR_RATE]);
+        return do_slant(k, x[S_ROLL_REF], x[S_ANCHOR], &x[S_ANCHOR], &x[S_ANCHOR_RATE],
+                        boom_state);
     }
     return 0;
 }
@@ -1010,12 +1025,12 @@ static PyObject *run(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 {
     static const char *LIST_NAMES[6] = {"_loads", "_lifts", "_ex", "_ey", "_contact_pts",
                                         "_normal_cache"};
-    PyObject *sim, *lists[6] = {0}, *q_last = NULL, *idx, *result = NULL;
+    PyObject *sim, *lists[6] = {0}, *q_last = NULL, *idx, *result = NULL, *states = NULL;
     double speed_cmd, steer_cmd, boom_cmd, fz[4];
     long first, count, i;
     RunState st;
     Py_buffer la = {0}, lo = {0};
-    int n, ok = 0, bufs = 0;
+    int n, ok = 0, bufs = 0, defer = k->active_levelling;
     if (nargs != 6) { PyErr_SetString(PyExc_TypeError, "run() takes 6 arguments"); return NULL; }
     if (!k->tyres_ok || !k->springs_ok || !k->slant_ok || !k->run_ok) {
         PyErr_SetString(PyExc_RuntimeError, "substep kernel: configure it first");
@@ -1041,7 +1056,24 @@ static PyObject *run(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     if (trace_buffer(sim, "substep_ltr_lo", &lo, first + count - 1)) goto done;
     bufs = 2;
     for (i = first; i < first + count; i++) {
-        if (physics_step(k, sim, &st, lists, speed_cmd, steer_cmd, boom_cmd, &q_last)) goto fail;
+        /* Active levelling reads the boom centre's state after each physics step. Nothing
+         * moves the bodies between that read and the next step's read of the wheels, so one
+         * getLinkStates serves both: the step before's levelling runs here, on the boom's
+         * entry, before this step's actuators (the order of every other call unchanged) */
+        if (defer) {
+            Py_XSETREF(states, PyObject_Call(k->fn_link_states, k->args_wheels_boom,
+                                             k->kw_velocity));
+            if (states == NULL) goto fail;
+            if (i > first) {
+                PyObject *boom = PySequence_GetItem(states, 4);
+                int bad = boom == NULL || level_boom(k, sim, &st, boom);
+                Py_XDECREF(boom);
+                if (bad) goto fail;
+                st.x[S_T] += k->dt;
+            }
+        }
+        if (physics_step(k, sim, &st, lists, speed_cmd, steer_cmd, boom_cmd, &q_last, states))
+            goto fail;
         if (list_doubles(lists[0], fz, 4)) goto fail;
         ((double *)la.buf)[i] = ltr(fz[0] + fz[2], fz[1] + fz[3]);
         ((double *)lo.buf)[i] = ltr(fz[0] + fz[1], fz[2] + fz[3]);
@@ -1052,8 +1084,10 @@ static PyObject *run(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
             if (ret == NULL) goto fail;
             Py_DECREF(ret);
         }
-        if (level_boom(k, sim, &st)) goto fail;
-        st.x[S_T] += k->dt;
+        if (!defer || i == first + count - 1) {       /* (the call's last: nothing follows) */
+            if (level_boom(k, sim, &st, NULL)) goto fail;
+            st.x[S_T] += k->dt;
+        }
     }
     ok = 1;
 fail:   /* the state reached so far goes back to the simulator either way (the error kept) */
@@ -1076,6 +1110,7 @@ done:
     if (bufs > 1) PyBuffer_Release(&lo);
     for (n = 0; n < 6; n++) Py_XDECREF(lists[n]);
     Py_XDECREF(q_last);
+    Py_XDECREF(states);
     return result;
 }
 
