@@ -40,19 +40,26 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
     Raises :class:`ParameterError` (a ``ValueError``) naming ``name`` and the allowed range.
     Never clips.
     """
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
-    rng = f"{'(' if lo_open else '['}{lo_s}, {hi_s}{')' if hi_open else ']'}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{name} = {value!r} must be a number in {rng}")
+        raise ParameterError(f"{name} = {value!r} must be a number in "
+                             f"{_range_text(lo, hi, lo_open, hi_open)}")
     v = float(value)
     if not math.isfinite(v):
-        raise ParameterError(f"{name} = {value!r} must be finite, in {rng}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ParameterError(f"{name} = {v:g} is outside the allowed range {rng}")
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ParameterError(f"{name} = {v:g} is outside the allowed range {rng}")
+        raise ParameterError(f"{name} = {value!r} must be finite, in "
+                             f"{_range_text(lo, hi, lo_open, hi_open)}")
+    if (lo is not None and (v < lo or (lo_open and v == lo))) or \
+            (hi is not None and (v > hi or (hi_open and v == hi))):
+        raise ParameterError(f"{name} = {v:g} is outside the allowed range "
+                             f"{_range_text(lo, hi, lo_open, hi_open)}")
     return v
+
+
+def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
+    """``[lo, hi]`` with open ends as ``(`` / ``)`` and missing bounds as -inf / inf (the
+    text is made only for an error: check_range runs in every env step)."""
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    return f"{'(' if lo_open else '['}{lo_s}, {hi_s}{')' if hi_open else ']'}"
 
 
 def dataclass_from_mapping(cls, spec, where: str, required, defaults=None):
