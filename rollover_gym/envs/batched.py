@@ -9,9 +9,9 @@ default), the others by worker processes, ONE message per worker and step for it
 slice; with 16 envs on 2 cores the main process steps 8 while the one worker steps 8.
 ``info_keys`` keeps only the named ``info`` entries (filtered in each env before the
 slice's vector info is built: an env's info has ~40 entries, training needs few). On 2
-cores, 16 envs with ``info_keys=("cost",)`` step ×1.84 of one env at the median (two
-worker processes and an idle main process ×1.78 in the same rounds; the 2-process
-ceiling ×1.97; ``docs/benchmarks.md``, 2026-12-24).
+cores, 16 envs with ``info_keys=("cost",)`` step ×1.81 and ×1.84 of one env at the median
+of 12 and 6 rounds (two worker processes and a waiting main process ×1.74 / ×1.78 in the
+same rounds; the 2-process ceiling ×1.98; ``docs/benchmarks.md``, 2026-12-24).
 
 Same episodes as ``SyncVectorEnv`` with the same seeds, bit for bit (test): the workers
 run Gymnasium's own ``SyncVectorEnv`` and its autoreset (``NEXT_STEP``), and env ``i``
@@ -63,8 +63,9 @@ def _lean(info: dict, keys: frozenset | None) -> dict:
 
 class _LeanInfo(gym.Wrapper):
     """An env whose ``info`` holds only ``keys``: filtered before ``SyncVectorEnv`` turns
-    each entry of each env into a vector entry (~80 arrays and masks for the full info;
-    that merge was ~10 % of a worker's step with 8 envs, 2026-12-24)."""
+    each entry of each env into a vector entry (~80 arrays and masks for the full info,
+    then cut: ~10 % of a worker's step with 8 envs in a profile under load, ×1.03 end to
+    end at 16 envs, 2026-12-24)."""
 
     def __init__(self, env: gym.Env, keys: frozenset) -> None:
         super().__init__(env)
@@ -298,7 +299,8 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         return self.call(name)
 
     def apply(self, fn: Callable, *args) -> list:
-        """``[fn(env, *args) for env in envs]`` in the workers (``fn`` picklable)."""
+        """``[fn(env, *args) for env in envs]`` in the processes that hold them (``fn``
+        picklable: the workers' slices get it through their pipes)."""
         parts = self._send("apply", [(fn, args)] * len(self.sizes))
         return [x for p in parts for x in p]
 
