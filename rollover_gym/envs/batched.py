@@ -46,21 +46,6 @@ class WorkerError(RuntimeError):
     as its own type in the main process."""
 
 
-def _lean(info: dict, keys: frozenset | None) -> dict:
-    """The entries of a vector ``info`` named in ``keys`` (with their ``_`` masks), and
-    the autoreset's ``final_obs`` / ``final_info`` (filtered the same way)."""
-    if keys is None:
-        return info
-    out = {}
-    for k, v in info.items():
-        base = k[1:] if k[:1] == "_" else k
-        if base == "final_info" and isinstance(v, dict):
-            out[k] = _lean(v, keys)
-        elif base in keys or base in ("final_obs", "final_info"):
-            out[k] = v
-    return out
-
-
 class _LeanInfo(gym.Wrapper):
     """An env whose ``info`` holds only ``keys``: filtered before ``SyncVectorEnv`` turns
     each entry of each env into a vector entry (~80 arrays and masks for the full info,
@@ -88,15 +73,14 @@ def _lean_env_fn(env_fn: Callable[[], gym.Env], keys: frozenset | None):
     return lambda: _LeanInfo(env_fn(), keys)
 
 
-def _execute(envs: gym.vector.SyncVectorEnv, cmd: str, data, info_keys) -> Any:
+def _execute(envs: gym.vector.SyncVectorEnv, cmd: str, data) -> Any:
     """One command on a slice of envs (in a worker, or in the main process for
-    ``main_slice``): what goes back to the main process."""
+    ``main_slice``): what goes back to the main process (the infos already lean: the
+    slice's envs are :class:`_LeanInfo`, and the autoreset's ``final_info`` is theirs)."""
     if cmd == "step":
-        obs, rew, term, trunc, info = envs.step(data)
-        return obs, rew, term, trunc, _lean(info, info_keys)
+        return envs.step(data)
     if cmd == "reset":
-        obs, info = envs.reset(seed=data[0], options=data[1])
-        return obs, _lean(info, info_keys)
+        return envs.reset(seed=data[0], options=data[1])
     if cmd == "call":
         name, args, kwargs = data
         return envs.call(name, *args, **kwargs)
@@ -123,7 +107,7 @@ def _worker(pipe, parent_pipe, env_fns, info_keys, spin_s, autoreset_mode) -> No
                 pipe.send(("ok", None))
                 break
             try:
-                pipe.send(("ok", _execute(envs, cmd, data, info_keys)))
+                pipe.send(("ok", _execute(envs, cmd, data)))
             except Exception as e:          # noqa: BLE001 - re-raised in the main process
                 pipe.send(("error", (type(e), str(e), traceback.format_exc())))
     finally:
@@ -198,7 +182,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         probe.close()
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
-        keys = self._keys = None if info_keys is None else frozenset(info_keys)
+        keys = None if info_keys is None else frozenset(info_keys)
         ctx = mp.get_context(context)
         self._pipes, self._procs = [], []
         self._local = (_slice_envs(env_fns[:self.sizes[0]], keys, autoreset_mode)
@@ -252,7 +236,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
             pipe.send((cmd, data))
         local, local_error = None, None
         try:
-            local = _execute(self._local, cmd, per_worker[0], self._keys)
+            local = _execute(self._local, cmd, per_worker[0])
         except Exception as e:              # noqa: BLE001 - raised once the workers answered
             local_error = e
         try:
