@@ -44,7 +44,7 @@ typedef struct {
     PyObject *fn_link_states, *fn_link_state, *fn_rays, *fn_force, *fn_joint_states,
         *fn_joint_control;
     PyObject *args_wheels, *args_boom, *args_wheels_boom, *args_joints, *args_control;
-    PyObject *kw_velocity, *kw_rays, *kw_client, *kw_control;
+    PyObject *kw_rays, *kw_control, *cid;
     PyObject *robot, *wheel_link[4], *world_frame;
     PyObject *diverged;
     /* tyres */
@@ -117,18 +117,38 @@ static int get_doubles(PyObject *d, const char *key, double *out, Py_ssize_t n)
 }
 
 /* item i of a tuple or list as a double */
+/* seq[i] as a new reference: PyBullet's results are tuples (and the state lists lists), read
+ * without the sequence protocol's dispatch; anything else through it */
+static PyObject *get_item(PyObject *seq, Py_ssize_t i)
+{
+    PyObject *v = NULL;
+    if (PyTuple_CheckExact(seq)) {
+        if (i >= 0 && i < PyTuple_GET_SIZE(seq)) v = PyTuple_GET_ITEM(seq, i);
+    } else if (PyList_CheckExact(seq)) {
+        if (i >= 0 && i < PyList_GET_SIZE(seq)) v = PyList_GET_ITEM(seq, i);
+    } else {
+        return PySequence_GetItem(seq, i);
+    }
+    if (v == NULL) {
+        PyErr_SetString(PyExc_IndexError, "substep kernel: a PyBullet result is too short");
+        return NULL;
+    }
+    Py_INCREF(v);
+    return v;
+}
+
 static int item_double(PyObject *seq, Py_ssize_t i, double *out)
 {
-    PyObject *v = PySequence_GetItem(seq, i);
+    PyObject *v = get_item(seq, i);
     if (v == NULL) return -1;
-    *out = PyFloat_AsDouble(v);
+    *out = PyFloat_CheckExact(v) ? PyFloat_AS_DOUBLE(v) : PyFloat_AsDouble(v);
     Py_DECREF(v);
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
 static int item_doubles(PyObject *seq, Py_ssize_t i, double *out, int n)
 {
-    PyObject *v = PySequence_GetItem(seq, i);
+    PyObject *v = get_item(seq, i);
     int k, rc = 0;
     if (v == NULL) return -1;
     for (k = 0; k < n && rc == 0; k++) rc = item_double(v, k, &out[k]);
@@ -144,7 +164,19 @@ static int set_float(PyObject *list, Py_ssize_t k, double value)
     return PyList_SetItem(list, k, f);                   /* steals f */
 }
 
-static PyObject *triple(double a, double b, double c) { return Py_BuildValue("(ddd)", a, b, c); }
+/* (a, b, c): a new tuple of floats (Py_BuildValue's format parsing costs more than this) */
+static PyObject *triple(double a, double b, double c)
+{
+    PyObject *t = PyTuple_New(3), *x;
+    const double v[3] = {a, b, c};
+    int i;
+    if (t == NULL) return NULL;
+    for (i = 0; i < 3; i++) {
+        if ((x = PyFloat_FromDouble(v[i])) == NULL) { Py_DECREF(t); return NULL; }
+        PyTuple_SET_ITEM(t, i, x);
+    }
+    return t;
+}
 
 /* = min(hi, max(lo, x)) as Python evaluates it (signed zeros included): max keeps lo
  * unless x > lo, min keeps hi unless the other is < hi */
@@ -163,8 +195,8 @@ static void Kernel_dealloc(Kernel *k)
     Py_XDECREF(k->fn_force); Py_XDECREF(k->fn_joint_states); Py_XDECREF(k->fn_joint_control);
     Py_XDECREF(k->args_wheels); Py_XDECREF(k->args_boom); Py_XDECREF(k->args_joints);
     Py_XDECREF(k->args_wheels_boom);
-    Py_XDECREF(k->args_control); Py_XDECREF(k->kw_velocity); Py_XDECREF(k->kw_rays);
-    Py_XDECREF(k->kw_client); Py_XDECREF(k->kw_control); Py_XDECREF(k->robot);
+    Py_XDECREF(k->args_control); Py_XDECREF(k->kw_rays);
+    Py_XDECREF(k->cid); Py_XDECREF(k->kw_control); Py_XDECREF(k->robot);
     for (i = 0; i < 4; i++) Py_XDECREF(k->wheel_link[i]);
     Py_XDECREF(k->world_frame);
     Py_XDECREF(k->diverged); Py_XDECREF(k->fn_step); Py_XDECREF(k->args_servo);
@@ -204,24 +236,26 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kwds)
     }
     Py_INCREF(robot); k->robot = robot;
     for (i = 0; i < 4; i++)
-        if ((k->wheel_link[i] = PySequence_GetItem(wheels, i)) == NULL) { Py_DECREF(torque); return -1; }
-    k->args_wheels = Py_BuildValue("(OO)", robot, wheels);
-    k->args_boom = Py_BuildValue("(OO)", robot, boom);
+        if ((k->wheel_link[i] = get_item(wheels, i)) == NULL) { Py_DECREF(torque); return -1; }
+    /* positional arguments, the client last (pybullet's keyword parsing costs ~0.1-0.3 us a
+     * call): getLinkState(s)(body, link(s), computeLinkVelocity=1, computeForwardKinematics=0,
+     * physicsClientId), getJointStates(body, joints, physicsClientId) */
+    Py_INCREF(cid); Py_XSETREF(k->cid, cid);
+    k->args_wheels = Py_BuildValue("(OOiiO)", robot, wheels, 1, 0, cid);
+    k->args_boom = Py_BuildValue("(OOiiO)", robot, boom, 1, 0, cid);
     {   /* the four wheels and the boom centre in one getLinkStates (run: levelling) */
         PyObject *both = PySequence_List(wheels);
         if (both == NULL || PyList_Append(both, boom)) { Py_XDECREF(both); Py_DECREF(torque); return -1; }
-        k->args_wheels_boom = Py_BuildValue("(OO)", robot, both);
+        k->args_wheels_boom = Py_BuildValue("(OOiiO)", robot, both, 1, 0, cid);
         Py_DECREF(both);
     }
-    k->args_joints = Py_BuildValue("(OO)", robot, joints);
+    k->args_joints = Py_BuildValue("(OOO)", robot, joints, cid);
     k->args_control = Py_BuildValue("(OOO)", robot, joints, torque);
     Py_DECREF(torque);
-    k->kw_velocity = Py_BuildValue("{s:i,s:O}", "computeLinkVelocity", 1, "physicsClientId", cid);
     k->kw_rays = Py_BuildValue("{s:O,s:O}", "collisionFilterMask", mask, "physicsClientId", cid);
-    k->kw_client = Py_BuildValue("{s:O}", "physicsClientId", cid);
     k->kw_control = Py_BuildValue("{s:O,s:O}", "forces", Py_None, "physicsClientId", cid);
     if (!k->args_wheels || !k->args_boom || !k->args_wheels_boom || !k->args_joints || !k->args_control
-        || !k->kw_velocity || !k->kw_rays || !k->kw_client || !k->kw_control)
+        || !k->kw_rays || !k->kw_control)
         return -1;
     Py_INCREF(diverged); k->diverged = diverged;
     return 0;
@@ -391,7 +425,7 @@ static PyObject *configure_run(Kernel *k, PyObject *d)
     if (kw == NULL || PyDict_SetItemString(kw, "physicsClientId", cid)) { Py_XDECREF(kw); return NULL; }
     Py_XSETREF(k->kw_servo, kw);
     Py_XSETREF(k->fn_step, PyObject_GetAttrString(pb, "stepSimulation"));
-    Py_XSETREF(k->args_step, PyTuple_New(0));
+    Py_XSETREF(k->args_step, PyTuple_Pack(1, cid));   /* stepSimulation(physicsClientId) */
     if (!k->args_servo || !k->fn_step || !k->args_step) return NULL;
     k->run_ok = 1;
     Py_RETURN_NONE;
@@ -469,7 +503,7 @@ static void wave_normal(const Kernel *k, double x, double y, double n[3])
 static int contact_normal(Kernel *k, PyObject *cache, int w, PyObject *hit, double n[3])
 {
     double hxy[3], c[2];
-    PyObject *entry, *cn, *fresh;
+    PyObject *entry, *fresh;
     if (!k->smooth_normals) return item_doubles(hit, 4, n, 3);
     if (item_doubles(hit, 3, hxy, 3)) return -1;
     entry = PyList_GetItem(cache, w);                    /* borrowed */
@@ -511,13 +545,13 @@ static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loa
     int w, n_contact = 0;
     const TyreCoeffs *tc = &k->tc[0];
     if (link_states != NULL) { Py_INCREF(link_states); st = link_states; }  /* (run's fetch) */
-    else st = PyObject_Call(k->fn_link_states, k->args_wheels, k->kw_velocity);
+    else st = PyObject_Call(k->fn_link_states, k->args_wheels, NULL);
     if (st == NULL) return NULL;
     starts = PyList_New(4); ends = PyList_New(4);
     if (starts == NULL || ends == NULL) goto done;
     a = k->ray_above; b = k->r_wheel + k->ray_below;
     for (w = 0; w < 4; w++) {
-        PyObject *s = PySequence_GetItem(st, w);
+        PyObject *s = get_item(st, w);
         double q[4], *p = pos[w];
         int bad;
         if (s == NULL) goto done;
@@ -544,13 +578,13 @@ static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loa
     if (hits == NULL) goto done;
     ray_len = k->ray_above + k->r_wheel + k->ray_below;
     for (w = 0; w < 4; w++) {
-        PyObject *hit = PySequence_GetItem(hits, w), *obj, *force, *pc, *call, *ret;
+        PyObject *hit = get_item(hits, w), *obj, *force, *pc, *call, *ret;
         double frac, n[3], cosang, d_perp, comp, fz, rx, ry, rz, cvx, cvy, cvz, xn;
         double hx, hy, hz, inv, lx, ly, lz, v_long, v_lat, fx, fy, ex, ey, f3[3];
         double *ax = axes[w], *p = pos[w], *v = vel[w], *om = ang[w];
         long body;
         if (hit == NULL) goto done;
-        obj = PySequence_GetItem(hit, 0);
+        obj = get_item(hit, 0);
         body = obj ? PyLong_AsLong(obj) : -1;
         Py_XDECREF(obj);
         if (PyErr_Occurred()) { Py_DECREF(hit); goto done; }
@@ -606,10 +640,10 @@ static PyObject *do_tyres(Kernel *k, int parked, double fx_demand, PyObject *loa
         if (force == NULL || pc == NULL) { Py_XDECREF(force); Py_XDECREF(pc); goto done; }
         Py_INCREF(pc);
         if (PyList_SetItem(pts, w, pc)) { Py_DECREF(force); Py_DECREF(pc); goto done; }
-        call = PyTuple_Pack(5, k->robot, k->wheel_link[w], force, pc, k->world_frame);
+        call = PyTuple_Pack(6, k->robot, k->wheel_link[w], force, pc, k->world_frame, k->cid);
         Py_DECREF(force); Py_DECREF(pc);
         if (call == NULL) goto done;
-        ret = PyObject_Call(k->fn_force, call, k->kw_client);
+        ret = PyObject_Call(k->fn_force, call, NULL);
         Py_DECREF(call);
         if (ret == NULL) goto done;
         Py_DECREF(ret);
@@ -667,22 +701,35 @@ static double slant_torque(Kernel *k, double q, double qd, double anchor, double
     return tau;
 }
 
-/* = ChassisMixin._spring_forces: the torques applied; returns the joint positions (a list) */
-static PyObject *do_springs(Kernel *k, double anchor, double anchor_rate, double tl, double tr)
+/* the joint positions as a list (SprayerSim._spring_q) */
+static PyObject *float_list(const double *v, int n)
 {
-    double q[N_SPRING], qd[N_SPRING], tau[N_SPRING], extra[4];
+    PyObject *list = PyList_New(n), *f;
+    int i;
+    if (list == NULL) return NULL;
+    for (i = 0; i < n; i++) {
+        if ((f = PyFloat_FromDouble(v[i])) == NULL) { Py_DECREF(list); return NULL; }
+        PyList_SET_ITEM(list, i, f);
+    }
+    return list;
+}
+
+/* = ChassisMixin._spring_forces: the torques applied; the joint positions into q (0, -1 on
+ * error) */
+static int do_springs(Kernel *k, double anchor, double anchor_rate, double tl, double tr,
+                      double q[N_SPRING])
+{
+    double qd[N_SPRING], tau[N_SPRING], extra[4];
     double d_front, d_rear, ms = k->ms;
-    PyObject *js, *qlist = NULL, *tlist = NULL, *ret;
+    PyObject *js, *tlist = NULL, *ret;
     int i, n = 0;
-    js = PyObject_Call(k->fn_joint_states, k->args_joints, k->kw_client);
-    if (js == NULL) return NULL;
-    for (i = 0; i < N_SPRING; i++)
-        if (item_doubles(js, i, &q[i], 1)) { Py_DECREF(js); return NULL; }
+    js = PyObject_Call(k->fn_joint_states, k->args_joints, NULL);
+    if (js == NULL) return -1;
     for (i = 0; i < N_SPRING; i++) {
-        PyObject *s = PySequence_GetItem(js, i);
-        int bad = s == NULL || item_double(s, 1, &qd[i]);
+        PyObject *s = get_item(js, i);
+        int bad = s == NULL || item_double(s, 0, &q[i]) || item_double(s, 1, &qd[i]);
         Py_XDECREF(s);
-        if (bad) { Py_DECREF(js); return NULL; }
+        if (bad) { Py_DECREF(js); return -1; }
     }
     Py_DECREF(js);
     d_front = k->arb * (q[0] - q[1]);
@@ -713,25 +760,14 @@ static PyObject *do_springs(Kernel *k, double anchor, double anchor_rate, double
                                          + k->fold_2zw * qd[8 + i]);
     tau[n++] = -k->steer_inertia * (k->steer_w2 * (q[12] - tl) + k->steer_2zw * qd[12]);
     tau[n++] = -k->steer_inertia * (k->steer_w2 * (q[13] - tr) + k->steer_2zw * qd[13]);
-    qlist = PyList_New(N_SPRING);
-    tlist = PyList_New(N_SPRING);
-    if (qlist == NULL || tlist == NULL) goto fail;
-    for (i = 0; i < N_SPRING; i++) {
-        PyObject *a = PyFloat_FromDouble(q[i]), *b = PyFloat_FromDouble(tau[i]);
-        if (a == NULL || b == NULL) { Py_XDECREF(a); Py_XDECREF(b); goto fail; }
-        PyList_SET_ITEM(qlist, i, a);
-        PyList_SET_ITEM(tlist, i, b);
-    }
-    if (PyDict_SetItemString(k->kw_control, "forces", tlist)) goto fail;
+    if ((tlist = float_list(tau, N_SPRING)) == NULL) return -1;
+    if (PyDict_SetItemString(k->kw_control, "forces", tlist)) { Py_DECREF(tlist); return -1; }
     ret = PyObject_Call(k->fn_joint_control, k->args_control, k->kw_control);
     PyDict_SetItemString(k->kw_control, "forces", Py_None);
-    if (ret == NULL) goto fail;
-    Py_DECREF(ret);
     Py_DECREF(tlist);
-    return qlist;
-fail:
-    Py_XDECREF(qlist); Py_XDECREF(tlist);
-    return NULL;
+    if (ret == NULL) return -1;
+    Py_DECREF(ret);
+    return 0;
 }
 
 /* springs(slant_anchor, slant_anchor_rate, steer_target_l, steer_target_r) */
@@ -743,7 +779,11 @@ static PyObject *springs(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     anchor = PyFloat_AsDouble(args[0]); anchor_rate = PyFloat_AsDouble(args[1]);
     tl = PyFloat_AsDouble(args[2]); tr = PyFloat_AsDouble(args[3]);
     if (PyErr_Occurred()) return NULL;
-    return do_springs(k, anchor, anchor_rate, tl, tr);
+    {
+        double q[N_SPRING];
+        if (do_springs(k, anchor, anchor_rate, tl, tr, q)) return NULL;
+        return float_list(q, N_SPRING);
+    }
 }
 
 /* = frames.rotmat: the rotation matrix (row-major) of an (x, y, z, w) quaternion */
@@ -765,7 +805,7 @@ static int do_slant(Kernel *k, double ref, double anchor, double *q0_out, double
     double q[4], w[3], phi_b, rate_b, rate, q0, r_max, lim;
     double R00, R10, R20, R21, R22;
     if (boom_state != NULL) { Py_INCREF(boom_state); st = boom_state; }   /* (run's fetch) */
-    else st = PyObject_Call(k->fn_link_state, k->args_boom, k->kw_velocity);
+    else st = PyObject_Call(k->fn_link_state, k->args_boom, NULL);
     if (st == NULL) return -1;
     if (item_doubles(st, 5, q, 4) || item_doubles(st, 7, w, 3)) { Py_DECREF(st); return -1; }
     Py_DECREF(st);
@@ -951,12 +991,12 @@ static int list_doubles(PyObject *list, double *out, int n)
 /* one physics step of the loop: SprayerSim._substep with its LTR trace (not the base read);
  * link_states: the wheels' (and the boom's) states fetched by run, or NULL */
 static int physics_step(Kernel *k, PyObject *sim, RunState *st, PyObject *const *lists,
-                        double speed_cmd, double steer_cmd, double boom_cmd, PyObject **q_last,
-                        PyObject *link_states)
+                        double speed_cmd, double steer_cmd, double boom_cmd, double *q_last,
+                        int *have_q, PyObject *link_states)
 {
     double *x = st->x, fx = 0.0;
     int driven;
-    PyObject *v, *q, *ret;
+    PyObject *v, *ret;
     if (actuators(k, st, speed_cmd, steer_cmd, boom_cmd)) return -1;
     driven = drive_force(k, st, &fx);
     v = do_tyres(k, !driven, fx, lists[0], lists[1], lists[2], lists[3], lists[4], lists[5],
@@ -964,15 +1004,18 @@ static int physics_step(Kernel *k, PyObject *sim, RunState *st, PyObject *const 
     if (v == NULL) return -1;
     if (v != Py_None) x[S_WHEEL_SPEED] = PyFloat_AsDouble(v);
     Py_DECREF(v);
-    q = do_springs(k, x[S_ANCHOR], x[S_ANCHOR_RATE], st->tl, st->tr);
-    if (q == NULL) return -1;
-    Py_XSETREF(*q_last, q);
+    {
+        double q[N_SPRING];
+        if (do_springs(k, x[S_ANCHOR], x[S_ANCHOR_RATE], st->tl, st->tr, q)) return -1;
+        memcpy(q_last, q, sizeof q);
+        *have_q = 1;
+    }
     if (x[S_LATERAL] != 0.0) {
         ret = PyObject_CallMethod(sim, "_push_chassis", "d", x[S_LATERAL]);
         if (ret == NULL) return -1;
         Py_DECREF(ret);
     }
-    ret = PyObject_Call(k->fn_step, k->args_step, k->kw_client);
+    ret = PyObject_Call(k->fn_step, k->args_step, NULL);
     if (ret == NULL) return -1;
     Py_DECREF(ret);
     return 0;
@@ -1025,12 +1068,12 @@ static PyObject *run(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 {
     static const char *LIST_NAMES[6] = {"_loads", "_lifts", "_ex", "_ey", "_contact_pts",
                                         "_normal_cache"};
-    PyObject *sim, *lists[6] = {0}, *q_last = NULL, *idx, *result = NULL, *states = NULL;
-    double speed_cmd, steer_cmd, boom_cmd, fz[4];
+    PyObject *sim, *lists[6] = {0}, *q_list = NULL, *idx, *result = NULL, *states = NULL;
+    double speed_cmd, steer_cmd, boom_cmd, fz[4], q_last[N_SPRING];
     long first, count, i;
     RunState st;
     Py_buffer la = {0}, lo = {0};
-    int n, ok = 0, bufs = 0, defer = k->active_levelling;
+    int n, ok = 0, bufs = 0, have_q = 0, defer = k->active_levelling;
     if (nargs != 6) { PyErr_SetString(PyExc_TypeError, "run() takes 6 arguments"); return NULL; }
     if (!k->tyres_ok || !k->springs_ok || !k->slant_ok || !k->run_ok) {
         PyErr_SetString(PyExc_RuntimeError, "substep kernel: configure it first");
@@ -1061,18 +1104,18 @@ static PyObject *run(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
          * getLinkStates serves both: the step before's levelling runs here, on the boom's
          * entry, before this step's actuators (the order of every other call unchanged) */
         if (defer) {
-            Py_XSETREF(states, PyObject_Call(k->fn_link_states, k->args_wheels_boom,
-                                             k->kw_velocity));
+            Py_XSETREF(states, PyObject_Call(k->fn_link_states, k->args_wheels_boom, NULL));
             if (states == NULL) goto fail;
             if (i > first) {
-                PyObject *boom = PySequence_GetItem(states, 4);
+                PyObject *boom = get_item(states, 4);
                 int bad = boom == NULL || level_boom(k, sim, &st, boom);
                 Py_XDECREF(boom);
                 if (bad) goto fail;
                 st.x[S_T] += k->dt;
             }
         }
-        if (physics_step(k, sim, &st, lists, speed_cmd, steer_cmd, boom_cmd, &q_last, states))
+        if (physics_step(k, sim, &st, lists, speed_cmd, steer_cmd, boom_cmd, q_last, &have_q,
+                         states))
             goto fail;
         if (list_doubles(lists[0], fz, 4)) goto fail;
         ((double *)la.buf)[i] = ltr(fz[0] + fz[2], fz[1] + fz[3]);
@@ -1095,8 +1138,11 @@ fail:   /* the state reached so far goes back to the simulator either way (the e
         PyObject *et = NULL, *ev = NULL, *etb = NULL;
         int back;
         if (!ok) PyErr_Fetch(&et, &ev, &etb);
-        back = write_state(sim, &st) == 0
-               && (q_last == NULL || PyObject_SetAttrString(sim, "_spring_q", q_last) == 0);
+        back = write_state(sim, &st) == 0;
+        if (back && have_q) {       /* the last completed physics step's joint positions */
+            q_list = float_list(q_last, N_SPRING);
+            back = q_list != NULL && PyObject_SetAttrString(sim, "_spring_q", q_list) == 0;
+        }
         if (back && count > 0) {
             idx = PyLong_FromLong(first + count - 1);
             back = idx != NULL && PyObject_SetAttrString(sim, "_sub_i", idx) == 0;
@@ -1109,7 +1155,7 @@ done:
     if (bufs > 0) PyBuffer_Release(&la);
     if (bufs > 1) PyBuffer_Release(&lo);
     for (n = 0; n < 6; n++) Py_XDECREF(lists[n]);
-    Py_XDECREF(q_last);
+    Py_XDECREF(q_list);
     Py_XDECREF(states);
     return result;
 }
@@ -1215,7 +1261,7 @@ static PyObject *py_gate_clearance(PyObject *mod, PyObject *const *args, Py_ssiz
     for (b = 0; b < n_body; b++) {
         double o[3], M[9], best = INFINITY;
         long count;
-        PyObject *c = PySequence_GetItem(counts, b);
+        PyObject *c = get_item(counts, b);
         if (c == NULL) { Py_CLEAR(out); goto done; }
         count = PyLong_AsLong(c);
         Py_DECREF(c);
@@ -1227,7 +1273,7 @@ static PyObject *py_gate_clearance(PyObject *mod, PyObject *const *args, Py_ssiz
         if (b == 0) {
             memcpy(o, origin, sizeof o); memcpy(M, R, sizeof M);
         } else {
-            PyObject *st = PySequence_GetItem(states, b - 1);
+            PyObject *st = get_item(states, b - 1);
             double q[4];
             int bad = st == NULL || item_doubles(st, 4, o, 3) || item_doubles(st, 5, q, 4);
             Py_XDECREF(st);
