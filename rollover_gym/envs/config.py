@@ -32,6 +32,7 @@ class SimRates:
     solver_iterations: int = 20
     boom_levelling: str = "active"
     tank_model: str = "closed"
+    heightfield: str = "fresh"    # "replace": faster resets on new fields (training)
 
 
 PREVIEW_FILTERS = ("anticipate", "pure_pursuit")

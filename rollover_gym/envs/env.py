@@ -179,6 +179,7 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
                          sim_hz=c.sim.sim_hz, ctrl_hz=c.sim.ctrl_hz,
                          solver_iterations=c.sim.solver_iterations, tank_fill=sc.tank_fill,
                          boom_levelling=c.sim.boom_levelling, tank_model=c.sim.tank_model,
+                         heightfield=c.sim.heightfield,
                          boom_folded=sc.boom_folded, boom_height_m=sc.boom_height_m,
                          x_m=sc.x_m, y_m=sc.y_m, heading_rad=sc.heading_rad)
 

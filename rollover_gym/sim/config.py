@@ -17,6 +17,7 @@ from .terrain import TerrainConfig
 SIM_HZ_MIN = 120             # measured: stable on all 63 shipped scenarios from 120 Hz (issue 15.2)
 BOOM_LEVELLING_MODES = ("active", "passive", "locked")
 TANK_MODELS = ("open", "closed")
+HEIGHTFIELD_MODES = ("fresh", "replace")
 REVERSE_SPEED_MAX_MPS = 2.5  # hydrostatic drive in reverse (command bound)
 
 
@@ -118,6 +119,13 @@ class SimConfig:
     x_m, y_m, heading_rad    m,rad  initial pose on the terrain
     settle_s                 s      damped physics time to settle at rest before t = 0 (0..10)
     solver_iterations        -      PyBullet constraint-solver iterations (1..200)
+    heightfield              -      a field's PyBullet body: ``"fresh"`` (default: built for
+                                    each new field in a fresh world, ~0.45 s at 240 m / 0.5
+                                    m) or ``"replace"`` (within +/- 1024 m: one heightfield
+                                    of a fixed height range, its heights replaced when the
+                                    field changes, ~0.1 s; the same episode whatever came
+                                    before, equal to ``"fresh"`` to float32 rounding of the
+                                    ground; for training, where every episode is a new field)
     =======================  =====  ===========================================================
     """
 
@@ -139,6 +147,7 @@ class SimConfig:
     heading_rad: float = 0.0
     settle_s: float = 2.0
     solver_iterations: int = 20
+    heightfield: str = "fresh"
 
     def __post_init__(self) -> None:
         for name in ("sim_hz", "ctrl_hz", "solver_iterations"):
@@ -163,6 +172,9 @@ class SimConfig:
         if self.tank_model not in TANK_MODELS:
             raise ParameterError(f"tank_model = {self.tank_model!r} is unknown; allowed: "
                                  f"{list(TANK_MODELS)}")
+        if self.heightfield not in HEIGHTFIELD_MODES:
+            raise ParameterError(f"heightfield = {self.heightfield!r} is unknown; allowed: "
+                                 f"{list(HEIGHTFIELD_MODES)}")
         check_range("spray_rate_l_per_ha", self.spray_rate_l_per_ha, 0.0, 1000.0)
         check_range("liquid_density_kg_per_l", self.liquid_density_kg_per_l, 0.8, 1.5)
         half = 0.5 * self.terrain.size_m - 10.0 if self.terrain.kind == "field" else 1e4

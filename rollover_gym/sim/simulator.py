@@ -31,6 +31,8 @@ from .urdf import (boom_height_sensor_points, machine_urdf_path, wheel_inertia,
 from .world import WorldMixin, wheel_corners_xy
 
 MAX_BODY_REUSE = 256        # resets on one world before it is rebuilt (memory bound)
+# what one PyBullet world holds between episodes (SprayerSim._select_world)
+WORLD_STATE = ("_client", "terrain", "_terrain_cfg", "ground", "robot", "_reuses")
 # velocity damping of every link while settling [1/s]: the machine is placed with even
 # tyre and bellows deflections and the liquid and boom at their centres, so on a slope it
 # is released out of equilibrium; undamped, the roll/sway mode (~1 Hz, lightly damped at
@@ -57,16 +59,21 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
     def __init__(self, config: SimConfig | None = None, seed: int | None = None):
         self.config = config or SimConfig()
         self._client: BulletClient | None = None
+        self._worlds: dict[str, dict] = {}     # the worlds not in use (heightfield="replace")
+        self._world_kind: str | None = None
         self.reset(self.config, seed=seed)
 
     def close(self) -> None:
         self._terrain_cfg = None
-        if self._client is not None:
-            try:
-                self._client.disconnect()
-            except pb.error:
-                pass
-            self._client = None
+        clients = [self._client] + [w["_client"] for w in self._worlds.values()]
+        self._worlds = {}
+        for c in clients:
+            if c is not None:
+                try:
+                    c.disconnect()
+                except pb.error:
+                    pass
+        self._client = None
 
     def __del__(self):  # pragma: no cover - best effort
         try:
@@ -111,8 +118,25 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         self._sensor_hold: dict[str, tuple[float, list]] = {}
         self._sample_plans: dict[tuple, tuple] = {}    # (sensors.py: per set of due groups)
 
+    def _select_world(self, cfg: SimConfig) -> None:
+        """The PyBullet world of this episode: one for all (``heightfield="fresh"``), or one
+        per terrain kind (``"replace"``: a road episode on a plane then does not discard the
+        field world's heightfield, whose heights the next field replaces)."""
+        kind = cfg.terrain.kind if cfg.heightfield == "replace" else "any"
+        if kind == self._world_kind:
+            return
+        if self._world_kind is not None:
+            self._worlds[self._world_kind] = {k: getattr(self, k, None) for k in WORLD_STATE}
+        state = self._worlds.pop(kind, dict.fromkeys(WORLD_STATE))
+        for k, v in state.items():
+            setattr(self, k, v)
+        self._world_kind = kind
+        if self._client is not None:
+            self._bind_hot_calls()
+
     def _build_world(self, cfg: SimConfig) -> None:
         """The client, physics settings, terrain body (kept when unchanged) and machine body."""
+        self._select_world(cfg)
         if self._client is None:
             with quiet_c_output():       # PyBullet prints "argv[0]=" at every connect
                 self._client = BulletClient(connection_mode=pb.DIRECT)
@@ -126,6 +150,8 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         reuse = (getattr(self, "_terrain_cfg", None) == cfg.terrain
                  and getattr(self, "ground", None) is not None
                  and getattr(self, "_reuses", 0) < MAX_BODY_REUSE)
+        if not reuse and self._replace_heights(cfg):     # heightfield="replace"
+            reuse = True
         if reuse:
             p.removeBody(self.robot)
             self._reuses += 1
@@ -142,10 +168,27 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
                                     deterministicOverlappingPairs=1)
         if not reuse:
             self.terrain = Terrain(cfg.terrain)
-            self.ground = self.terrain.build(p)
+            self.ground = self.terrain.build(p, envelope=cfg.heightfield == "replace")
             self._terrain_cfg = cfg.terrain
         self.robot = p.loadURDF(str(machine_urdf_path(self.mp)), (0, 0, 3), (0, 0, 0, 1),
                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
+
+    def _replace_heights(self, cfg: SimConfig) -> bool:
+        """``heightfield="replace"``: a new field's heights written into the enveloped
+        heightfield of the last episode (kept with its body, as a kept terrain is) instead
+        of a fresh world; False where that cannot be done (first episode, a plane, another
+        grid size, heights outside the envelope, the reuse bound reached): a fresh world."""
+        old = getattr(self, "terrain", None)
+        if (cfg.heightfield != "replace" or old is None or old.shape_id is None
+                or getattr(self, "_reuses", 0) >= MAX_BODY_REUSE):
+            return False
+        new = Terrain(cfg.terrain)
+        n_cells = old._grid[2] + 2
+        if not new.replace_heights(self._client, old.shape_id, self.ground, n_cells):
+            return False
+        new.shape_id = old.shape_id
+        self.terrain, self._terrain_cfg = new, cfg.terrain
+        return True
 
     def _settle(self, cfg: SimConfig) -> None:
         """``settle_s`` of damped physics at rest (commands held) before t = 0: every link's

@@ -110,6 +110,9 @@ class TerrainConfig:
 
 
 N_BUMP_WAVES = 12
+# the height range [m] of an enveloped heightfield (SimConfig.heightfield = "replace"): +/- a
+# 1 km field at 100 % in both directions; float32 heights keep ~0.1 mm up there
+HEIGHTFIELD_ENVELOPE_M = 1024.0
 
 
 class Terrain:
@@ -140,6 +143,8 @@ class Terrain:
         self.surfaces = (self.surface, *(surface(p.surface) for p in cfg.patches))
         self.body_id: int | None = None
         self._grid: tuple | None = None   # (origin, spacing, n, heights) once built
+        self._grid_cache: tuple | None = None     # grid() once computed
+        self.shape_id: int | None = None   # an enveloped heightfield's shape (build)
 
     def surface_at(self, x: float, y: float):
         """The surface (tyre coefficients) at (x, y): a patch's, or the terrain's own."""
@@ -245,9 +250,58 @@ class Terrain:
         zz = self.height_m(xs[:, None], ys[None, :])
         return xs, ys, zz
 
-    def build(self, client) -> int:
-        """Create the terrain body in a PyBullet client; returns its body id."""
+    def fits_envelope(self) -> bool:
+        """A field whose heights lie inside :data:`HEIGHTFIELD_ENVELOPE_M` (the condition of
+        :meth:`build`'s ``envelope`` and of :meth:`replace_heights`)."""
+        if self.cfg.kind != "field":
+            return False
+        zz = self._grid_heights()[2]
+        return float(np.max(np.abs(zz))) < HEIGHTFIELD_ENVELOPE_M
+
+    def _grid_heights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._grid_cache is None:
+            self._grid_cache = self.grid()
+        return self._grid_cache
+
+    def _enveloped_data(self) -> list[float]:
+        """The heights in PyBullet's order [i + j numRows] with a ring of one cell around
+        the field (the edge heights repeated) whose two opposite corners sit at
+        +/- :data:`HEIGHTFIELD_ENVELOPE_M`: every enveloped field has the same height range,
+        so PyBullet's shape (its local origin and bounds are fixed by the range at its
+        creation) is the same whether built fresh or replaced."""
+        zz = np.pad(self._grid_heights()[2], 1, mode="edge")
+        zz[0, 0], zz[-1, -1] = HEIGHTFIELD_ENVELOPE_M, -HEIGHTFIELD_ENVELOPE_M
+        return zz.T.reshape(-1).tolist()
+
+    def replace_heights(self, client, shape: int, body: int, n_cells: int) -> bool:
+        """This field's heights into an enveloped heightfield ``shape`` of ``body`` (built by
+        :meth:`build` with ``envelope=True``, ``n_cells`` per side): ~0.1 s where a fresh
+        build takes ~0.45 s (240 m at 0.5 m). False (nothing changed) when the grid size
+        differs or the heights leave the envelope."""
+        xs = self._grid_heights()[0]
+        if len(xs) + 2 != n_cells or not self.fits_envelope():
+            return False
+        res = self.cfg.resolution_m
+        client.createCollisionShape(
+            client.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0),
+            heightfieldData=self._enveloped_data(), numHeightfieldRows=n_cells,
+            numHeightfieldColumns=n_cells, replaceHeightfieldIndex=shape)
+        self._keep_grid(body)
+        return True
+
+    def _keep_grid(self, body: int) -> None:
+        xs, _, zz = self._grid_heights()
+        self._grid = (float(xs[0]), self.cfg.resolution_m, len(xs), zz)
+        self._grid_flat = np.ascontiguousarray(zz).reshape(-1)
+        self.body_id = body
+
+    def build(self, client, envelope: bool = False) -> int:
+        """Create the terrain body in a PyBullet client; returns its body id. ``envelope``
+        (a field inside the envelope, :meth:`fits_envelope`): the heightfield of
+        :meth:`_enveloped_data`, placed at z = 0, which :meth:`replace_heights` can refill
+        with another field's heights; its shape id is ``self.shape_id``."""
         p = client
+        self.shape_id = None
         if self.cfg.kind == "plane":
             shape = p.createCollisionShape(p.GEOM_PLANE)
             n = self.normal(0.0, 0.0)
@@ -262,8 +316,20 @@ class Terrain:
                 quat = (*(axis * math.sin(a / 2)), math.cos(a / 2))
             body = p.createMultiBody(0, shape, -1, (0, 0, 0), quat)
             p.changeVisualShape(body, -1, rgbaColor=(0.45, 0.45, 0.47, 1))
+        elif envelope and self.fits_envelope():
+            n = len(self._grid_heights()[0]) + 2
+            res = self.cfg.resolution_m
+            shape = p.createCollisionShape(
+                p.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0),
+                heightfieldData=self._enveloped_data(), numHeightfieldRows=n,
+                numHeightfieldColumns=n)
+            body = p.createMultiBody(0, shape, -1, (0, 0, 0), (0, 0, 0, 1))
+            p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
+            self._keep_grid(body)
+            self.shape_id = shape
+            return body
         else:
-            xs, ys, zz = self.grid()
+            xs, ys, zz = self._grid_heights()
             n = len(xs)
             res = self.cfg.resolution_m
             # PyBullet's heightfield data is indexed [i + j * numRows] with i along x;
@@ -273,9 +339,9 @@ class Terrain:
                 p.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0), heightfieldData=data.tolist(),
                 numHeightfieldRows=n, numHeightfieldColumns=n)
             mid = 0.5 * (float(zz.max()) + float(zz.min()))
-            self._grid = (float(xs[0]), res, n, zz)
-            self._grid_flat = np.ascontiguousarray(zz).reshape(-1)
             body = p.createMultiBody(0, shape, -1, (0, 0, mid), (0, 0, 0, 1))
             p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
+            self._keep_grid(body)
+            return body
         self.body_id = body
         return body

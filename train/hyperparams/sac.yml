@@ -14,7 +14,9 @@ SprayerRollover-v0: &sac
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.6}
   normalize: true
   # training-time tightening: the cost counts LTR above 0.7 (evaluation: 0.8), a denser signal
-  env_kwargs: {action_mode: residual, config: {cost: {ltr_limit: 0.7}}}
+  # sim.heightfield replace: a new field's heights replace the last one's (resets ~x1.6
+  # faster in training, the ground equal to float32 rounding; evaluation builds each fresh)
+  env_kwargs: {action_mode: residual, config: {cost: {ltr_limit: 0.7}, sim: {heightfield: replace}}}
   env_wrapper:
     - train.wrappers.RandomScenarioWrapper
     - rollover_gym.wrappers.LagrangianCostWrapper: {multiplier: 2.0}
