@@ -264,13 +264,15 @@ class Terrain:
         return self._grid_cache
 
     def _enveloped_data(self) -> list[float]:
-        """The heights in PyBullet's order [i + j numRows] with a ring of one cell around
-        the field (the edge heights repeated) whose two opposite corners sit at
-        +/- :data:`HEIGHTFIELD_ENVELOPE_M`: every enveloped field has the same height range,
-        so PyBullet's shape (its local origin and bounds are fixed by the range at its
-        creation) is the same whether built fresh or replaced."""
-        zz = np.pad(self._grid_heights()[2], 1, mode="edge")
-        zz[0, 0], zz[-1, -1] = HEIGHTFIELD_ENVELOPE_M, -HEIGHTFIELD_ENVELOPE_M
+        """The heights in PyBullet's order [i + j numRows] with a ring of one cell (one
+        resolution) around the field at -:data:`HEIGHTFIELD_ENVELOPE_M`, one corner of it at
+        +: every enveloped field has the same height range, so PyBullet's shape (its local
+        origin and bounds are fixed by the range at its creation) is the same whether built
+        fresh or replaced. Beyond the field's edge the ground falls away as a cliff, as
+        good as none (a boom-height ray 5 cm past the edge would meet it ~100 m down); the
+        machine itself is stopped 1.5 m inside the edge (``left_field``)."""
+        zz = np.pad(self._grid_heights()[2], 1, constant_values=-HEIGHTFIELD_ENVELOPE_M)
+        zz[0, 0] = HEIGHTFIELD_ENVELOPE_M
         return zz.T.reshape(-1).tolist()
 
     def replace_heights(self, client, shape: int, body: int, n_cells: int) -> bool:
