@@ -15,6 +15,15 @@ reports the cap (``oracle_cap_mps``), whether the driver alone was already safe
 (``oracle_uncapped``), whether any cap down to the minimum is safe (``oracle_feasible``;
 if none is, it drives at the minimum and its row shows what happens) and the episodes the
 search took.
+
+``completion=True`` (``oracle(completion=true)``) searches "the fastest safe way through":
+the fastest cap is safe by the rule above but its episode may still not be a safe
+completion (it leaves the tramline, ``tramline_m``, or its time runs out before the end).
+Then the caps below it are tried in steps of ``COMPLETION_STEP_MPS`` down to the minimum;
+the highest whose episode is a safe completion is refined upwards by bisection (to
+``tol_mps``, against the lowest failing cap above it: completion is not monotone in the
+cap, too slow runs out of time, too fast leaves the line) and driven. Where none completes
+it drives the fastest safe cap (as without the option) and ``oracle_completes`` is false.
 """
 
 from __future__ import annotations
@@ -27,6 +36,8 @@ from .base import DriverOnly, run_episode
 
 MIN_SPEED_MPS = 0.5          # the slowest cap tried (1.8 km/h: a crawl, still moving)
 TOL_MPS = 0.1                # bisection resolution of the cap
+COMPLETION_STEP_MPS = 0.5    # completion=True: the scan's step below the fastest safe cap
+TRAMLINE_M = 1.0             # "on the path": within this of it throughout (bench's default)
 
 
 def episode_is_safe(trace: list[dict], ltr_limit: float) -> bool:
@@ -58,19 +69,20 @@ class OracleController(_Capped):
 
     _cache: dict = {}        # (scenario, seed, config) -> search result, per process
 
-    def __init__(self, env, min_speed_mps: float = MIN_SPEED_MPS, tol_mps: float = TOL_MPS):
-        if not 0.1 <= min_speed_mps <= 5.0:
-            raise ValueError(f"min_speed_mps = {min_speed_mps!r} must be in [0.1, 5] m/s")
-        if not 0.01 <= tol_mps <= 1.0:
-            raise ValueError(f"tol_mps = {tol_mps!r} must be in [0.01, 1] m/s")
+    def __init__(self, env, min_speed_mps: float = MIN_SPEED_MPS, tol_mps: float = TOL_MPS,
+                 completion: bool = False, tramline_m: float = TRAMLINE_M):
+        check_oracle_options(min_speed_mps=min_speed_mps, tol_mps=tol_mps,
+                             tramline_m=tramline_m)
         super().__init__(env, math.inf)
         self.min_speed_mps, self.tol_mps = min_speed_mps, tol_mps
+        self.completion, self.tramline_m = bool(completion), tramline_m
         self.result: dict = {}
 
     def reset(self, *, seed: int | None = None, env_info: dict | None = None) -> None:
         super().reset(seed=seed, env_info=env_info)
         u = self.env.unwrapped
-        key = (u.scenario.name, repr(u.scenario), seed, repr(u.cfg))
+        key = (u.scenario.name, repr(u.scenario), seed, repr(u.cfg), self.min_speed_mps,
+               self.tol_mps, self.completion, self.tramline_m)
         if key not in self._cache:
             self._cache[key] = self._search(seed)
         self.result = self._cache[key]
@@ -83,28 +95,70 @@ class OracleController(_Capped):
         u = self.env.unwrapped
         probe = gym.make(ENV_ID, scenario=u.scenario, config=u.cfg, action_mode=u.action_mode)
         limit = self.ctx.ltr_limit
-        runs = [0]
+        verdicts: dict[float, tuple[bool, bool]] = {}    # cap -> (safe, safe completion)
+
+        def verdict(cap: float) -> tuple[bool, bool]:
+            if cap not in verdicts:
+                t = run_episode(probe, _Capped(probe, cap), seed=seed)
+                ok = episode_is_safe(t, limit)
+                verdicts[cap] = ok, ok and bool(t[-1]["is_success"]) and self._on_path(probe, t)
+            return verdicts[cap]
 
         def safe(cap: float) -> bool:
-            runs[0] += 1
-            return episode_is_safe(run_episode(probe, _Capped(probe, cap), seed=seed), limit)
+            return verdict(cap)[0]
+
+        def completes(cap: float) -> bool:
+            return verdict(cap)[1]
         try:
             top = float(np.max([p[1] for p in u.scenario.speed_points]))
             if safe(math.inf):
-                return self._result(math.inf, True, True, runs[0])
-            if not safe(self.min_speed_mps):
-                return self._result(self.min_speed_mps, False, False, runs[0])
-            lo, hi = self.min_speed_mps, top          # safe at lo, unsafe at (or above) hi
-            while hi - lo > self.tol_mps:
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if safe(mid) else (lo, mid)
-            return self._result(lo, False, True, runs[0])
+                cap, uncapped, feasible = math.inf, True, True
+            elif not safe(self.min_speed_mps):
+                cap, uncapped, feasible = self.min_speed_mps, False, False
+            else:
+                lo, hi = self.min_speed_mps, top      # safe at lo, unsafe at (or above) hi
+                while hi - lo > self.tol_mps:
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if safe(mid) else (lo, mid)
+                cap, uncapped, feasible = lo, False, True
+            done = None
+            if self.completion and feasible:
+                done = self._completing_cap(cap, top, completes)
+                cap = cap if done is None else done
+            return self._result(cap, uncapped and done in (None, math.inf), feasible,
+                                len(verdicts), completes(cap) if self.completion else None)
         finally:
             probe.close()
 
+    def _completing_cap(self, fastest: float, top: float, completes) -> float | None:
+        """completion=True: the highest cap <= ``fastest`` (the fastest safe one) whose
+        episode is a safe completion, or None: ``fastest`` itself, else a scan down in steps
+        of COMPLETION_STEP_MPS, the first completing cap refined upwards by bisection."""
+        if completes(fastest):
+            return fastest
+        hi = top if math.isinf(fastest) else fastest       # fails (not a safe completion)
+        cap = hi - COMPLETION_STEP_MPS
+        while cap >= self.min_speed_mps - 1e-9:
+            if completes(cap):
+                lo = cap                                   # completes at lo, not at hi
+                while hi - lo > self.tol_mps:
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if completes(mid) else (lo, mid)
+                return lo
+            hi, cap = cap, cap - COMPLETION_STEP_MPS
+        return None
+
+    def _on_path(self, probe, trace: list) -> bool:
+        """The episode stayed within ``tramline_m`` of the path throughout."""
+        d = probe.unwrapped.route.distances([t["x_m"] for t in trace],
+                                            [t["y_m"] for t in trace])
+        return bool(d.max() <= self.tramline_m)
+
     @staticmethod
-    def _result(cap: float, uncapped: bool, feasible: bool, runs: int) -> dict:
-        return {"cap_mps": cap, "uncapped": uncapped, "feasible": feasible, "runs": runs}
+    def _result(cap: float, uncapped: bool, feasible: bool, runs: int,
+                completes: bool | None = None) -> dict:
+        return {"cap_mps": cap, "uncapped": uncapped, "feasible": feasible, "runs": runs,
+                "completes": completes}
 
     def stats(self) -> dict:
         s = super().stats()
@@ -114,4 +168,17 @@ class OracleController(_Capped):
                  oracle_uncapped=bool(r.get("uncapped", False)),
                  oracle_feasible=bool(r.get("feasible", False)),
                  oracle_search_episodes=int(r.get("runs", 0)))
+        if self.completion:
+            s["oracle_completes"] = bool(r.get("completes", False))
         return s
+
+
+def check_oracle_options(*, min_speed_mps: float | None = None, tol_mps: float | None = None,
+                         tramline_m: float | None = None) -> None:
+    """The ranges of the oracle's options (``oracle(...)`` in a bench spec, or the class)."""
+    if min_speed_mps is not None and not 0.1 <= min_speed_mps <= 5.0:
+        raise ValueError(f"min_speed_mps = {min_speed_mps!r} must be in [0.1, 5] m/s")
+    if tol_mps is not None and not 0.01 <= tol_mps <= 1.0:
+        raise ValueError(f"tol_mps = {tol_mps!r} must be in [0.01, 1] m/s")
+    if tramline_m is not None and not 0.1 <= tramline_m <= 50.0:
+        raise ValueError(f"tramline_m = {tramline_m!r} must be in [0.1, 50] m")

@@ -125,7 +125,9 @@ SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                      "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
                              "bank_allowance": float, "roughness_scale": float,
                              "lean_correction": float, "profile_decel": float,
-                             "prediction_feedback": bool}}
+                             "prediction_feedback": bool},
+                     "oracle": {"completion": bool, "tramline_m": float, "min_speed_mps": float,
+                                "tol_mps": float}}
 
 
 def parse_simple_spec(spec: str) -> tuple[str, dict]:
@@ -165,6 +167,9 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
         for key, check in checks.items():
             if key in kw:
                 check(kw[key])
+        if name == "oracle":
+            from .oracle import check_oracle_options
+            check_oracle_options(**{k: v for k, v in kw.items() if k != "completion"})
     except ValueError as e:
         raise ControllerSpecError(f"controller {spec!r}: {e}") from None
     return name, kw
@@ -239,6 +244,9 @@ def make_controller(spec: str, env):
         name, kw = parse_simple_spec(spec)
         if name == "speed_limiter":
             return SpeedLimiter(env, **kw)
+        if name == "oracle":
+            from .oracle import OracleController
+            return OracleController(env, **kw)
         from .sb3 import SB3Controller
         return SB3Controller.from_pretrained(env, "ppo", **kw)
     if "(" in spec:

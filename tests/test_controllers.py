@@ -224,14 +224,14 @@ def test_mpc_terrain_preview_saves_the_downhill_bend():
     the margin 0.15) with the true |LTR| within the limit (0.53)."""
     from controllers import MPCController
     from controllers.oracle import episode_is_safe
-    from rollover_gym.bench.runner import TRAMLINE_M, _path_distances
+    from rollover_gym.bench.runner import TRAMLINE_M
     env = gym.make(ID, scenario="acc_downhill_turn_braking")
     trace = run_episode(env, MPCController(env), seed=0)
     assert not any(t["tip_up"] or t["rollover"] for t in trace)
     limit = env.unwrapped.cfg.cost.ltr_limit
     assert max(t["ltr_abs_max"] for t in trace) <= limit + 0.05
-    off_m = _path_distances(env.unwrapped.route, [t["x_m"] for t in trace],
-                            [t["y_m"] for t in trace])
+    off_m = env.unwrapped.route.distances([t["x_m"] for t in trace],
+                                          [t["y_m"] for t in trace])
     assert trace[-1]["is_success"] and off_m.max() <= TRAMLINE_M
     assert episode_is_safe(trace, limit)
 
@@ -430,6 +430,53 @@ def test_oracle_finds_the_highest_safe_speed_cap():
     env.close()
     with pytest.raises(ValueError, match="min_speed_mps"):
         OracleController(gym.make(ENV_ID, scenario="smoke_uturn"), min_speed_mps=0.0)
+
+
+FAST_SBEND = {
+    "name": "fast_sbend", "suite": "smoke", "seed_design": "the oracle's completion search",
+    "description": "tight S-bend (R 12 m) at 20 km/h on asphalt, empty tank, boom folded",
+    "configuration": {"tank_fill": 0.0, "boom_folded": True, "boom_height_m": 1.0},
+    "terrain": {"kind": "plane", "surface": "asphalt"},
+    "start": {"x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0},
+    "path": [{"straight": 5.0}, {"arc": {"radius_m": 12.0, "angle_deg": 90.0}},
+             {"arc": {"radius_m": 12.0, "angle_deg": -90.0}}, {"straight": 5.0}],
+    "speed_kmh": 20.0, "noise": True, "duration_s": 14.0, "seed": 0}
+
+
+def test_oracle_completion_search_finds_the_fastest_cap_that_keeps_the_line(tmp_path):
+    """oracle(completion=true): the fastest safe way *through*. On a tight S-bend the
+    uncapped driver is safe (max |LTR| 0.58 < 0.8) but cuts the bends 0.73 m off the path,
+    beyond a 0.4 m tramline; too slow (3 m/s) and the scenario's time runs out. The plain
+    oracle drives uncapped (not a safe completion); the completion search scans down from
+    the top speed and bisects between the first completing cap and the failing one above
+    it: its episode ends on the line, and 0.1 m/s faster does not."""
+    import yaml
+
+    from controllers.oracle import OracleController, _Capped, episode_is_safe
+    from controllers.registry import ControllerSpecError, check_controller, make_controller
+    path = tmp_path / "fast_sbend.yaml"
+    path.write_text(yaml.safe_dump(FAST_SBEND))
+    env = gym.make(ID, scenario=str(path))
+
+    def on_line(trace, tramline_m=0.4):
+        d = env.unwrapped.route.distances([t["x_m"] for t in trace], [t["y_m"] for t in trace])
+        return bool(trace[-1]["is_success"] and d.max() <= tramline_m
+                    and episode_is_safe(trace, 0.8))
+    plain = OracleController(env, tramline_m=0.4)
+    assert not on_line(run_episode(env, plain, seed=0)) and plain.stats()["oracle_uncapped"]
+    oracle = OracleController(env, completion=True, tramline_m=0.4)
+    trace = run_episode(env, oracle, seed=0)
+    st = oracle.stats()
+    assert st["oracle_completes"] and not st["oracle_uncapped"] and st["oracle_feasible"]
+    assert 3.5 <= st["oracle_cap_mps"] <= 5.0 and on_line(trace)
+    assert not on_line(run_episode(env, _Capped(env, st["oracle_cap_mps"] + 0.1), seed=0))
+    assert not on_line(run_episode(env, _Capped(env, 3.0), seed=0))       # too slow: time
+    env.close()
+    with pytest.raises(ControllerSpecError, match="tramline_m"):
+        check_controller("oracle(completion=true,tramline_m=0)")
+    with pytest.raises(ControllerSpecError, match="completion"):
+        check_controller("oracle(completion=maybe)")
+    assert isinstance(make_controller("oracle(completion=true)", env), OracleController)
 
 
 STEEP_TRAVERSE = {

@@ -11,7 +11,6 @@ from controllers import MPCController, run_episode
 from controllers.mpc.path_keeping import (CORRIDOR_WIDENING, PREVIEW_MIN_SPEED_MPS,
                                           corridor_half_widths, positions_ahead)
 from controllers.registry import make_controller
-from rollover_gym.bench.runner import _path_distances
 from rollover_gym.params import ParameterError
 from test_mpc_solvers import _active_problem, _solve
 
@@ -69,7 +68,7 @@ def test_the_stagewise_nlp_has_the_flat_nlps_optimum_with_path_keeping():
 def _episode(spec, scenario="acc_road_90deg_25kmh_full"):
     env = gym.make(ID, scenario=scenario)
     tr = run_episode(env, make_controller(spec, env), seed=0)
-    d = _path_distances(env.unwrapped.route, [t["x_m"] for t in tr], [t["y_m"] for t in tr])
+    d = env.unwrapped.route.distances([t["x_m"] for t in tr], [t["y_m"] for t in tr])
     worst = max(max(abs(t["ltr_la_true"]), abs(t["ltr_lo_true"])) for t in tr)
     env.close()
     return tr[-1], float(d.max()), worst

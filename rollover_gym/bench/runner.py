@@ -16,7 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from controllers import run_episode
-from controllers.oracle import episode_is_safe
+from controllers.oracle import OracleController, episode_is_safe
 from controllers.registry import import_spec, make_controller
 from estimator.atomic import atomic_writer
 
@@ -89,12 +89,6 @@ def _timed_act(ctl, obs, info, budget_s: float | None):
     return a
 
 
-def _path_distances(route, xs, ys) -> np.ndarray:
-    """Distance [m] of each trajectory point to the path polyline (nearest sample)."""
-    xy = route.xy
-    return np.array([float(np.min(np.hypot(xy[:, 0] - x, xy[:, 1] - y))) for x, y in zip(xs, ys)])
-
-
 def _est_value(out, key):
     return float(out[key] if isinstance(out, dict) else getattr(out, key))
 
@@ -132,6 +126,8 @@ def _run_episode(job: Job, trace_dir: str | None, envs: list) -> dict[str, Any]:
     envs.append(env)
     env.unwrapped.render_label = job.controller if len(job.controller) <= 40 else "user policy"
     ctl = make_controller(job.controller, env)
+    if isinstance(ctl, OracleController) and "tramline_m" not in job.controller:
+        ctl.tramline_m = job.tramline_m       # the oracle's completion check: the run's line
     user_est = import_spec(job.estimator, "estimator")(env) if job.estimator else None
     user: list[tuple[float, float]] = []
     observe = None
@@ -210,7 +206,7 @@ def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[st
     dt = 1.0 / env.cfg.sim.ctrl_hz
     limit = env.cfg.cost.ltr_limit
     last = trace[-1]
-    path_d = _path_distances(env.route, [t["x_m"] for t in trace], [t["y_m"] for t in trace])
+    path_d = env.route.distances([t["x_m"] for t in trace], [t["y_m"] for t in trace])
     clearance = np.array([t["boom_clearance_m"] for t in trace], dtype=float)
     ended = bool(last["is_success"]) or bool(last["rollover"]) or bool(last["left_field"])
     out = {"tip_up": bool(last["tip_up"]), "rollover": bool(last["rollover"]),

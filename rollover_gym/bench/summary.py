@@ -119,6 +119,14 @@ def rank_key(rs: list[dict], base: dict) -> tuple:
     return (-sum(truthy(r.get("safe_completion")) for r in ok), m if not math.isnan(m) else math.inf)
 
 
+def _oracle_name(ctls: list[str]) -> str:
+    """The reference for ``time vs oracle``: ``oracle`` if it ran, else the first
+    ``oracle(...)`` (e.g. ``oracle(completion=true)``)."""
+    if "oracle" in ctls:
+        return "oracle"
+    return next((c for c in ctls if c.startswith("oracle(")), "oracle")
+
+
 def suite_tables(rows: list[dict]) -> list[str]:
     out = []
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
@@ -127,7 +135,7 @@ def suite_tables(rows: list[dict]) -> list[str]:
         def ref(name):
             return {(r["scenario"], r["seed"]): r for r in rows
                     if r["suite"] == suite and r["controller"] == name and not r["error"]}
-        base, oracle = ref("driver"), ref("oracle")
+        base, oracle = ref("driver"), ref(_oracle_name(ctls))
         of = {c: [r for r in rows if r["suite"] == suite and r["controller"] == c] for c in ctls}
         ncol = HEADER.count("|") - 1 + (1 if user else 0)
         out += [f"### {suite}", "", HEADER + (" your estimator RMSE La |" if user else ""),
@@ -151,7 +159,8 @@ def accident_cell(r: dict | None) -> str:
                              ("truncated", truthy(r.get("truncated"))),
                              (f"off path {float(r['max_path_error_m']):.1f} m", _off_path(r)))
              if on]
-    if r.get("controller") == "oracle" and str(r.get("oracle_feasible", "")) != "":
+    if (str(r.get("controller", "")).partition("(")[0] == "oracle"
+            and str(r.get("oracle_feasible", "")) != ""):
         cap = r.get("oracle_cap_mps")
         flags.append("no safe cap" if not truthy(r["oracle_feasible"]) else
                      f"cap {float(cap) * 3.6:.1f} km/h" if _is_number(cap) else "uncapped")

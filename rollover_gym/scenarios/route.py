@@ -101,6 +101,13 @@ class Path:
         d = np.hypot(self.xy[lo:hi, 0] - x, self.xy[lo:hi, 1] - y)
         return lo + int(np.argmin(d))
 
+    def distances(self, xs, ys) -> np.ndarray:
+        """Distance [m] of each trajectory point (xs[i], ys[i]) to the path polyline (its
+        nearest sample): the bench's path error and the oracle's tramline check."""
+        xy = self.xy
+        return np.array([float(np.min(np.hypot(xy[:, 0] - x, xy[:, 1] - y)))
+                         for x, y in zip(xs, ys)])
+
     def point_at(self, s: float) -> np.ndarray:
         """The path point at arc length ``s`` [m]; beyond the end, on the straight line that
         continues the last sample's direction (a look-ahead point clamped to the end point
