@@ -16,14 +16,16 @@ reports the cap (``oracle_cap_mps``), whether the driver alone was already safe
 if none is, it drives at the minimum and its row shows what happens) and the episodes the
 search took.
 
-``completion=True`` (``oracle(completion=true)``) searches "the fastest safe way through":
-the fastest cap is safe by the rule above but its episode may still not be a safe
-completion (it leaves the tramline, ``tramline_m``, or its time runs out before the end).
-Then the caps below it are tried in steps of ``COMPLETION_STEP_MPS`` down to the minimum;
-the highest whose episode is a safe completion is refined upwards by bisection (to
-``tol_mps``, against the lowest failing cap above it: completion is not monotone in the
-cap, too slow runs out of time, too fast leaves the line) and driven. Where none completes
-it drives the fastest safe cap (as without the option) and ``oracle_completes`` is false.
+By default (``completion=True``) it searches "the fastest safe way *through*" (issue 16.1):
+the fastest safe cap's episode may still not be a safe completion (it leaves the tramline,
+``tramline_m``, the bench's ``--tramline-m``, or its time runs out before the end). Then
+the caps below it are tried in steps of ``COMPLETION_STEP_MPS`` down to the minimum; the
+highest whose episode is a safe completion is refined upwards by bisection (to ``tol_mps``,
+against the lowest failing cap above it: completion is not monotone in the cap, too slow
+runs out of time, too fast leaves the line) and driven. Where none completes it drives the
+fastest safe cap and ``oracle_completes`` is false. ``oracle(completion=false)`` is the
+search before 2026-12-24 (the fastest safe cap only): on the 59 tuning episodes it
+completed 20 where the fastest safe way through exists on 35 (docs/controllers.md).
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class OracleController(_Capped):
     _cache: dict = {}        # (scenario, seed, config) -> search result, per process
 
     def __init__(self, env, min_speed_mps: float = MIN_SPEED_MPS, tol_mps: float = TOL_MPS,
-                 completion: bool = False, tramline_m: float = TRAMLINE_M):
+                 completion: bool = True, tramline_m: float = TRAMLINE_M):
         check_oracle_options(min_speed_mps=min_speed_mps, tol_mps=tol_mps,
                              tramline_m=tramline_m)
         super().__init__(env, math.inf)

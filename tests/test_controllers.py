@@ -444,10 +444,10 @@ FAST_SBEND = {
 
 
 def test_oracle_completion_search_finds_the_fastest_cap_that_keeps_the_line(tmp_path):
-    """oracle(completion=true): the fastest safe way *through*. On a tight S-bend the
+    """The oracle's default (completion=True): the fastest safe way *through*. On a tight S-bend the
     uncapped driver is safe (max |LTR| 0.58 < 0.8) but cuts the bends 0.73 m off the path,
     beyond a 0.4 m tramline; too slow (3 m/s) and the scenario's time runs out. The plain
-    oracle drives uncapped (not a safe completion); the completion search scans down from
+    search (completion=False) drives uncapped (not a safe completion); the completion search scans down from
     the top speed and bisects between the first completing cap and the failing one above
     it: its episode ends on the line, and 0.1 m/s faster does not."""
     import yaml
@@ -462,9 +462,9 @@ def test_oracle_completion_search_finds_the_fastest_cap_that_keeps_the_line(tmp_
         d = env.unwrapped.route.distances([t["x_m"] for t in trace], [t["y_m"] for t in trace])
         return bool(trace[-1]["is_success"] and d.max() <= tramline_m
                     and episode_is_safe(trace, 0.8))
-    plain = OracleController(env, tramline_m=0.4)
+    plain = OracleController(env, completion=False, tramline_m=0.4)
     assert not on_line(run_episode(env, plain, seed=0)) and plain.stats()["oracle_uncapped"]
-    oracle = OracleController(env, completion=True, tramline_m=0.4)
+    oracle = OracleController(env, tramline_m=0.4)                   # completion=True
     trace = run_episode(env, oracle, seed=0)
     st = oracle.stats()
     assert st["oracle_completes"] and not st["oracle_uncapped"] and st["oracle_feasible"]
