@@ -127,7 +127,7 @@ def test_specs_with_parameters():
                         ("speed_limiter(iterations=1.5)", "is not an integer"),
                         ("speed_limiter(boom_guard_m=x)", "is not a number"),
                         ("speed_limiter(boom_guard_m=20)", "outside \\[0, 10\\] m"),
-                        ("driver(x=1)", "parameters are for mpc, mpc_filter and speed_limiter, ppo only")]:
+                        ("driver(x=1)", "parameters are for mpc, mpc_filter and speed_limiter, ppo, oracle only")]:
         with pytest.raises(ControllerSpecError, match=needle):
             check_controller(bad)
     with pytest.raises(ValueError, match="boom_guard_m"):
