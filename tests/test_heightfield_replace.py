@@ -91,3 +91,8 @@ def test_close_disconnects_every_world():
     sim.close()
     for c in clients:
         assert not c.isConnected()
+    sim.reset(_cfg(FIELD_B), seed=0)                   # after close: new worlds, no stale ids
+    assert sim._reuses == 0 and sim.terrain.cfg == FIELD_B
+    t = sim.step(Command(2.0, 0.0, 1.2))
+    assert np.all(np.isfinite(t.wheel_loads_n))
+    sim.close()

@@ -66,7 +66,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
     def close(self) -> None:
         self._terrain_cfg = None
         clients = [self._client] + [w["_client"] for w in self._worlds.values()]
-        self._worlds = {}
+        self._worlds, self._world_kind, self.ground = {}, None, None   # (a reset: new worlds)
         for c in clients:
             if c is not None:
                 try:
@@ -180,6 +180,7 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         grid size, heights outside the envelope, the reuse bound reached): a fresh world."""
         old = getattr(self, "terrain", None)
         if (cfg.heightfield != "replace" or old is None or old.shape_id is None
+                or getattr(self, "ground", None) is None
                 or getattr(self, "_reuses", 0) >= MAX_BODY_REUSE):
             return False
         new = Terrain(cfg.terrain)
