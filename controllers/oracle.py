@@ -34,6 +34,8 @@ import math
 
 import numpy as np
 
+from rollover_gym.checks import check_range
+
 from .base import DriverOnly, run_episode
 
 MIN_SPEED_MPS = 0.5          # the slowest cap tried (1.8 km/h: a crawl, still moving)
@@ -102,8 +104,9 @@ class OracleController(_Capped):
         def verdict(cap: float) -> tuple[bool, bool]:
             if cap not in verdicts:
                 t = run_episode(probe, _Capped(probe, cap), seed=seed)
-                ok = episode_is_safe(t, limit)
-                verdicts[cap] = ok, ok and bool(t[-1]["is_success"]) and self._on_path(probe, t)
+                ok = episode_is_safe(t, limit)     # (the line only matters for completion)
+                verdicts[cap] = ok, (ok and self.completion and bool(t[-1]["is_success"])
+                                     and self._on_path(probe, t))
             return verdicts[cap]
 
         def safe(cap: float) -> bool:
@@ -178,9 +181,8 @@ class OracleController(_Capped):
 def check_oracle_options(*, min_speed_mps: float | None = None, tol_mps: float | None = None,
                          tramline_m: float | None = None) -> None:
     """The ranges of the oracle's options (``oracle(...)`` in a bench spec, or the class)."""
-    if min_speed_mps is not None and not 0.1 <= min_speed_mps <= 5.0:
-        raise ValueError(f"min_speed_mps = {min_speed_mps!r} must be in [0.1, 5] m/s")
-    if tol_mps is not None and not 0.01 <= tol_mps <= 1.0:
-        raise ValueError(f"tol_mps = {tol_mps!r} must be in [0.01, 1] m/s")
-    if tramline_m is not None and not 0.1 <= tramline_m <= 50.0:
-        raise ValueError(f"tramline_m = {tramline_m!r} must be in [0.1, 50] m")
+    for name, value, lo, hi in (("min_speed_mps", min_speed_mps, 0.1, 5.0),
+                                ("tol_mps", tol_mps, 0.01, 1.0),
+                                ("tramline_m", tramline_m, 0.1, 50.0)):
+        if value is not None:
+            check_range(f"oracle.{name}", value, lo, hi)

@@ -179,15 +179,12 @@ class SprayerSim(WorldMixin, TyreMixin, ChassisMixin, BoomMixin, SensorMixin, Tr
         of a fresh world; False where that cannot be done (first episode, a plane, another
         grid size, heights outside the envelope, the reuse bound reached): a fresh world."""
         old = getattr(self, "terrain", None)
-        if (cfg.heightfield != "replace" or old is None or old.shape_id is None
-                or getattr(self, "ground", None) is None
+        if (cfg.heightfield != "replace" or old is None or getattr(self, "ground", None) is None
                 or getattr(self, "_reuses", 0) >= MAX_BODY_REUSE):
             return False
         new = Terrain(cfg.terrain)
-        n_cells = old._grid[2] + 2
-        if not new.replace_heights(self._client, old.shape_id, self.ground, n_cells):
+        if not new.replace_heights(self._client, old):
             return False
-        new.shape_id = old.shape_id
         self.terrain, self._terrain_cfg = new, cfg.terrain
         return True
 

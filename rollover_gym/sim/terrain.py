@@ -275,20 +275,24 @@ class Terrain:
         zz[0, 0] = HEIGHTFIELD_ENVELOPE_M
         return zz.T.reshape(-1).tolist()
 
-    def replace_heights(self, client, shape: int, body: int, n_cells: int) -> bool:
-        """This field's heights into an enveloped heightfield ``shape`` of ``body`` (built by
-        :meth:`build` with ``envelope=True``, ``n_cells`` per side): ~0.1 s where a fresh
-        build takes ~0.45 s (240 m at 0.5 m). False (nothing changed) when the grid size
-        differs or the heights leave the envelope."""
-        xs = self._grid_heights()[0]
-        if len(xs) + 2 != n_cells or not self.fits_envelope():
+    def replace_heights(self, client, old: "Terrain") -> bool:
+        """This field's heights written into ``old``'s enveloped heightfield (built by
+        :meth:`build` with ``envelope=True``) in place: ~0.1 s where a fresh build takes
+        ~0.45 s (240 m at 0.5 m); this terrain then owns that shape and body. False
+        (nothing changed) when ``old`` has no enveloped heightfield, the grid size
+        differs or these heights leave the envelope."""
+        if old.shape_id is None or old._grid is None or not self.fits_envelope():
+            return False
+        n_cells = len(self._grid_heights()[0]) + 2
+        if old._grid[2] + 2 != n_cells:
             return False
         res = self.cfg.resolution_m
         client.createCollisionShape(
             client.GEOM_HEIGHTFIELD, meshScale=(res, res, 1.0),
             heightfieldData=self._enveloped_data(), numHeightfieldRows=n_cells,
-            numHeightfieldColumns=n_cells, replaceHeightfieldIndex=shape)
-        self._keep_grid(body)
+            numHeightfieldColumns=n_cells, replaceHeightfieldIndex=old.shape_id)
+        self._keep_grid(old.body_id)
+        self.shape_id = old.shape_id
         return True
 
     def _keep_grid(self, body: int) -> None:
@@ -326,10 +330,7 @@ class Terrain:
                 heightfieldData=self._enveloped_data(), numHeightfieldRows=n,
                 numHeightfieldColumns=n)
             body = p.createMultiBody(0, shape, -1, (0, 0, 0), (0, 0, 0, 1))
-            p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
-            self._keep_grid(body)
             self.shape_id = shape
-            return body
         else:
             xs, ys, zz = self._grid_heights()
             n = len(xs)
@@ -342,8 +343,10 @@ class Terrain:
                 numHeightfieldRows=n, numHeightfieldColumns=n)
             mid = 0.5 * (float(zz.max()) + float(zz.min()))
             body = p.createMultiBody(0, shape, -1, (0, 0, mid), (0, 0, 0, 1))
+        if self.cfg.kind == "plane":
+            self.body_id = body
+        else:
             p.changeVisualShape(body, -1, rgbaColor=(0.42, 0.52, 0.28, 1))
             self._keep_grid(body)
-            return body
-        self.body_id = body
         return body
+
