@@ -203,6 +203,51 @@ def unreached_bends(kappa, steer_rad, demand_rad, bend_curvature: float = BEND_C
     return out
 
 
+def exit_zone_m(speeds_mps, peak_rad, rate_radps: float, lookahead_min_m: float,
+                lookahead_time_s: float):
+    """The metres beyond a bend's end that the driver's correction covers at speed u
+    (decision 70): his look-ahead max(l_min, k u) plus the steering's unwinding from the
+    bend's ``peak_rad``, u x peak / rate."""
+    speeds = np.asarray(speeds_mps, dtype=float)
+    return np.maximum(lookahead_min_m, lookahead_time_s * speeds) + speeds * peak_rad / rate_radps
+
+
+def passed_bend_counter_curvature(kappa_behind, steer_rad: float, speed_mps: float,
+                                  n_points: int, step_m: float, *, wheelbase_m: float,
+                                  steer_max_rad: float, rate_radps: float, share: float,
+                                  lookahead: tuple[float, float],
+                                  bend_curvature: float = BEND_CURVATURE) -> np.ndarray:
+    """(``n_points``,) the correction after a bend whose end lies *behind* the profile's
+    first point (decision 83): :func:`exit_counter_curvature` sees a bend's exit only while
+    the bend is in the profile, so its zone vanished as the profile's first point passed
+    the bend's end, just when the machine reached the exit at speed with its steering still
+    unwinding (`gen_acc_s3_022`: an R 6 m bend onto a 16 deg side slope, the exit's speed
+    caps 3.9 m/s, then 7.0 m/s from the bend's end on; the machine at 4.8 m/s, the driver's
+    counter-steer beyond the constraint, 3.5 m off the line). ``kappa_behind``: the path's
+    curvature at the points ``step_m`` apart behind the first (the last one ``step_m``
+    behind it). The last bend in it (a run of |kappa| >= ``bend_curvature``) gives the
+    counter-steer of ``share`` x tan(peak) / L, opposite to the bend, peak the larger of
+    the steering now and the bend's demand atan(L max |kappa|) (within ``steer_max_rad``),
+    over what is left of its zone :func:`exit_zone_m` at ``speed_mps`` beyond its end;
+    zeros elsewhere and where no bend's zone reaches the first point."""
+    out = np.zeros(n_points)
+    k = np.asarray(kappa_behind, dtype=float)
+    in_bend = np.flatnonzero(np.abs(k) >= bend_curvature)
+    if share <= 0.0 or in_bend.size == 0:
+        return out
+    last = first = int(in_bend[-1])
+    while first > 0 and abs(k[first - 1]) >= bend_curvature:
+        first -= 1
+    demand = min(steer_max_rad, math.atan(wheelbase_m * float(np.abs(k[first:last + 1]).max())))
+    peak = max(abs(float(steer_rad)), demand)
+    end_m = (last + 1 - k.size) * step_m            # the bend's end from the first point (<= 0)
+    zone_m = float(exit_zone_m(float(speed_mps), peak, rate_radps, *lookahead))
+    n = min(n_points, int(math.ceil((end_m + zone_m) / step_m)))
+    if n > 0:
+        out[:n] = -np.sign(k[last]) * share * math.tan(peak) / wheelbase_m
+    return out
+
+
 def exit_counter_curvature(kappa, steer_rad, speeds_mps, step_m: float, wheelbase_m: float,
                            rate_radps: float, share: float, lookahead_min_m: float,
                            lookahead_time_s: float,
@@ -224,8 +269,7 @@ def exit_counter_curvature(kappa, steer_rad, speeds_mps, step_m: float, wheelbas
             continue
         sign = np.sign(kappa[start + int(np.argmax(np.abs(kappa[start:stop])))])
         peak = np.abs(steer_rad[:, start:stop]).max(axis=1)
-        reach_m = (np.maximum(lookahead_min_m, lookahead_time_s * speeds)
-                   + speeds * peak / rate_radps)
+        reach_m = exit_zone_m(speeds, peak, rate_radps, lookahead_min_m, lookahead_time_s)
         zone = (cols >= stop) & (cols < stop + np.ceil(reach_m / step_m)[:, None])
         k_c = -sign * share * np.tan(peak) / wheelbase_m
         out = np.where(zone & (np.abs(k_c)[:, None] > np.abs(out)), k_c[:, None], out)

@@ -379,6 +379,61 @@ def test_the_exits_correction_is_a_counter_steer_over_the_unwinding_and_the_look
                                                     4.0, 1.2).any()
 
 
+def test_a_passed_bends_exit_keeps_its_correction_over_the_rest_of_its_zone():
+    """Decision 83: a right bend of R 6 m whose end lies 3 m behind the profile's first
+    point still has its correction ahead: a left curvature of ``share`` x tan(peak) / L,
+    peak the larger of the steering now and the bend's demand atan(L / 6), over the zone
+    exit_zone_m(u, peak) = max(l_min, k u) + u peak / rate less the 3 m already driven;
+    none once the zone is behind, none without a bend, none with ``share`` 0."""
+    behind = np.r_[np.zeros(4), np.full(8, -1 / 6), np.zeros(3)]      # last bend point: -4 m
+    kw = dict(wheelbase_m=3.6, steer_max_rad=STEER_MAX, rate_radps=RATE, share=0.5,
+              lookahead=(4.0, 1.2))
+    u = 3.0
+    k_c = speed_profile.passed_bend_counter_curvature(behind, -0.1, u, 40, 1.0, **kw)
+    peak = max(0.1, min(STEER_MAX, math.atan(3.6 / 6)))
+    zone_m = max(4.0, 1.2 * u) + u * peak / RATE
+    assert zone_m == pytest.approx(float(speed_profile.exit_zone_m(u, peak, RATE, 4.0, 1.2)))
+    n = math.ceil(zone_m - 3.0)                 # the bend's end is 3 m behind point 0
+    expected = np.zeros(40)
+    expected[:n] = 0.5 * math.tan(peak) / 3.6   # left: against the right bend
+    assert k_c == pytest.approx(expected)
+    strong = speed_profile.passed_bend_counter_curvature(behind, -0.6, u, 40, 1.0, **kw)
+    assert strong[0] == pytest.approx(0.5 * math.tan(0.6) / 3.6)       # the steering now
+    far = np.r_[np.full(8, -1 / 6), np.zeros(40)]                      # ended 40 m back
+    assert not speed_profile.passed_bend_counter_curvature(far, 0.0, u, 40, 1.0, **kw).any()
+    assert not speed_profile.passed_bend_counter_curvature(np.zeros(15), 0.3, u, 40, 1.0,
+                                                           **kw).any()
+    assert not speed_profile.passed_bend_counter_curvature(
+        behind, -0.1, u, 40, 1.0, **{**kw, "share": 0.0}).any()
+
+
+def _exit_caps(until_s: float = 23.6, after_s: float = 22.7) -> list[float]:
+    """The MPC's speed cap at the machine [m/s] at each step after ``after_s`` on
+    `gen_acc_s3_022` (an R 6 m bend onto a 16 deg side slope, its end at ~22.7 s)."""
+    env = gym.make(ID, scenario="gen_acc_s3_022")
+    ctl = MPCController(env)
+    obs, info = env.reset(seed=0)
+    ctl.reset(seed=0, env_info=info)
+    u, caps = env.unwrapped, []
+    while u.sim.t_s < until_s:
+        obs, _, term, trunc, info = env.step(ctl.act(obs, info))
+        assert not (term or trunc)
+        if u.sim.t_s > after_s:
+            caps.append(float(ctl.speed_caps_mps[0]))
+    env.close()
+    return caps
+
+
+def test_the_mpc_brakes_for_the_exit_of_a_bend_it_has_passed(monkeypatch):
+    """Decision 83 on the MPC: with the passed bend's correction the caps at the exit stay
+    below 4 m/s; without it (the function made the identity) they rose to the straight's
+    ~7 m/s as the profile's first point passed the bend's end, and the machine left the
+    line by 3.7 m at 4.8 m/s (2026-12-24)."""
+    assert max(_exit_caps()) < 4.0
+    monkeypatch.setattr(speed_cap, "passed_exit_speeds", lambda env, p, v_adm, *a: v_adm)
+    assert max(_exit_caps()) > 6.0
+
+
 def test_the_exits_correction_binds_where_the_bends_inside_is_downhill(params):
     """A right bend onto ground that falls to the right (bank > 0 in the roll model's
     forcing u psi_d cos(alpha) + g sin(alpha): the slope's load transfer to the right

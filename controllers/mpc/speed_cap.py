@@ -31,7 +31,9 @@ import numpy as np
 from estimator import models as M
 from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
 
-from ..speed_profile import admissible_speeds, braking_envelope, steered_admissible_speeds
+from ..speed_profile import (BEND_CURVATURE, admissible_speeds, braking_envelope,
+                             exit_zone_m, passed_bend_counter_curvature,
+                             steered_admissible_speeds)
 from .roughness import SPEED_SOFTENING_MPS
 
 PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
@@ -95,7 +97,34 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
             rate_radps=steer_rate_radps, bias=bias, rough=rough,
             softening_mps=SPEED_SOFTENING_MPS, counter_steer=counter_steer,
             lookahead=(env.driver.l_min, env.driver.k))
+        if counter_steer > 0.0 and abs(kappa[0]) < BEND_CURVATURE:
+            v_adm = passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m, v_hi_mps,
+                                       steer_rad, target_ltr, speed_max_mps, wheelbase_m,
+                                       steer_max_rad, steer_rate_radps, counter_steer,
+                                       bias, rough)
     return braking_envelope(ahead_m, points, v_adm, decel_mps2)
+
+
+def passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m: float, v_hi_mps: float,
+                       steer_rad: float, target_ltr: float, speed_max_mps: float,
+                       wheelbase_m: float, steer_max_rad: float, rate_radps: float,
+                       share: float, bias: float, rough: float) -> np.ndarray:
+    """The admissible speeds ``v_adm`` at most the steady turn of the correction after a
+    bend the profile's first point has passed (decision 83, :func:`controllers.
+    speed_profile.passed_bend_counter_curvature`; the path looked back over the longest
+    zone, at full lock, at ``v_hi_mps``)."""
+    look = (env.driver.l_min, env.driver.k)
+    back_m = math.ceil(float(exit_zone_m(v_hi_mps, steer_max_rad, rate_radps, *look)))
+    behind, _ = env.path_preview(early_m - PROFILE_STEP_M * np.arange(back_m, 0, -1))
+    k_c = passed_bend_counter_curvature(
+        behind, steer_rad, v_hi_mps, kappa.size, PROFILE_STEP_M, wheelbase_m=wheelbase_m,
+        steer_max_rad=steer_max_rad, rate_radps=rate_radps, share=share, lookahead=look)
+    if not k_c.any():
+        return v_adm
+    v_exit = admissible_speeds(p, speed_max_mps, k_c, alpha, target_ltr, bias=bias,
+                               rough=rough, softening_mps=SPEED_SOFTENING_MPS,
+                               iterations=PROFILE_BISECTION_ITERATIONS)
+    return np.where(k_c != 0.0, np.minimum(v_adm, v_exit), v_adm)
 
 
 def capped_speed_bounds(ubz: np.ndarray, v_index, caps, v0_mps: float, dt_s: float,
