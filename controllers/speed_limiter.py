@@ -158,8 +158,15 @@ class SpeedLimiter(TimedController):
                           (alpha, float(obs[ix["pitch_rad"]])), target, self.profile_decel,
                           max(v_max_mps, 0.0), m.wheelbase_m, rough=self.last_rough,
                           steer_max_rad=m.steer_max_rad, steer_rate_radps=m.steer_rate_radps,
-                          counter_steer=EXIT_CORRECTION)
+                          counter_steer=EXIT_CORRECTION, passed_exit=PASSED_EXIT)
         return min(float(caps[0]), v_max_mps)
+
+
+# the profile's correction of a bend already passed (decision 83) is the MPC's only: in the
+# policy's speed shield it lost 3 held-out safe completions by the clock (25 -> 23 of the
+# oracle's 41, accident + generated:accident:50:1000, 2026-12-24), the policy slowed at
+# every bend's exit for the driver's counter-steer, which its own steering does not make
+PASSED_EXIT = False
 
 
 def check_profile_decel(decel_mps2: float) -> float:

@@ -15,7 +15,8 @@ since decision 68 (``steered_profile``, the default) a short bend the steering c
 at speed is taken at the curvature it reaches, :func:`controllers.speed_profile.
 steered_admissible_speeds`, and since decision 70 (``exit_correction``, the default 1.0) the
 metres beyond each bend also at the steady turn of the driver's counter-steer there
-(:func:`controllers.speed_profile.exit_counter_curvature`); then
+(:func:`controllers.speed_profile.exit_counter_curvature`; since decision 83 also for
+the bend the profile's first point has just passed, :func:`passed_exit_speeds`); then
 the braking envelope at ``decel_mps2`` (:func:`controllers.speed_profile.braking_envelope`)
 bounds the plan's predicted speeds v_1..v_N. The bound never goes below the speed that
 braking at half the machine's limit reaches from the speed now (:data:`FLOOR_DECEL_SHARE`),
@@ -71,11 +72,13 @@ def path_heading_change(kappa, step_m: float) -> np.ndarray:
 def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, target_ltr: float,
                decel_mps2: float, speed_max_mps: float, wheelbase_m: float, bias: float = 0.0,
                rough: float = 0.0, steer_max_rad: float = math.pi / 2,
-               steer_rate_radps: float | None = None, counter_steer: float = 0.0) -> np.ndarray:
+               steer_rate_radps: float | None = None, counter_steer: float = 0.0,
+               passed_exit: bool = True) -> np.ndarray:
     """The profile's speed bound [m/s] at the distances ``ahead_m`` (module docstring);
     ``bank_rad`` the measured (roll, pitch) [rad], turned with the path's heading as the
     MPC's terrain preview does (``estimator.models.bank_after_yaw``: a bend onto a side
-    slope is seen before it), or the roll alone (held)."""
+    slope is seen before it), or the roll alone (held). ``passed_exit``: the correction of
+    a bend already passed too (decision 83; the MPC's, not the speed limiter's)."""
     points = profile_points(ahead_m, speed_max_mps, decel_mps2)
     early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
     kappa, _ = env.path_preview(points + early_m)
@@ -97,7 +100,7 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
             rate_radps=steer_rate_radps, bias=bias, rough=rough,
             softening_mps=SPEED_SOFTENING_MPS, counter_steer=counter_steer,
             lookahead=(env.driver.l_min, env.driver.k))
-        if counter_steer > 0.0 and abs(kappa[0]) < BEND_CURVATURE:
+        if passed_exit and counter_steer > 0.0 and abs(kappa[0]) < BEND_CURVATURE:
             v_adm = passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m, v_hi_mps,
                                        steer_rad, target_ltr, speed_max_mps, wheelbase_m,
                                        steer_max_rad, steer_rate_radps, counter_steer,
