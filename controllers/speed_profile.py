@@ -223,7 +223,7 @@ def passed_bend_counter_curvature(kappa_behind, steer_rad: float, speed_mps: flo
     the bend's end, just when the machine reached the exit at speed with its steering still
     unwinding (`gen_acc_s3_022`: an R 6 m bend onto a 16 deg side slope, the exit's speed
     caps 3.9 m/s, then 7.0 m/s from the bend's end on; the machine at 4.8 m/s, the driver's
-    counter-steer beyond the constraint, 3.5 m off the line). ``kappa_behind``: the path's
+    counter-steer beyond the constraint, 3.7 m off the line). ``kappa_behind``: the path's
     curvature at the points ``step_m`` apart behind the first (the last one ``step_m``
     behind it). The last bend in it (a run of |kappa| >= ``bend_curvature``) gives the
     counter-steer of ``share`` x tan(peak) / L, opposite to the bend, peak the larger of

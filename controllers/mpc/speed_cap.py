@@ -122,12 +122,16 @@ def passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m: float, v_hi_mps: fl
     k_c = passed_bend_counter_curvature(
         behind, steer_rad, v_hi_mps, kappa.size, PROFILE_STEP_M, wheelbase_m=wheelbase_m,
         steer_max_rad=steer_max_rad, rate_radps=rate_radps, share=share, lookahead=look)
-    if not k_c.any():
+    zone = np.flatnonzero(k_c)          # (the first points: admissible_speeds is pointwise)
+    if zone.size == 0:
         return v_adm
-    v_exit = admissible_speeds(p, speed_max_mps, k_c, alpha, target_ltr, bias=bias,
+    v_exit = admissible_speeds(p, speed_max_mps, k_c[zone],
+                               np.broadcast_to(alpha, k_c.shape)[zone], target_ltr, bias=bias,
                                rough=rough, softening_mps=SPEED_SOFTENING_MPS,
                                iterations=PROFILE_BISECTION_ITERATIONS)
-    return np.where(k_c != 0.0, np.minimum(v_adm, v_exit), v_adm)
+    out = np.array(v_adm, dtype=float)
+    out[zone] = np.minimum(out[zone], v_exit)
+    return out
 
 
 def capped_speed_bounds(ubz: np.ndarray, v_index, caps, v0_mps: float, dt_s: float,
