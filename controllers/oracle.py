@@ -121,11 +121,9 @@ class OracleController(_Capped):
             elif not safe(self.min_speed_mps):
                 cap, uncapped, feasible = self.min_speed_mps, False, False
             else:
-                lo, hi = self.min_speed_mps, top      # safe at lo, unsafe at (or above) hi
-                while hi - lo > self.tol_mps:
-                    mid = 0.5 * (lo + hi)
-                    lo, hi = (mid, hi) if safe(mid) else (lo, mid)
-                cap, uncapped, feasible = lo, False, True
+                # safe at the minimum, unsafe at (or above) the top
+                cap = highest_passing(self.min_speed_mps, top, safe, self.tol_mps)
+                uncapped, feasible = False, True
             done = None
             if self.completion and feasible:
                 done = self._completing_cap(cap, top, completes)
@@ -144,12 +142,8 @@ class OracleController(_Capped):
         hi = top if math.isinf(fastest) else fastest       # fails (not a safe completion)
         cap = hi - COMPLETION_STEP_MPS
         while cap >= self.min_speed_mps - 1e-9:
-            if completes(cap):
-                lo = cap                                   # completes at lo, not at hi
-                while hi - lo > self.tol_mps:
-                    mid = 0.5 * (lo + hi)
-                    lo, hi = (mid, hi) if completes(mid) else (lo, mid)
-                return lo
+            if completes(cap):                             # completes at cap, not at hi
+                return highest_passing(cap, hi, completes, self.tol_mps)
             hi, cap = cap, cap - COMPLETION_STEP_MPS
         return None
 
@@ -176,6 +170,15 @@ class OracleController(_Capped):
         if self.completion:
             s["oracle_completes"] = bool(r.get("completes", False))
         return s
+
+
+def highest_passing(lo: float, hi: float, passes, tol: float) -> float:
+    """Bisection: ``passes(lo)`` holds and ``passes(hi)`` does not; the highest cap found
+    that passes, within ``tol`` of the first that does not."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if passes(mid) else (lo, mid)
+    return lo
 
 
 def check_oracle_options(*, min_speed_mps: float | None = None, tol_mps: float | None = None,

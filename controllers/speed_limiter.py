@@ -35,6 +35,11 @@ from .speed_profile import admissible_speed, steady_turn_ltr
 # the bank allowance's ceiling below the cost's LTR limit (0.8 - 0.1 = 0.7): beyond it the
 # machine stops even with an allowance
 BANK_CEILING_MARGIN = 0.1
+# the profile's correction of a bend already passed (decision 83) is the MPC's only: in the
+# policy's speed shield it lost 3 held-out safe completions by the clock (25 -> 23 of the
+# oracle's 41, accident + generated:accident:50:1000, 2026-12-24), the policy slowed at
+# every bend's exit for the driver's counter-steer, which its own steering does not make
+PASSED_EXIT = False
 
 
 class SpeedLimiter(TimedController):
@@ -160,13 +165,6 @@ class SpeedLimiter(TimedController):
                           steer_max_rad=m.steer_max_rad, steer_rate_radps=m.steer_rate_radps,
                           counter_steer=EXIT_CORRECTION, passed_exit=PASSED_EXIT)
         return min(float(caps[0]), v_max_mps)
-
-
-# the profile's correction of a bend already passed (decision 83) is the MPC's only: in the
-# policy's speed shield it lost 3 held-out safe completions by the clock (25 -> 23 of the
-# oracle's 41, accident + generated:accident:50:1000, 2026-12-24), the policy slowed at
-# every bend's exit for the driver's counter-steer, which its own steering does not make
-PASSED_EXIT = False
 
 
 def check_profile_decel(decel_mps2: float) -> float:

@@ -100,7 +100,7 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
             rate_radps=steer_rate_radps, bias=bias, rough=rough,
             softening_mps=SPEED_SOFTENING_MPS, counter_steer=counter_steer,
             lookahead=(env.driver.l_min, env.driver.k))
-        if passed_exit and counter_steer > 0.0 and abs(kappa[0]) < BEND_CURVATURE:
+        if passed_exit and counter_steer > 0.0:
             v_adm = passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m, v_hi_mps,
                                        steer_rad, target_ltr, speed_max_mps, wheelbase_m,
                                        steer_max_rad, steer_rate_radps, counter_steer,
@@ -116,6 +116,8 @@ def passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m: float, v_hi_mps: fl
     bend the profile's first point has passed (decision 83, :func:`controllers.
     speed_profile.passed_bend_counter_curvature`; the path looked back over the longest
     zone, at full lock, at ``v_hi_mps``)."""
+    if abs(kappa[0]) >= BEND_CURVATURE:      # still in the profile: its exit's zone is there
+        return v_adm
     look = (env.driver.l_min, env.driver.k)
     back_m = math.ceil(float(exit_zone_m(v_hi_mps, steer_max_rad, rate_radps, *look)))
     behind, _ = env.path_preview(early_m - PROFILE_STEP_M * np.arange(back_m, 0, -1))
