@@ -280,12 +280,195 @@ e1:
     return NULL;
 }
 
+
+/* ---- the driver's line (controllers.driver_line.line_error_m, decision 84) ------------
+ * line_error(xy, s, idx, x, y, psi, r, u, n_max, n_sub, h, rate, scored_m, end_m, window_m,
+ *            l_min, k_la, wheelbase, steer_max, C_f, C_r, m, L_f, L_r, I_z, bank_r, bank_p,
+ *            yaw_now) -> the line's largest |lateral error| [m]
+ *   xy: the route's samples (float64, n x 2), s: their arc lengths (float64, n)
+ * The Python loop's steps in its order: PurePursuitDriver.steer and .path_errors on
+ * Path.nearest / Path.point_at (np.interp's formula), the generated bank_after_yaw and
+ * yaw_model (rgest_bank, rgest_yaw). */
+typedef struct {
+    const double *xy, *s;
+    Py_ssize_t n;
+} Route;
+
+static void eval_gen(int (*f)(const casadi_real **, casadi_real **, casadi_int *,
+                              casadi_real *, int), const double *in, int n_in, double *out,
+                     int n_out)
+{
+    const casadi_real *arg[RGEST_SZ_ARG];
+    casadi_real *res[RGEST_SZ_RES];
+    casadi_int iw[RGEST_SZ_IW];
+    casadi_real w[RGEST_SZ_W];
+    int i;
+    for (i = 0; i < RGEST_SZ_ARG; i++) arg[i] = i < n_in ? &in[i] : 0;
+    for (i = 0; i < RGEST_SZ_RES; i++) res[i] = i < n_out ? &out[i] : 0;
+    f(arg, res, iw, w, 0);
+}
+
+/* np.searchsorted(s, v, side="right"): the first index with s[i] > v */
+static Py_ssize_t search_right(const Route *q, double v)
+{
+    Py_ssize_t lo = 0, hi = q->n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (q->s[mid] <= v) lo = mid + 1; else hi = mid;
+    }
+    return lo;
+}
+
+/* np.interp(v, s, xy[:, col]) for s[0] <= v */
+static double interp(const Route *q, double v, int col)
+{
+    Py_ssize_t n = q->n, j;
+    if (v >= q->s[n - 1]) return q->xy[2 * (n - 1) + col];
+    if (v <= q->s[0]) return q->xy[col];
+    j = search_right(q, v) - 1;
+    if (q->s[j] == v) return q->xy[2 * j + col];
+    double slope = (q->xy[2 * (j + 1) + col] - q->xy[2 * j + col]) / (q->s[j + 1] - q->s[j]);
+    double out = slope * (v - q->s[j]) + q->xy[2 * j + col];
+    if (out != out) out = slope * (v - q->s[j + 1]) + q->xy[2 * (j + 1) + col];
+    return out;
+}
+
+/* Path.point_at */
+static void point_at(const Route *q, double v, double *px, double *py)
+{
+    Py_ssize_t n = q->n;
+    double length = q->s[n - 1];
+    if (v > length && n > 1) {
+        double dx = q->xy[2 * (n - 1)] - q->xy[2 * (n - 2)];
+        double dy = q->xy[2 * (n - 1) + 1] - q->xy[2 * (n - 2) + 1];
+        double norm = hypot(dx, dy);
+        norm = norm > 1e-12 ? norm : 1e-12;          /* max(float(np.hypot(*d)), 1e-12) */
+        *px = q->xy[2 * (n - 1)] + (v - length) * dx / norm;
+        *py = q->xy[2 * (n - 1) + 1] + (v - length) * dy / norm;
+        return;
+    }
+    v = v > 0.0 ? v : 0.0;
+    *px = interp(q, v, 0);
+    *py = interp(q, v, 1);
+}
+
+/* Path.nearest(x, y, hint, ahead_m=window): the first sample of least distance */
+static Py_ssize_t nearest(const Route *q, double x, double y, Py_ssize_t hint, double window)
+{
+    Py_ssize_t lo = hint - 10 > 0 ? hint - 10 : 0;
+    Py_ssize_t hi = search_right(q, q->s[hint] + window) + 1, i, best = lo;
+    hi = hi > lo + 1 ? hi : lo + 1;
+    hi = hi < q->n ? hi : q->n;
+    double d_best = 0.0;
+    for (i = lo; i < hi; i++) {
+        double d = hypot(q->xy[2 * i] - x, q->xy[2 * i + 1] - y);
+        if (i == lo || d < d_best) {
+            d_best = d;
+            best = i;
+        }
+    }
+    return best;
+}
+
+typedef struct {
+    double window, l_min, k_la, wheelbase, steer_max;
+} Pursuit;
+
+/* PurePursuitDriver.steer: the command [rad]; *s_out the nearest sample's arc length */
+static double pursuit(const Route *q, const Pursuit *d, Py_ssize_t *idx, double x, double y,
+                      double yaw, double u, double *s_out)
+{
+    *idx = nearest(q, x, y, *idx, d->window);
+    double s = q->s[*idx], tx, ty;
+    double ld = d->k_la * fabs(u);
+    ld = d->l_min > ld ? d->l_min : ld;               /* max(l_min, k |v|) */
+    point_at(q, s + ld, &tx, &ty);
+    double alpha = atan2(ty - y, tx - x) - yaw;
+    alpha = atan2(sin(alpha), cos(alpha));
+    double dist = hypot(tx - x, ty - y);
+    double delta = atan2(2.0 * d->wheelbase * sin(alpha), dist > 1e-3 ? dist : 1e-3);
+    double lo = delta > -d->steer_max ? delta : -d->steer_max;   /* max(-lim, delta) */
+    *s_out = s;
+    return d->steer_max < lo ? d->steer_max : lo;                 /* min(lim, ...) */
+}
+
+/* PurePursuitDriver.path_errors(...)[0] */
+static double lateral_error(const Route *q, Py_ssize_t idx, double x, double y)
+{
+    Py_ssize_t j = idx + 1 < q->n - 1 ? idx + 1 : q->n - 1;
+    Py_ssize_t i0 = j - 1 > 0 ? j - 1 : 0;
+    double tx = q->xy[2 * j] - q->xy[2 * i0], ty = q->xy[2 * j + 1] - q->xy[2 * i0 + 1];
+    double heading = atan2(ty, tx);
+    double dx = x - q->xy[2 * i0], dy = y - q->xy[2 * i0 + 1];
+    return -sin(heading) * dx + cos(heading) * dy;
+}
+
+static PyObject *line_error(PyObject *self, PyObject *args)
+{
+    PyObject *o_xy, *o_s;
+    Py_buffer b_xy, b_s;
+    Py_ssize_t idx, n_max, n_sub, i, k;
+    double x, y, psi, r, u, h, rate, scored, end, c_f, c_r, m, L_f, L_r, I_z, bank_r, bank_p;
+    double yaw_now;
+    Pursuit d;
+    if (!PyArg_ParseTuple(args, "OOndddddnndddddddddddddddddd", &o_xy, &o_s, &idx, &x, &y,
+                          &psi, &r, &u, &n_max, &n_sub, &h, &rate, &scored, &end, &d.window,
+                          &d.l_min, &d.k_la, &d.wheelbase, &d.steer_max, &c_f, &c_r, &m, &L_f,
+                          &L_r, &I_z, &bank_r, &bank_p, &yaw_now))
+        return NULL;
+    if (get_buffer(o_xy, &b_xy, 0, "xy") < 0) return NULL;
+    if (get_buffer(o_s, &b_s, 0, "s") < 0) {
+        PyBuffer_Release(&b_xy);
+        return NULL;
+    }
+    Route q = {b_xy.buf, b_s.buf, b_s.len / 8};
+    if (q.n < 2 || b_xy.len != 2 * b_s.len || idx < 0 || idx >= q.n) {
+        PyBuffer_Release(&b_s);
+        PyBuffer_Release(&b_xy);
+        PyErr_SetString(PyExc_ValueError, "line_error: xy must be (n, 2) and s (n,), n >= 2, "
+                        "and the start index within them");
+        return NULL;
+    }
+    double beta = 0.0, steer = 0.0, worst = 0.0;
+    for (i = 0; i < n_max; i++) {
+        double xr = x - L_r * cos(psi), yr = y - L_r * sin(psi), s;
+        double cmd = pursuit(&q, &d, &idx, xr, yr, psi, u, &s);
+        if (s >= scored) {
+            double e = fabs(lateral_error(&q, idx, xr, yr));
+            worst = e > worst ? e : worst;
+        }
+        if (s >= end) break;
+        for (k = 0; k < n_sub; k++) {
+            double ds = cmd - steer, in_b[3], in_y[11], out_y[2], a_r;
+            ds = ds > -rate ? ds : -rate;
+            steer += rate < ds ? rate : ds;
+            in_b[0] = bank_r; in_b[1] = bank_p; in_b[2] = psi - yaw_now;
+            eval_gen(rgest_bank, in_b, 3, &a_r, 1);
+            in_y[0] = u; in_y[1] = r; in_y[2] = beta; in_y[3] = steer; in_y[4] = c_f;
+            in_y[5] = c_r; in_y[6] = m; in_y[7] = L_f; in_y[8] = L_r; in_y[9] = I_z;
+            in_y[10] = a_r;
+            eval_gen(rgest_yaw, in_y, 11, out_y, 2);
+            x += u * cos(psi + beta) * h;
+            y += u * sin(psi + beta) * h;
+            psi += r * h;
+            r += out_y[0] * h;
+            beta += out_y[1] * h;
+        }
+    }
+    PyBuffer_Release(&b_s);
+    PyBuffer_Release(&b_xy);
+    return PyFloat_FromDouble(worst);
+}
+
 static PyMethodDef methods[] = {
     {"steered_speeds", steered_speeds, METH_VARARGS,
      "The steered admissible speeds of controllers.speed_profile, into out."},
+    {"line_error", line_error, METH_VARARGS,
+     "The driver's line's largest lateral error of controllers.driver_line.line_error_m."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_profile",
-                                    "The steered speed profile, compiled.", -1, methods};
+                                    "The steered speed profile and the driver's line, "
+                                    "compiled.", -1, methods};
 
 PyMODINIT_FUNC PyInit__profile(void) { return PyModule_Create(&module); }

@@ -19,6 +19,14 @@ U_MIN = 1.0                 # [m/s] observer and prediction frozen below this sp
 STEER_LIMIT_RAD = 0.7       # [rad] bound of the extrapolated steering (prediction)
 
 
+def yaw_substeps(p: VehicleParams, u: float, Cf: float, Cr: float, step_s: float) -> int:
+    """Explicit Euler on the yaw model (``models.yaw_model``): sub-steps of ``step_s`` so
+    that h |lambda| <= 0.5, with the fastest eigenvalue ~ (C_f + C_r)/(m u) + (C_f L_f^2 +
+    C_r L_r^2)/(u I_z) (also the driver's line's, ``controllers.driver_line``)."""
+    lam = (Cf + Cr) / (p.m * u) + (Cf * p.L_f ** 2 + Cr * p.L_r ** 2) / (u * p.I_z)
+    return max(1, int(math.ceil(step_s * lam / 0.5)))
+
+
 def clip_ltr(v: float) -> float:
     """LTR is physically within [-1, 1] (one side fully unloaded); the model's value is
     clipped there (beyond +-1 the model's wheel would pull on the ground)."""
@@ -149,10 +157,8 @@ class PredictionMixin:
 
     def _prediction_substeps(self, p: VehicleParams, u: float, Cf: float, Cr: float,
                              step_s: float) -> int:
-        """Explicit Euler on the yaw model: sub-steps so that h |lambda| <= 0.5, with the
-        fastest eigenvalue ~ (C_f + C_r)/(m u) + (C_f L_f^2 + C_r L_r^2)/(u I_z)."""
-        lam = (Cf + Cr) / (p.m * u) + (Cf * p.L_f ** 2 + Cr * p.L_r ** 2) / (u * p.I_z)
-        sub = max(1, int(math.ceil(step_s * lam / 0.5)))
+        """:func:`yaw_substeps`, and for the seed variant the roll pendulum's too."""
+        sub = yaw_substeps(p, u, Cf, Cr, step_s)
         if self.variant == "seed":
             sub = max(sub, int(math.ceil(step_s / 0.01)))    # the roll pendulum too
         return sub

@@ -36,6 +36,7 @@ from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
 from ..boom_guard import BOOM_GUARD_M, stop_boom_height_m
+from ..driver_line import LINE_ERROR_M
 from .inputs import SanitiseMixin
 from .boom_clearance import BoomLagObserver, clearance_parameters, guard_bounds
 from .feedback import OffsetFeedback
@@ -88,6 +89,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     steered_profile     -      that profile on the curvature the steering can reach
     exit_correction     -      that profile: the correction after a bend, x its curvature (0..2)
+    line_keeping        m      that profile: each bend at most the speed whose driver's line
+                               stays within this (0: off; 0.2..3; decision 84)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -108,19 +111,13 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  swerve_slack: float = SWERVE_SLACK, pin_margin: float = 0.0,
                  speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
                  pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
-                 exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0):
+                 exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0,
+                 line_keeping: float = LINE_ERROR_M):
+        options = {k: v for k, v in locals().items() if k not in ("self", "env", "wrap",
+                                                                 "__class__")}
         super().__init__(env)
         ctx, self.mp = self.ctx, self.ctx.machine
-        self.weights = self.check_options(
-            ctx.ltr_limit, self.mp, horizon_s=horizon_s, dt_s=dt_s, margin=margin,
-            weights=weights, solver=solver, max_iter=max_iter, bias_max=bias_max,
-            tighten_max=tighten_max, qpsol=qpsol, safe_boom_height_m=safe_boom_height_m,
-            max_plan_reuse=max_plan_reuse, ipopt_options=ipopt_options, compiled=compiled,
-            roughness_scale=roughness_scale, bias_mode=bias_mode, corridor_m=corridor_m,
-            spread_mode=spread_mode, boom_guard_m=boom_guard_m, steering=steering,
-            swerve_slack=swerve_slack, pin_margin=pin_margin, speed_profile=speed_profile,
-            profile_margin=profile_margin, pin_max_iter=pin_max_iter, exit_correction=exit_correction,
-            swerve_decel=swerve_decel)
+        self.weights = self.check_options(ctx.ltr_limit, self.mp, **options)   # (the table)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
@@ -147,7 +144,9 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self._lb_now = self._lbz         # this step's lower bounds (the boom guard's)
         self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
         self.set_steering(steering, swerve_slack, pin_margin, swerve_decel)
-        self.set_profile(speed_profile, profile_margin, steered_profile, exit_correction)
+        self.set_profile(speed_profile, profile_margin, steered_profile, exit_correction,
+                         line_keeping)
+        self._monitors += (self.line_keeping,) if self.line_keeping is not None else ()
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter, pin_max_iter)
@@ -273,22 +272,13 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         model_now = [float(v) for v in self._model_ltr_now(x0[0], x0[1], x0[2], vdot, P)]
         return self.feedback.update((info["ltr_la"], info["ltr_lo"]), model_now)
 
-    def _initial_guess(self, P) -> np.ndarray:
-        X, q = self._X, self._P.split(P)
-        z = np.zeros(X.size)
-        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
-            z[X.slices[name]] = q["x0"][i]
-        z[X.slices["vc"]], z[X.slices["dc"]] = q["v_ref"], q["d_ref"]
-        z[X.slices["hc"]] = q["h_ref"]
-        return z
-
     def _solve(self, P, warm_solver=None):
         """Solve from the warm start (by ``warm_solver``, default the warm one); the plan z
         or None (and counts a fallback). fatrop retries a failed warm solve once, cold from
         the same guess (its warm instance fails more often than ipopt's: 9 against 1
         fallbacks on the accidents without it), counted in ``stats()["cold_retries"]``."""
         if self._warm is None or not self._warm[1]:
-            z0 = self._initial_guess(P) if self._warm is None else self._warm[0]
+            z0 = self.model.initial_guess(P) if self._warm is None else self._warm[0]
             lam, solver = {}, self._solver_cold
         else:
             (z0, lam), solver = self._warm, warm_solver or self._solver

@@ -187,6 +187,16 @@ class MPCModel:
         self.lbg, self.ubg = np.array(lbg, float), np.array(ubg, float)
         self.nlp = {"x": z, "p": p, "f": J, "g": ca.vertcat(*g)}
 
+    def initial_guess(self, P) -> np.ndarray:
+        """A cold start: the measured state held, the references as the commands."""
+        X, q = self.X, self.P.split(P)
+        z = np.zeros(X.size)
+        for i, name in enumerate(("v", "d", "h", "ey", "epsi")):
+            z[X.slices[name]] = q["x0"][i]
+        z[X.slices["vc"]], z[X.slices["dc"]] = q["v_ref"], q["d_ref"]
+        z[X.slices["hc"]] = q["h_ref"]
+        return z
+
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,

@@ -8,6 +8,7 @@ from dataclasses import asdict
 from rollover_gym.params import ParameterError, check_range
 
 from ..boom_guard import check_guard_m
+from ..driver_line import LINE_ERROR_M
 from .feedback import BIAS_MODES, SPREAD_MODES
 from .model import MPCWeights
 from .speed_cap import EXIT_CORRECTION, SPEED_PROFILE
@@ -29,7 +30,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   boom_clearance=False, spread_mode="spread", boom_guard_m=1.0,
                   steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
                   profile_margin=0.0, pin_max_iter=PIN_MAX_ITER, exit_correction=EXIT_CORRECTION,
-                  swerve_decel=0.0, **_flags) -> MPCWeights:
+                  swerve_decel=0.0, line_keeping=LINE_ERROR_M, **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
     check_solver_choice(solver, qpsol, ipopt_options, compiled)
@@ -62,6 +63,8 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
         check_range("mpc.speed_profile", speed_profile, 0.2, 3.0)
     check_range("mpc.profile_margin", profile_margin, 0.0, 0.5)
     check_range("mpc.exit_correction", exit_correction, 0.0, 2.0)
+    if line_keeping != 0.0:
+        check_range("mpc.line_keeping", line_keeping, 0.2, 3.0)
     if spread_mode not in SPREAD_MODES:
         raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
                              f"{list(SPREAD_MODES)}")

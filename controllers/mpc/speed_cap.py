@@ -35,6 +35,7 @@ from rollover_gym.envs.preview import PREVIEW_ANTICIPATION
 from ..speed_profile import (BEND_CURVATURE, admissible_speeds, braking_envelope,
                              exit_zone_m, passed_bend_counter_curvature,
                              steered_admissible_speeds)
+from ..driver_line import LineKeeping
 from .roughness import SPEED_SOFTENING_MPS
 
 PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
@@ -73,12 +74,14 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
                decel_mps2: float, speed_max_mps: float, wheelbase_m: float, bias: float = 0.0,
                rough: float = 0.0, steer_max_rad: float = math.pi / 2,
                steer_rate_radps: float | None = None, counter_steer: float = 0.0,
-               passed_exit: bool = True) -> np.ndarray:
+               passed_exit: bool = True, line=None) -> np.ndarray:
     """The profile's speed bound [m/s] at the distances ``ahead_m`` (module docstring);
     ``bank_rad`` the measured (roll, pitch) [rad], turned with the path's heading as the
     MPC's terrain preview does (``estimator.models.bank_after_yaw``: a bend onto a side
     slope is seen before it), or the roll alone (held). ``passed_exit``: the correction of
-    a bend already passed too (decision 83; the MPC's, not the speed limiter's)."""
+    a bend already passed too (decision 83; the MPC's, not the speed limiter's). ``line``:
+    a callable (points [m from now], v_adm) -> v_adm bounding it further (decision 84's
+    line keeping, :class:`controllers.driver_line.LineKeeping`)."""
     points = profile_points(ahead_m, speed_max_mps, decel_mps2)
     early_m = PREVIEW_ANTICIPATION * env.driver.lookahead_m(v_hi_mps)
     kappa, _ = env.path_preview(points + early_m)
@@ -105,6 +108,8 @@ def speed_caps(env, p, ahead_m, v_hi_mps: float, steer_rad: float, bank_rad, tar
                                        steer_rad, target_ltr, speed_max_mps, wheelbase_m,
                                        steer_max_rad, steer_rate_radps, counter_steer,
                                        bias, rough)
+    if line is not None:
+        v_adm = line(points, v_adm)
     return braking_envelope(ahead_m, points, v_adm, decel_mps2)
 
 
@@ -160,13 +165,26 @@ class SpeedProfileMixin:
     speed_caps_mps = None
     steered_profile = True      # the curvature the steering reaches at speed (else the path's)
     counter_steer = 0.0         # the exit's correction, a share of the bend's (0: off)
+    line_keeping = None         # decision 84: the driver's line's speed per bend (None: off)
 
     def set_profile(self, decel_mps2: float, margin: float, steered: bool,
-                    exit_correction: float) -> None:
+                    exit_correction: float, line_keeping: float = 0.0) -> None:
         """The profile's options (``MPCController``'s speed_profile, profile_margin,
-        steered_profile, exit_correction; checked by ``.options``)."""
+        steered_profile, exit_correction, line_keeping; checked by ``.options``)."""
         self.speed_profile, self.profile_margin = float(decel_mps2), float(margin)
         self.steered_profile, self.counter_steer = bool(steered), float(exit_correction)
+        self.line_keeping = LineKeeping(line_keeping) if line_keeping > 0.0 else None
+
+    def _line_bound(self, env, p, q):
+        """Decision 84's bound of the admissible speeds (None: off); a new episode (a new
+        route) starts its bends afresh."""
+        if self.line_keeping is None:
+            return None
+        bank = (float(q["bank"][0]), float(q["bank"][1]))
+        yaw = float(env.last_measurement["yaw_rad"])
+        return lambda points, v_adm: self.line_keeping.bounded(
+            env, p, points, v_adm, bank, yaw, self.mp.speed_max_mps, BEND_CURVATURE,
+            self.ctx.dt_s)
 
     def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
         """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
@@ -185,7 +203,7 @@ class SpeedProfileMixin:
                           bias=float(q["bias"][0]), rough=float(q["rough"][0]),
                           steer_max_rad=m.steer_max_rad,
                           steer_rate_radps=m.steer_rate_radps if self.steered_profile else None,
-                          counter_steer=self.counter_steer)
+                          counter_steer=self.counter_steer, line=self._line_bound(env, p, q))
         self.speed_caps_mps = caps
         self._ub_plan = capped_speed_bounds(self._ubz, self._X.slices["v"], caps, v0,
                                             self.dt, m.brake_decel_max_mps2)

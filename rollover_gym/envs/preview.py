@@ -20,6 +20,11 @@ PREVIEW_ANTICIPATION = 0.5
 class PlanPreview:
     """The env's previews of the plan ahead (module docstring)."""
 
+    @property
+    def progress_m(self) -> float:
+        """The machine's progress along the route [m of arc length] (the previews' origin)."""
+        return self._s
+
     def path_preview(self, ahead_m) -> tuple[np.ndarray, np.ndarray]:
         """The planned path ahead of the machine: (curvature [1/m], + = left; the driver's
         speed intent [m/s]) at the distances ``ahead_m`` [m] beyond the current progress.

@@ -1,0 +1,193 @@
+"""The driver's line through a bend at a speed (decision 84, ``controllers/driver_line.py``):
+the pure-pursuit driver on the seed's bicycle model, checked against closed forms and the
+simulator, and the MPC's speed profile that keeps it on the tramline."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rollover_gym  # noqa: F401
+from controllers import MPCController, run_episode
+from controllers import driver_line as DL
+from controllers.oracle import _Capped
+from rollover_gym.envs.driver import PurePursuitDriver
+from rollover_gym.params import MachineParams, ParameterError
+from rollover_gym.scenarios.route import Path, Segment
+
+ID = rollover_gym.ENV_ID
+DT = 0.05
+
+
+@pytest.fixture(scope="module")
+def params():
+    env = gym.make(ID, scenario="smoke_uturn")
+    env.reset(seed=0)
+    u = env.unwrapped
+    p = u.vehicle_params(1.0, u.control_context().machine.cylinder_output_m(1.5))
+    env.close()
+    return p
+
+
+def _driver(segments):
+    return PurePursuitDriver(MachineParams(), Path([Segment(**s) for s in segments]))
+
+
+def _stiffness(p, coeff=DL.LINE_CORNERING_COEFF):
+    return coeff * p.m * 9.81 / 2.0
+
+
+def test_across_a_side_slope_the_line_settles_at_the_pure_pursuit_crab_offset(params):
+    """Independent reference: on a straight across a slope of bank a_r, with the axle
+    stiffnesses split by the loads (C_f L_f = C_r L_r) the steady state of the yaw model
+    has delta = 0 and a sideslip beta = -m g sin(a_r) / (C_f + C_r); the rear axle moves
+    along the path, so the heading is -beta, and pure pursuit commands delta = 0 only when
+    its goal point l_d ahead lies on the heading: the offset is e = l_d tan(beta) (downhill).
+    With c = 4 /rad (C = c m g / 2), a_r = 0.1 rad, l_d = 4 m: beta = -sin(0.1) / 4, e =
+    -0.100 m. Tolerance 2 mm: the line is scored over its last 20 m, after 100 m to settle
+    (the transient decays over ~2 look-aheads)."""
+    p, drv = params, _driver([dict(kind="straight", length_m=160.0)])
+    bank = 0.1
+    e = DL.line_error_m(drv, p, _stiffness(p), 0.0, 120.0, 140.0, 2.0, (bank, 0.0), 0.0,
+                        drv.m.steer_rate_radps, DT)
+    beta = -math.sin(bank) * p.m * 9.81 / (2.0 * _stiffness(p))
+    assert e == pytest.approx(abs(drv.lookahead_m(2.0) * math.tan(beta)), abs=0.002)
+
+
+def test_on_a_flat_circle_at_a_crawl_the_line_converges_to_the_path(params):
+    """Independent reference: a kinematic pure pursuit on a circle of radius R has no
+    steady-state error (the arc through the machine, tangent to its heading, through a goal
+    point on the circle is the circle itself when r = R: 2 r (r - R cos t) = r^2 + R^2 -
+    2 r R cos t gives r = R). At 1 m/s the bicycle is near kinematic (slip angles of
+    ~0.01 rad): over the last quarter of a 360 deg R 20 m arc, within 3 cm."""
+    p = params
+    drv = _driver([dict(kind="straight", length_m=20.0),
+                   dict(kind="arc", radius_m=20.0, angle_deg=360.0),
+                   dict(kind="straight", length_m=20.0)])
+    arc_end = 20.0 + 2 * math.pi * 20.0
+    e = DL.line_error_m(drv, p, _stiffness(p), 0.0, arc_end - 30.0, arc_end - 5.0, 1.0,
+                        (0.0, 0.0), 0.0, drv.m.steer_rate_radps, DT)
+    assert e < 0.03
+
+
+def test_the_line_against_the_simulator_on_an_r6_bend_onto_a_side_slope():
+    """The simulator's ground truth: the driver at a constant speed cap through
+    gen_acc_s3_021's R 6 m bend onto a 16 deg side slope leaves the line by 0.51 m at
+    2.5 m/s and 5.5 m at 3.3 m/s (measured, 2026-12-24); the line simulated from on the path
+    with the bank the machine measures at the start: within the 0.8 m budget at 2.5 m/s,
+    beyond the 1.0 m tramline at 3.3, and the line-keeping speed between them."""
+    env = gym.make(ID, scenario="gen_acc_s3_021")
+    env.reset(seed=0)
+    real = {}
+    for cap in (2.5, 3.3):
+        t = run_episode(env, _Capped(env, cap), seed=0)
+        real[cap] = env.unwrapped.route.distances([x["x_m"] for x in t],
+                                                  [x["y_m"] for x in t]).max()
+    env.reset(seed=0)
+    e = env.unwrapped
+    meas, m = e.last_measurement, e.driver.m
+    p = e.vehicle_params(meas["tank_fill"], meas["cylinder_output_m"])
+    (b0, b1), = DL.manoeuvres(e.route, 0.01)
+    bank = (meas["roll_rad"], meas["pitch_rad"])
+
+    def line(u):
+        span = DL.bend_span_m(e.driver, b0, b1, u, m.steer_max_rad, m.steer_rate_radps)
+        return DL.line_error_m(e.driver, p, _stiffness(p), *span, u, bank, meas["yaw_rad"],
+                               m.steer_rate_radps, DT)
+
+    assert real[2.5] < 0.8 and real[3.3] > 1.0
+    assert line(2.5) < 0.8 and line(3.3) > 1.0
+    u = DL.line_keeping_speed(e.driver, p, _stiffness(p), b0, b1, m.speed_max_mps, bank,
+                              meas["yaw_rad"], m.steer_max_rad, m.steer_rate_radps, DT)
+    assert 2.5 < u < 3.3
+    env.close()
+
+
+def test_a_gentle_bend_keeps_the_top_speed_and_a_lane_change_its_plateau(params):
+    """An R 100 m bend: the line keeps at the top speed (no cap). A lane change whose line
+    is worse at 3-4 m/s than at 5-6 (the pure pursuit's resonance with its arcs, measured in
+    the simulator on gen_acc_s1000_044: 1.7 and 4.1 m off against 0.91 and 0.84): the
+    plateau's speed, not a crawl below the hole."""
+    p = params
+    gentle = _driver([dict(kind="straight", length_m=30.0),
+                      dict(kind="arc", radius_m=100.0, angle_deg=30.0),
+                      dict(kind="straight", length_m=60.0)])
+    m = gentle.m
+    args = (0.0, 0.0), 0.0, m.steer_max_rad, m.steer_rate_radps, DT
+    assert DL.line_keeping_speed(gentle, p, _stiffness(p), 30.0, 82.0, m.speed_max_mps,
+                                 *args) == m.speed_max_mps
+    env = gym.make(ID, scenario="gen_acc_s1000_044")
+    env.reset(seed=0)
+    e = env.unwrapped
+    (b0, b1), = DL.manoeuvres(e.route, 0.01)
+    speeds = [DL.line_error_m(e.driver, p, _stiffness(p),
+                              *DL.bend_span_m(e.driver, b0, b1, u, m.steer_max_rad,
+                                              m.steer_rate_radps),
+                              u, (0.0, 0.0), 0.0, m.steer_rate_radps, DT) for u in (3.5, 5.5)]
+    assert speeds[0] > speeds[1] + DL.HOLE_RISE_M           # the hole is there
+    assert DL.line_keeping_speed(e.driver, p, _stiffness(p), b0, b1, m.speed_max_mps,
+                                 *args) > 4.5
+    env.close()
+
+
+def test_bends_closer_than_the_gap_are_one_manoeuvre():
+    route = Path([Segment("straight", 20.0), Segment("arc", radius_m=10.0, angle_deg=30.0),
+                  Segment("straight", 4.0), Segment("arc", radius_m=10.0, angle_deg=-30.0),
+                  Segment("straight", 30.0), Segment("arc", radius_m=10.0, angle_deg=30.0),
+                  Segment("straight", 20.0)])
+    bends = DL.manoeuvres(route, 0.01)
+    assert len(bends) == 2                          # the S (4 m apart), then the last arc
+    assert bends[0][0] == pytest.approx(20.0, abs=1.5)
+    assert bends[1][0] - bends[0][1] > DL.MERGE_GAP_M
+
+
+def test_the_mpc_keeps_the_tramline_through_the_r6_bend_with_line_keeping():
+    """Closed loop, gen_acc_s3_021 (seed 0): without the line's cap the MPC entered the bend
+    at 3.15 m/s and left the line by 1.5 m; with it (the default) within the 1.0 m
+    tramline, reaching the end, no tip-up."""
+    env = gym.make(ID, scenario="gen_acc_s3_021")
+    out = {}
+    for budget in (0.0, DL.LINE_ERROR_M):
+        ctl = MPCController(env, line_keeping=budget)
+        t = run_episode(env, ctl, seed=0)
+        out[budget] = (env.unwrapped.route.distances([x["x_m"] for x in t],
+                                                     [x["y_m"] for x in t]).max(),
+                       bool(t[-1]["is_success"]), any(x["tip_up"] for x in t))
+    assert out[0.0][0] > 1.0
+    err, reached, tipped = out[DL.LINE_ERROR_M]
+    assert err <= 1.0 and reached and not tipped
+    env.close()
+
+
+def test_the_line_keeping_option_is_checked():
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ParameterError, match="mpc.line_keeping"):
+        MPCController(env, line_keeping=-0.1)
+    with pytest.raises(ParameterError, match="mpc.line_keeping"):
+        MPCController(env, line_keeping=float("nan"))
+    env.close()
+
+
+@pytest.mark.skipif(DL._compiled is None, reason="the C extension is not built")
+@pytest.mark.parametrize("scenario", ["gen_acc_s3_021", "gen_acc_s1000_044",
+                                      "acc_field_uturn_downhill_cross30"])
+def test_the_compiled_line_is_the_python_line_bit_for_bit(scenario, monkeypatch):
+    """``controllers/_profile.c: line_error`` against the Python loop (the reference) at
+    speeds from a crawl to the top, where the line keeps and where it leaves by metres."""
+    env = gym.make(ID, scenario=scenario)
+    env.reset(seed=0)
+    e = env.unwrapped
+    meas, m = e.last_measurement, e.driver.m
+    p = e.vehicle_params(meas["tank_fill"], meas["cylinder_output_m"])
+    bank = (meas["roll_rad"], meas["pitch_rad"])
+    for b0, b1 in DL.manoeuvres(e.route, 0.01):
+        for u in (0.75, 1.0, 2.5, 3.15, 4.0, 6.9):
+            args = (e.driver, p, _stiffness(p), *DL.bend_span_m(
+                e.driver, b0, b1, u, m.steer_max_rad, m.steer_rate_radps), u, bank,
+                meas["yaw_rad"], m.steer_rate_radps, DT)
+            monkeypatch.setattr(DL, "COMPILED_LINE", False)
+            reference = DL.line_error_m(*args)
+            monkeypatch.setattr(DL, "COMPILED_LINE", True)
+            assert DL.line_error_m(*args) == reference
+    env.close()
