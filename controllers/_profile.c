@@ -21,6 +21,7 @@
 #include <stdlib.h>
 
 #include "_rollout_gen.h"
+#include "_gen_eval.h"
 
 
 typedef struct {
@@ -294,20 +295,6 @@ typedef struct {
     Py_ssize_t n;
 } Route;
 
-static void eval_gen(int (*f)(const casadi_real **, casadi_real **, casadi_int *,
-                              casadi_real *, int), const double *in, int n_in, double *out,
-                     int n_out)
-{
-    const casadi_real *arg[RGEST_SZ_ARG];
-    casadi_real *res[RGEST_SZ_RES];
-    casadi_int iw[RGEST_SZ_IW];
-    casadi_real w[RGEST_SZ_W];
-    int i;
-    for (i = 0; i < RGEST_SZ_ARG; i++) arg[i] = i < n_in ? &in[i] : 0;
-    for (i = 0; i < RGEST_SZ_RES; i++) res[i] = i < n_out ? &out[i] : 0;
-    f(arg, res, iw, w, 0);
-}
-
 /* np.searchsorted(s, v, side="right"): the first index with s[i] > v */
 static Py_ssize_t search_right(const Route *q, double v)
 {
@@ -443,11 +430,11 @@ static PyObject *line_error(PyObject *self, PyObject *args)
             ds = ds > -rate ? ds : -rate;
             steer += rate < ds ? rate : ds;
             in_b[0] = bank_r; in_b[1] = bank_p; in_b[2] = psi - yaw_now;
-            eval_gen(rgest_bank, in_b, 3, &a_r, 1);
+            eval(rgest_bank, in_b, 3, &a_r, 1);
             in_y[0] = u; in_y[1] = r; in_y[2] = beta; in_y[3] = steer; in_y[4] = c_f;
             in_y[5] = c_r; in_y[6] = m; in_y[7] = L_f; in_y[8] = L_r; in_y[9] = I_z;
             in_y[10] = a_r;
-            eval_gen(rgest_yaw, in_y, 11, out_y, 2);
+            eval(rgest_yaw, in_y, 11, out_y, 2);
             x += u * cos(psi + beta) * h;
             y += u * sin(psi + beta) * h;
             psi += r * h;

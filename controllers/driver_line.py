@@ -232,6 +232,22 @@ class LineKeeping:
             self._bends = manoeuvres(route, bend_curvature)
         return self._bends
 
+    def _bend_speed(self, env, p, c: float, i: int, b0: float, b1: float, now: float,
+                    bank_rad, yaw_now_rad: float, speed_max_mps: float, dt_s: float) -> float:
+        """Bend ``i``'s line-keeping speed: searched again every REFRESH_STEPS calls while
+        the machine has not reached its simulated span, never raised (a cap that comes and
+        goes brakes and accelerates), then kept."""
+        m, found = env.driver.m, self._found.get(i)
+        if found is not None and (now >= found[1] or self._calls - found[2] < REFRESH_STEPS):
+            return found[0]
+        u = line_keeping_speed(env.driver, p, c, b0, b1, speed_max_mps, bank_rad, yaw_now_rad,
+                               m.steer_max_rad, m.steer_rate_radps, dt_s, self.error_m,
+                               self.excess_m)
+        start, _, _ = bend_span_m(env.driver, b0, b1, u, m.steer_max_rad, m.steer_rate_radps)
+        u = u if found is None else min(u, found[0])
+        self._found[i] = (u, start, self._calls)
+        return u
+
     def bounded(self, env, p, at_m, v_adm, bank_rad, yaw_now_rad: float, speed_max_mps: float,
                 bend_curvature: float, dt_s: float):
         """``v_adm`` (at the machine's distances ``at_m`` from now) at most each bend's
@@ -246,19 +262,9 @@ class LineKeeping:
             look = env.driver.lookahead_m(speed_max_mps)
             if b1 + EXIT_LOOKAHEADS * (look + speed_max_mps * m.steer_max_rad
                                        / m.steer_rate_radps) < at[0] or b0 > at[-1]:
-                continue
-            found = self._found.get(i)
-            inside = found is not None and now >= found[1]
-            if not inside and (found is None or self._calls - found[2] >= REFRESH_STEPS):
-                u = line_keeping_speed(env.driver, p, c, b0, b1, speed_max_mps, bank_rad,
-                                       yaw_now_rad, m.steer_max_rad, m.steer_rate_radps, dt_s,
-                                       self.error_m, self.excess_m)
-                start, _, _ = bend_span_m(env.driver, b0, b1, u, m.steer_max_rad,
-                                          m.steer_rate_radps)
-                if found is not None:           # (never raised while it is ahead: a cap
-                    u = min(u, found[0])        # that comes and goes brakes and accelerates)
-                found = self._found[i] = (u, start, self._calls)
-            u = found[0]
+                continue                                # (not in the profile's reach)
+            u = self._bend_speed(env, p, c, i, b0, b1, now, bank_rad, yaw_now_rad,
+                                 speed_max_mps, dt_s)
             if u >= speed_max_mps:
                 continue
             look = env.driver.lookahead_m(u)

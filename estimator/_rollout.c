@@ -16,21 +16,7 @@
 #include <math.h>
 
 #include "_rollout_gen.h"
-
-typedef int (*gen_fn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
-
-/* one generated function on scalars: in[0..n_in), out[0..n_out) */
-static void eval(gen_fn f, const double *in, int n_in, double *out, int n_out)
-{
-    const casadi_real *arg[RGEST_SZ_ARG];
-    casadi_real *res[RGEST_SZ_RES];
-    casadi_int iw[RGEST_SZ_IW];
-    casadi_real w[RGEST_SZ_W];
-    int i;
-    for (i = 0; i < RGEST_SZ_ARG; i++) arg[i] = i < n_in ? &in[i] : 0;
-    for (i = 0; i < RGEST_SZ_RES; i++) res[i] = i < n_out ? &out[i] : 0;
-    f(arg, res, iw, w, 0);
-}
+#include "_gen_eval.h"
 
 /* = PredictionMixin._prediction_substeps for the corrected variant: explicit Euler on the
  * yaw model with h |lambda| <= 0.5 */

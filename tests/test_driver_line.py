@@ -5,7 +5,6 @@ simulator, and the MPC's speed profile that keeps it on the tramline."""
 import math
 
 import gymnasium as gym
-import numpy as np
 import pytest
 
 import rollover_gym  # noqa: F401
