@@ -40,7 +40,7 @@ import numpy as np
 from estimator import models as M
 from estimator.prediction import yaw_substeps
 
-from .speed_profile import bend_runs
+from .speed_profile import bend_runs, exit_zone_m
 
 try:                    # the line's loop in C (controllers/_profile.c); optional at install
     from . import _profile as _compiled
@@ -132,12 +132,19 @@ def line_error_m(driver, p, cornering_stiffness: float, start_m: float, scored_m
     return worst
 
 
+def exit_zone(driver, speed_mps: float, steer_max_rad: float, steer_rate_radps: float) -> float:
+    """Decision 70's exit zone [m] of the ``driver`` at ``speed_mps`` from full lock
+    (``controllers.speed_profile.exit_zone_m``)."""
+    return float(exit_zone_m(speed_mps, steer_max_rad, steer_rate_radps, driver.l_min,
+                             driver.k))
+
+
 def bend_span_m(driver, bend_start_m: float, bend_end_m: float, speed_mps: float,
                 steer_max_rad: float, steer_rate_radps: float) -> tuple[float, float, float]:
     """(start, scored from, end) [m of arc length] of the line simulated for a bend (the
     end within the route: beyond it the driver steers for a line that is not there)."""
     look = driver.lookahead_m(speed_mps)
-    zone = look + speed_mps * steer_max_rad / steer_rate_radps          # decision 70's zone
+    zone = exit_zone(driver, speed_mps, steer_max_rad, steer_rate_radps)
     return (max(0.0, bend_start_m - LEAD_LOOKAHEADS * look),
             bend_start_m - SCORED_LOOKAHEADS * look,
             min(driver.path.length_m, bend_end_m + EXIT_LOOKAHEADS * zone))
@@ -257,18 +264,18 @@ class LineKeeping:
         m, now = env.driver.m, float(env.progress_m)
         at = now + np.asarray(at_m, dtype=float)
         out = np.array(v_adm, dtype=float)
-        c = LINE_CORNERING_COEFF * p.m * M.G / 2.0
+        c = M.axle_cornering_stiffness(LINE_CORNERING_COEFF, p.m)
         for i, (b0, b1) in enumerate(self._route_bends(env.route, bend_curvature)):
-            look = env.driver.lookahead_m(speed_max_mps)
-            if b1 + EXIT_LOOKAHEADS * (look + speed_max_mps * m.steer_max_rad
-                                       / m.steer_rate_radps) < at[0] or b0 > at[-1]:
+            reach = EXIT_LOOKAHEADS * exit_zone(env.driver, speed_max_mps, m.steer_max_rad,
+                                                m.steer_rate_radps)
+            if b1 + reach < at[0] or b0 > at[-1]:
                 continue                                # (not in the profile's reach)
             u = self._bend_speed(env, p, c, i, b0, b1, now, bank_rad, yaw_now_rad,
                                  speed_max_mps, dt_s)
             if u >= speed_max_mps:
                 continue
-            look = env.driver.lookahead_m(u)
-            zone = look + u * m.steer_max_rad / m.steer_rate_radps
-            span = (at >= b0 - SCORED_LOOKAHEADS * look) & (at <= b1 + zone)
+            zone = exit_zone(env.driver, u, m.steer_max_rad, m.steer_rate_radps)
+            span = ((at >= b0 - SCORED_LOOKAHEADS * env.driver.lookahead_m(u))
+                    & (at <= b1 + zone))
             out[span] = np.minimum(out[span], u)
         return out

@@ -270,7 +270,7 @@ class LTREstimator(ObserverMixin, PredictionMixin):
         if self._C is None:
             # initial guess: C = c0 * (m g / 2), the mean axle load times a cornering
             # coefficient c0 [1/rad] (4-8 for agricultural tyres)
-            self._C0 = self.c0_per_newton * p.m * M.G / 2.0
+            self._C0 = M.axle_cornering_stiffness(self.c0_per_newton, p.m)
             self._C = self._C0
             self._r_hat = z["yaw_rate_radps"]
             self._ax, self._ay = z["acc_x_mps2"], a_y

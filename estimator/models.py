@@ -44,6 +44,12 @@ def yaw_model(bk, u, psi_d, beta, delta, Cf, Cr, m, Lf, Lr, Iz, alpha_r):
     return psi_dd, beta_d
 
 
+def axle_cornering_stiffness(coeff_per_rad, m):
+    """The seed's cornering stiffness C of an axle [N/rad] from a cornering coefficient
+    [1/rad per unit load] and the mass: coeff x the mean axle load m g / 2."""
+    return coeff_per_rad * m * G / 2.0
+
+
 def axle_stiffness(C, Lf, Lr, split: str = "equal"):
     """(C_f, C_r) from the global cornering stiffness C.
 

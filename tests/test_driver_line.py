@@ -11,6 +11,7 @@ import rollover_gym  # noqa: F401
 from controllers import MPCController, run_episode
 from controllers import driver_line as DL
 from controllers.oracle import _Capped
+from estimator.models import G, axle_cornering_stiffness
 from rollover_gym.envs.driver import PurePursuitDriver
 from rollover_gym.params import MachineParams, ParameterError
 from rollover_gym.scenarios.route import Path, Segment
@@ -34,7 +35,7 @@ def _driver(segments):
 
 
 def _stiffness(p, coeff=DL.LINE_CORNERING_COEFF):
-    return coeff * p.m * 9.81 / 2.0
+    return axle_cornering_stiffness(coeff, p.m)
 
 
 def test_across_a_side_slope_the_line_settles_at_the_pure_pursuit_crab_offset(params):
@@ -50,7 +51,7 @@ def test_across_a_side_slope_the_line_settles_at_the_pure_pursuit_crab_offset(pa
     bank = 0.1
     e = DL.line_error_m(drv, p, _stiffness(p), 0.0, 120.0, 140.0, 2.0, (bank, 0.0), 0.0,
                         drv.m.steer_rate_radps, DT)
-    beta = -math.sin(bank) * p.m * 9.81 / (2.0 * _stiffness(p))
+    beta = -math.sin(bank) * p.m * G / (2.0 * _stiffness(p))
     assert e == pytest.approx(abs(drv.lookahead_m(2.0) * math.tan(beta)), abs=0.002)
 
 
