@@ -5,6 +5,7 @@ simulator, and the MPC's speed profile that keeps it on the tramline."""
 import math
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import rollover_gym  # noqa: F401
@@ -190,4 +191,34 @@ def test_the_compiled_line_is_the_python_line_bit_for_bit(scenario, monkeypatch)
             reference = DL.line_error_m(*args)
             monkeypatch.setattr(DL, "COMPILED_LINE", True)
             assert DL.line_error_m(*args) == reference
+    env.close()
+
+
+def test_a_bends_cap_is_never_raised_while_ahead_and_kept_inside(params, monkeypatch):
+    """LineKeeping searches a bend ahead again every REFRESH_STEPS calls (the measured bank
+    changes) but keeps the lower of the searches (a cap that comes and goes brakes and
+    accelerates the machine), and once the machine is in the bend's simulated span it
+    searches no more. Searches stubbed: 3.0, then 4.0, then 2.0 m/s."""
+    env = gym.make(ID, scenario="gen_acc_s3_021")
+    env.reset(seed=0)
+    e, m = env.unwrapped, env.unwrapped.driver.m
+    speeds = iter([3.0, 4.0, 2.0])
+    monkeypatch.setattr(DL, "line_keeping_speed", lambda *a, **k: next(speeds))
+    lk = DL.LineKeeping()
+    (b0, _), = DL.manoeuvres(e.route, 0.01)
+    at = np.arange(0.0, 80.0)
+    free = np.full(at.size, m.speed_max_mps)
+
+    def cap():
+        out = lk.bounded(e, params, at, free, (0.0, 0.0), 0.0, m.speed_max_mps, 0.01, DT)
+        return float(out[int(b0)])                  # the machine at 0 m, the bend at b0
+
+    assert cap() == 3.0
+    for _ in range(DL.REFRESH_STEPS - 1):
+        assert cap() == 3.0                         # not searched again yet
+    assert cap() == 3.0                             # searched (4.0), not raised
+    monkeypatch.setattr(type(e), "progress_m", property(lambda self: b0))   # in the span
+    for _ in range(DL.REFRESH_STEPS + 1):
+        lk.bounded(e, params, at, free, (0.0, 0.0), 0.0, m.speed_max_mps, 0.01, DT)
+    assert next(speeds) == 2.0                      # the third search never ran
     env.close()
