@@ -549,14 +549,52 @@ def test_infeasible_recovery_hysteresis():
 
 def test_the_tightening_never_makes_standing_still_infeasible():
     """The tightening (2 sigma of the moving model's error) is capped to what the rest
-    floor leaves; where the floor itself exceeds a limit there is no room at all."""
+    floor leaves, each row by its own room (axes to ``limit``, the diagonal rows +-(la + lo)
+    and +-(la - lo) to ``diagonal_limit``); where the floor exceeds a limit, no room."""
     from controllers.mpc.recovery import cap_tightening, rest_floor_excess
-    assert cap_tightening(0.60, 0.0, (0.2, 0.1), 0.65, 0.85) == pytest.approx((0.05, 0.1))
-    t_la, t_lo = cap_tightening(0.40, 0.30, (0.2, 0.2), 0.65, 0.85)   # diagonal: 0.15 left
-    assert t_la + t_lo == pytest.approx(0.15) and t_la == pytest.approx(t_lo)
-    assert cap_tightening(-0.70, 0.0, (0.2, 0.0), 0.65, 0.85) == (0.0, 0.0)
+    assert cap_tightening(0.60, 0.0, (0.2, 0.1, 0.3, 0.3), 0.65, 0.85) == pytest.approx(
+        (0.05, 0.1, 0.25, 0.25))
+    t = cap_tightening(0.40, 0.30, (0.2, 0.2, 0.4, 0.4), 0.65, 0.85)   # la + lo: 0.15 left
+    assert t == pytest.approx((0.2, 0.2, 0.15, 0.4))
+    t = cap_tightening(0.40, -0.30, (0.2, 0.2, 0.4, 0.4), 0.65, 0.85)  # la - lo: 0.15 left
+    assert t == pytest.approx((0.2, 0.2, 0.4, 0.15))
+    assert cap_tightening(-0.70, 0.0, (0.2, 0.0, 0.2, 0.2), 0.65, 0.85) == pytest.approx(
+        (0.0, 0.0, 0.15, 0.15))
     assert rest_floor_excess(-0.70, 0.0, 0.65, 0.85) == pytest.approx(0.05)
     assert rest_floor_excess(0.40, -0.30, 0.65, 0.85) == pytest.approx(-0.15)
+
+
+def test_each_diagonal_row_is_tightened_by_its_own_errors_spread():
+    """Decision 85: the row s1 LTR_La + s2 LTR_Lo has the error s1 e_La + s2 e_Lo, whose
+    2 sigma is 2 sqrt(var_La + var_Lo + 2 s1 s2 cov). Errors that run against each other
+    (correlation -1: braking downhill into a bend) leave the sum rows untightened and the
+    difference rows at t_La + t_Lo; ``"sum"`` tightens every diagonal row by t_La + t_Lo;
+    a row's tightening never exceeds t_La + t_Lo (tighten_max bounds each axis)."""
+    from controllers.mpc.feedback import OffsetFeedback
+    rng = np.random.default_rng(2)
+    row, old = (OffsetFeedback(0.05, 0.3, 0.25, "two_sided", "spread", m) for m in ("row", "sum"))
+    for _ in range(40):
+        e = 0.05 * rng.standard_normal()
+        _, t_row = row.update((0.3 + e, 0.2 - e), (0.3, 0.2))     # e_Lo = -e_La
+        _, t_old = old.update((0.3 + e, 0.2 - e), (0.3, 0.2))
+    sigma = np.std(np.asarray(row._resid)[:, 0])
+    np.testing.assert_allclose(t_row[:2], 2 * sigma, rtol=1e-9)
+    assert t_row[2] == pytest.approx(0.0, abs=1e-12)
+    assert t_row[3] == pytest.approx(4 * sigma, rel=1e-9)
+    axes = t_row[0] + t_row[1]
+    np.testing.assert_array_equal(t_old, [t_row[0], t_row[1], axes, axes])
+    big = OffsetFeedback(0.05, 0.3, 0.1, "two_sided")
+    for _ in range(40):
+        e = 0.2 * rng.standard_normal()
+        _, t_big = big.update((e, e), (0.0, 0.0))              # correlation +1, 2 sigma > 0.1
+    assert t_big[:2] == pytest.approx([0.1, 0.1]) and t_big[2] == pytest.approx(0.2)
+    assert t_big[3] == pytest.approx(0.0, abs=1e-12)
+    from controllers import MPCController
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ValueError, match=r"mpc.diagonal_tube = 'max' is unknown; allowed: "
+                                         r"\['row', 'sum'\]"):
+        MPCController(env, diagonal_tube="max")
+    env.close()
 
 
 def test_the_one_sided_offset_never_lowers_the_prediction():

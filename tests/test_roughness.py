@@ -10,7 +10,8 @@ import pytest
 
 import rollover_gym  # noqa: F401
 from controllers import run_episode
-from controllers.mpc.roughness import DEADBAND_RADPM, PRIOR_RADPM, WINDOW_M, RoughnessMonitor
+from controllers.mpc.roughness import (DEADBAND_RADPM, PRIOR_FADE_M, PRIOR_RADPM, WINDOW_M,
+                                       RoughnessMonitor)
 
 ID = "rollover_gym:SprayerRollover-v0"
 DT = 0.05
@@ -74,7 +75,7 @@ def test_a_u_turn_across_a_slope_is_not_uneven_ground(monkeypatch):
             roll = math.atan(math.tan(a_r0) * math.cos(psi) + math.tan(a_p0) * math.sin(psi))
             pitch = math.atan(math.tan(a_p0) * math.cos(psi) - math.tan(a_r0) * math.sin(psi))
             mon.update(roll, pitch, 5.0, r if with_yaw else 0.0)
-            if k * DT > 3.0:              # the prior has faded (12 m at 5 m/s)
+            if k * DT > 3.0:              # the prior has faded (4 m at 5 m/s)
                 out = np.maximum(out, mon.roughness_radpm)
         return out
     assert np.all(worst(True) == 0.0)
@@ -86,15 +87,27 @@ def test_a_u_turn_across_a_slope_is_not_uneven_ground(monkeypatch):
     assert np.all(worst(False) > 0.007)
 
 
-def test_unmeasured_ground_is_rough_until_the_window_fills():
+def test_unmeasured_ground_is_rough_until_the_first_metres_are_measured():
+    """The prior fades over PRIOR_FADE_M of travel (decision 85: 4 m, the recent span;
+    it was the whole 12 m window), not over time: standing holds it."""
+    assert PRIOR_FADE_M == pytest.approx(4.0) and PRIOR_FADE_M < WINDOW_M
     mon = RoughnessMonitor(DT, angle_noise_std=0.0)
     assert np.all(mon.roughness_radpm == PRIOR_RADPM)
     _drive(mon, 0.0, 5.0)                       # standing: nothing measured, prior held
     assert np.all(mon.roughness_radpm == PRIOR_RADPM)
-    r, s = _drive(mon, 1.0, 0.5 * WINDOW_M)      # half the window on flat ground
+    r, s = _drive(mon, 1.0, 0.5 * PRIOR_FADE_M)  # half the fade on flat ground
     assert np.all(r == pytest.approx(0.5 * PRIOR_RADPM, rel=0.05))     # fading out
-    r, s = _drive(mon, 1.0, WINDOW_M, s0_m=s)
+    r, s = _drive(mon, 1.0, PRIOR_FADE_M, s0_m=s)
     assert np.all(r == 0.0)
+    # starting on bumps (roll 0.07 rad over 6 m: R 0.052 - 0.01 dead band, the 15 cm bumps'
+    # range) the measurement takes over as the prior fades: the first metres (a part of a
+    # wavelength) read low, R dips to 0.56 x the prior at 1.5 m, and is above it by 2.5 m
+    mon, s, seen = RoughnessMonitor(DT, angle_noise_std=0.0), 0.0, []
+    for _ in range(48):                         # 12 m at 1 m/s, looked at every 0.25 m
+        r, s = _drive(mon, 1.0, 0.25, amp_rad=0.07, s0_m=s)
+        seen.append(r[0])
+    assert min(seen) >= 0.5 * PRIOR_RADPM
+    assert min(seen[10:]) >= PRIOR_RADPM        # from 2.75 m on
 
 
 def test_rough_ground_stays_remembered_while_stopped():
@@ -126,8 +139,8 @@ def test_the_roughness_term_slows_the_plan_and_leaves_rest_alone():
         assert z is not None
         plans[name] = z[mpc._X.slices["v"]]
     assert plans["rough"].max() < plans["smooth"].max() - 0.3
-    t_la, _ = mpc.model.tightening({"tighten": (0.0, 0.0), "rough": (0.15, 0.075)}, 0.0)
-    assert float(t_la) == 0.0
+    t = mpc.model.tightening({"tighten": (0.0,) * 4, "rough": (0.15, 0.075)}, 0.0)
+    assert [float(x) for x in t] == [0.0] * 4
     env.close()
 
 

@@ -80,6 +80,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     boom_clearance      -      the lower boom tip >= 0.3 m above ground (.boom_clearance)
     boom_guard_m        m      below this tip clearance the boom is never lowered (0: off)
     spread_mode         -      the offset's tightening: ``"spread"``, ``"excess"``, ``"denoised"``
+    diagonal_tube       -      ``"row"``: each diagonal row its own spread; ``"sum"``: t_La + t_Lo
     steering            -      ``"free"``, or ``"speed_first"``: the driver's steering first
     swerve_slack        -      speed_first: the LTR slack beyond which it swerves (0..0.3)
     pin_margin          -      speed_first: the pinned plan's extra tightening (0..0.3)
@@ -112,7 +113,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
                  pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
                  exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0,
-                 line_keeping: float = LINE_ERROR_M):
+                 line_keeping: float = LINE_ERROR_M, diagonal_tube: str = "row"):
         options = {k: v for k, v in locals().items() if k not in ("self", "env", "wrap",
                                                                  "__class__")}
         super().__init__(env)
@@ -130,7 +131,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self.ipopt_options = dict(ipopt_options or {})
         self.terrain_preview, self.path_preview, self.disturbance_feedback = (
             terrain_preview, path_preview, disturbance_feedback)
-        self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode, spread_mode)
+        self.feedback = OffsetFeedback(ctx.dt_s, bias_max, tighten_max, bias_mode, spread_mode,
+                                       diagonal_tube)
         self.roughness = RoughnessMonitor(ctx.dt_s, np.multiply(GAIN, roughness_scale),
                                           angle_noise_std(env))
         self._monitors = (self.feedback, self.roughness, self.boom_lag, self.stall, self.yaw_gain)
@@ -243,7 +245,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         P = np.empty(self._P.size)
         rough = self.roughness.update(obs[ix["roll_rad"]], obs[ix["pitch_rad"]], v0,
                                       obs[ix["yaw_rate_radps"]])
-        vals = dict(bias=[0.0, 0.0], tighten=[0.0, 0.0], rough=rough, x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
+        vals = dict(bias=[0.0, 0.0], tighten=[0.0] * 4, rough=rough, x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
                         float(obs[ix["heading_error_rad"]])],
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
                     bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],

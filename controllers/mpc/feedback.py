@@ -23,6 +23,18 @@ already the conservative one.
 part (:func:`denoised_spread`): on a 32 % uphill start the estimate's LTR_Lo jitters by
 sigma ~0.03 from the sensors' noise alone, and the default spread tightened by 0.06 a
 constraint that the machine's static load transfer already held at 0.46 of 0.65.
+
+**The diagonal rows' own tube** (decision 85, ``diagonal_tube="row"``, the default). A
+wheel lifts where s1 LTR_La + s2 LTR_Lo reaches 1 (``MPCModel.ltr_rows``); that row's model
+error is s1 e_La + s2 e_Lo, whose spread is sqrt(var_La + var_Lo + 2 s1 s2 cov), not
+sigma_La + sigma_Lo (the sum assumed the two errors perfectly correlated with the row's
+signs). So the sum rows (+,+)/(-,-) are tightened by 2 x the spread of e_La + e_Lo, the
+difference rows by that of e_La - e_Lo, each at most t_La + t_Lo (never more than before).
+Braking downhill into a bend (``acc_downhill_turn_braking``) the two errors ran with
+correlation -0.7 to -0.9: where t_La + t_Lo exceeded 0.3, the active row's own spread was
+0.27 on average against 0.44, and the sum, at both bounds (0.25 + 0.25 of the diagonal's
+0.9), had left no plan but a stop in the bend. ``"sum"``: t_La + t_Lo on every diagonal
+row (the design before).
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ import numpy as np
 
 BIAS_MODES = ("one_sided", "two_sided")
 SPREAD_MODES = ("spread", "excess", "denoised")
+DIAGONAL_TUBES = ("row", "sum")
 BIAS_TAU_S = 0.5            # low-pass of the offset
 SPREAD_WINDOW_S = 2.0       # the raw offset's window for the 2 sigma tightening
 
@@ -47,13 +60,15 @@ def denoised_spread(resid) -> np.ndarray:
 
 
 class OffsetFeedback:
-    """``update(est, model_now)`` once per control step -> (bias, tightening), each a
-    (LTR_La, LTR_Lo) pair."""
+    """``update(est, model_now)`` once per control step -> (bias, tightening): the bias a
+    (LTR_La, LTR_Lo) pair, the tightening (t_La, t_Lo, t_sum, t_diff), the last two of the
+    diagonal rows s1 = s2 and s1 = -s2 (``MPCModel.ltr_rows``)."""
 
     def __init__(self, ctrl_dt_s: float, bias_max: float, tighten_max: float,
-                 mode: str = "one_sided", spread_mode: str = "spread"):
+                 mode: str = "one_sided", spread_mode: str = "spread",
+                 diagonal_tube: str = "row"):
         self.dt, self.bias_max, self.tighten_max = float(ctrl_dt_s), bias_max, tighten_max
-        self.mode, self.spread_mode = mode, spread_mode
+        self.mode, self.spread_mode, self.diagonal_tube = mode, spread_mode, diagonal_tube
         self.reset()
 
     def reset(self) -> None:
@@ -70,19 +85,29 @@ class OffsetFeedback:
         self._resid.append(raw if self.spread_mode == "spread"
                            else np.maximum(0.0, np.abs(est) - np.abs(model_now)))
         del self._resid[:-int(round(SPREAD_WINDOW_S / self.dt))]
-        r = np.asarray(self._resid)
-        if len(self._resid) <= 4:
-            sigma = np.zeros(2)
-        elif self.spread_mode == "spread":
-            sigma = np.std(r, axis=0)
-        elif self.spread_mode == "denoised":
-            sigma = denoised_spread(r)
-        else:
-            sigma = np.sqrt(np.mean(r ** 2, axis=0))
+        sigma = self._spreads(np.asarray(self._resid))
+        t_axes = np.minimum(self.tighten_max, 2.0 * sigma[:2])
+        t_diagonal = np.minimum(t_axes.sum(), 2.0 * sigma[2:])
+        if self.diagonal_tube == "sum":
+            t_diagonal[:] = t_axes.sum()
         bias = self.bias.copy()
         if self.mode == "one_sided":
             # off at once where the estimate falls below the model (a low-pass of only the
             # excess, fading in and out over tau, was measured too: it let the bumpy
             # cross-slope and the U-turn on 30 % reach 1.00 again)
             bias = np.where(np.abs(est) > np.abs(model_now), bias, 0.0)
-        return bias, np.minimum(self.tighten_max, 2.0 * sigma)
+        return bias, np.concatenate([t_axes, t_diagonal])
+
+    def _spreads(self, r) -> np.ndarray:
+        """The spread of the residual rows ``r`` (LTR_La, LTR_Lo) by ``spread_mode``, of
+        each axis and of their sum and difference (the diagonal rows' errors): 4 values,
+        0 with too few rows. "excess" (magnitudes, >= 0) counts the sum for both."""
+        if len(r) <= 4:
+            return np.zeros(4)
+        other = r[:, 0] + r[:, 1] if self.spread_mode == "excess" else r[:, 0] - r[:, 1]
+        r4 = np.column_stack([r, r[:, 0] + r[:, 1], other])
+        if self.spread_mode == "spread":
+            return np.std(r4, axis=0)
+        if self.spread_mode == "denoised":
+            return denoised_spread(r4)
+        return np.sqrt(np.mean(r4 ** 2, axis=0))

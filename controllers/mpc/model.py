@@ -200,7 +200,7 @@ class MPCModel:
     def _parameter_layout(self) -> Layout:
         N = self.N
         return Layout(x0=5, v_ref=N, d_ref=N, h_ref=N, kappa=N, bank=2, veh=9, w_path=1,
-                      bias=2, tighten=2, rough=2, corridor=N, kappa_term=1, boom=3, yaw_gain=1)
+                      bias=2, tighten=4, rough=2, corridor=N, kappa_term=1, boom=3, yaw_gain=1)
 
     def bank_roll(self, q, psi):
         """The ground's roll under the machine after yawing by psi (the terrain preview;
@@ -233,14 +233,15 @@ class MPCModel:
         return self.ltr_rows(la, lo, *self.tightening(q, v), s)
 
     @staticmethod
-    def ltr_rows(la, lo, t_la, t_lo, s) -> list:
+    def ltr_rows(la, lo, t_la, t_lo, t_sum, t_diff, s) -> list:
         """The soft |LTR| rows at a point: |LTR_La|, |LTR_Lo| + tightening <= ``limit`` + s
         (4 rows), then the diagonal: one wheel lifts when |LTR_La| + |LTR_Lo| reaches 1
         (F_wheel ~ F/4 (1 +- la +- lo) on a rigid four-wheel machine), 4 sign combinations
-        <= ``diagonal_limit`` + s."""
-        t_d = t_la + t_lo
+        <= ``diagonal_limit`` + s, each tightened by its own error's spread (``t_sum`` for
+        +-(la + lo), ``t_diff`` for +-(la - lo); :mod:`.feedback`, decision 85)."""
         return ([la + t_la - s, -la + t_la - s, lo + t_lo - s, -lo + t_lo - s]
-                + [la + lo + t_d - s, la - lo + t_d - s, -la + lo + t_d - s, -la - lo + t_d - s])
+                + [la + lo + t_sum - s, la - lo + t_diff - s, -la + lo + t_diff - s,
+                   -la - lo + t_sum - s])
 
     @staticmethod
     def corridor_constraints(ey, se, half_width) -> list:
@@ -251,12 +252,14 @@ class MPCModel:
 
     @staticmethod
     def tightening(q, v):
-        """(t_la, t_lo) at a predicted point of speed v: the offset's spread plus the
-        roughness term, ``q["rough"]`` (GAIN x R, :mod:`.roughness`) times v sqrt(v +
-        0.05): 0 at rest, with a finite curvature there."""
+        """(t_la, t_lo, t_sum, t_diff) at a predicted point of speed v: the offset's spread
+        (per axis and per diagonal row, :mod:`.feedback`) plus the roughness term,
+        ``q["rough"]`` (GAIN x R, :mod:`.roughness`) times v sqrt(v + 0.05): 0 at rest,
+        with a finite curvature there; the diagonal rows take both axes' roughness."""
         speed_term = v * ca.sqrt(v + SPEED_SOFTENING_MPS)
-        return (q["tighten"][0] + q["rough"][0] * speed_term,
-                q["tighten"][1] + q["rough"][1] * speed_term)
+        r_la, r_lo = q["rough"][0] * speed_term, q["rough"][1] * speed_term
+        t = q["tighten"]
+        return t[0] + r_la, t[1] + r_lo, t[2] + r_la + r_lo, t[3] + r_la + r_lo
 
     def _path_yaw_rate(self, q, v, d, L):
         """The yaw rate the path geometry is predicted with (psi, e_psi): kinematic, times

@@ -41,17 +41,16 @@ def rest_floor_excess(la: float, lo: float, limit: float, diagonal_limit: float)
 
 
 def cap_tightening(la: float, lo: float, tighten, limit: float,
-                   diagonal_limit: float) -> tuple[float, float]:
-    """The tightening (t_la, t_lo) reduced so that the rest floor ``la``/``lo`` still meets
-    every tightened constraint (never below 0): |la| + t_la <= limit, |lo| + t_lo <=
-    limit, |la| + |lo| + t_la + t_lo <= diagonal_limit (both scaled down alike)."""
+                   diagonal_limit: float) -> tuple[float, float, float, float]:
+    """The tightening (t_la, t_lo, t_sum, t_diff) reduced so that the rest floor ``la``/
+    ``lo`` still meets every tightened constraint (never below 0): |la| + t_la <= limit,
+    |lo| + t_lo <= limit, |la + lo| + t_sum and |la - lo| + t_diff <= diagonal_limit
+    (``MPCModel.ltr_rows``)."""
     t_la = min(float(tighten[0]), max(0.0, limit - abs(la)))
     t_lo = min(float(tighten[1]), max(0.0, limit - abs(lo)))
-    room = max(0.0, diagonal_limit - abs(la) - abs(lo))
-    if t_la + t_lo > room:
-        scale = room / (t_la + t_lo)
-        t_la, t_lo = t_la * scale, t_lo * scale
-    return t_la, t_lo
+    t_sum = min(float(tighten[2]), max(0.0, diagonal_limit - abs(la + lo)))
+    t_diff = min(float(tighten[3]), max(0.0, diagonal_limit - abs(la - lo)))
+    return t_la, t_lo, t_sum, t_diff
 
 
 class InfeasibleRecovery:

@@ -71,7 +71,18 @@ MIN_SPEED_MPS = 0.5        # rates at a lower speed are left out: the noise / v 
 MIN_SAMPLES = 10           # fewer rates in the window than this: R is held
 DEADBAND_RADPM = 0.01      # R above what smooth ground and the manoeuvres give (<= 0.006)
 PRIOR_RADPM = 0.03         # R before any is measured (the 15 cm bumps read 0.03-0.055)
-RECENT_M = 4.0             # ... and the spread over the last 4 m, if larger
+RECENT_M = 4.0             # the spread over the last 4 m too, if larger than the window's
+# ... fading out linearly over this much travel (decision 85; it was WINDOW_M, 12 m):
+# RECENT_M, the span whose spread alone already raises R where rougher ground begins.
+# Over 12 m the prior (x GAIN: 0.117 of LTR_La at 1 m/s) held the MPC at a 1 m/s crawl
+# for the first 12 s on a 30 % side slope whose 3 cm bumps read as smooth after 2 m
+# (acc_field_uturn_downhill_cross30: not finished in 25 s; over 4 m, finished in 24.9).
+# The cost: the first metres of a bump read low (a part of a wavelength), so on ground
+# that reads 1.4 x the prior at 4 m, R dips to 0.56 x it at 1.5 m (tests/test_roughness);
+# closed loop on the 15 cm bumps from the start (acc_cross_slope_bumps_20pct) max |LTR|
+# 0.72 -> 0.74. Held in full over 4 m and then dropped (measured too): 1-2 s slower on
+# most of the 59 tuning episodes and one completion fewer (docs/decisions.md 85)
+PRIOR_FADE_M = RECENT_M
 MAX_GAIN_R = 1.0           # bound of GAIN x R (a spike of the rates is not a wall)
 
 
@@ -99,7 +110,7 @@ class RoughnessMonitor:
         self._window_m = 0.0          # the distance the kept samples span
         self._travel_m = 0.0
         # ground not yet measured is taken as rough: PRIOR_RADPM, fading out over the first
-        # WINDOW_M of travel as the window fills (the first metres are driven with care)
+        # PRIOR_FADE_M of travel as the window fills (the first metres are driven with care)
         self.roughness_radpm = np.full(2, PRIOR_RADPM)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
 
@@ -139,7 +150,7 @@ class RoughnessMonitor:
                 spread = self._spread(per_m, v_ok)
                 if recent.sum() >= MIN_SAMPLES:
                     spread = np.maximum(spread, self._spread(per_m[recent], v_ok[recent]))
-                prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / WINDOW_M)
+                prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / PRIOR_FADE_M)
                 rough = np.maximum(spread - DEADBAND_RADPM, 0.0)
                 self.roughness_radpm = np.maximum(rough, prior)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)

@@ -164,7 +164,7 @@ class SteeringPriorityMixin:
         self._lb_now, self._ub_now = pinned_steering_bounds(
             lb_free, ub_plan, X.slices["dc"], d_plan, self.solver_name)
         Pp = without_path_terms(P, sl)
-        Pp[sl["tighten"]] += self.pin_margin
+        Pp[sl["tighten"]] += self.pin_margin * np.array([1.0, 1.0, 2.0, 2.0])   # (diagonal: both)
         z = self._solve(Pp, self._solver_pinned)
         if self.fallbacks == fallbacks and keeps_constraint(z, X.slices["s"],
                                                             self.swerve_slack + self.pin_margin):
