@@ -34,7 +34,8 @@ Braking downhill into a bend (``acc_downhill_turn_braking``) the two errors ran 
 correlation -0.7 to -0.9: where t_La + t_Lo exceeded 0.3, the active row's own spread was
 0.27 on average against 0.44, and the sum, at both bounds (0.25 + 0.25 of the diagonal's
 0.9), had left no plan but a stop in the bend. ``"sum"``: t_La + t_Lo on every diagonal
-row (the design before).
+row (the design before, except that the rest floor's cap, ``.recovery.cap_tightening``,
+now caps each row by its own room instead of scaling both axes' tightenings down).
 """
 
 from __future__ import annotations
