@@ -95,7 +95,7 @@ class _FakeMPC:
         from controllers.mpc.model import Layout
         self.steering, self.pin_margin, self.swerve_slack = steering, pin_margin, SWERVE_SLACK
         self._X = Layout(dc=3, s=3)
-        self._P = Layout(x0=5, d_ref=3, w_path=1, corridor=3, tighten=2)
+        self._P = Layout(x0=5, d_ref=3, w_path=1, corridor=3, tighten=4)
         self._lbz, self._ubz = np.full(6, -0.6), np.full(6, 0.6)
         self._lb_now, self._ub_plan = self._lbz, None      # (no speed caps: the box)
         self._warm, self._failed_in_row, self.fallbacks, self.swerve_steps = "warm", 0, 0, 0
@@ -123,9 +123,9 @@ class _FakeMPC:
 
 
 def _params():
-    P = np.zeros(16)
+    P = np.zeros(18)
     P[5:8] = [0.0, 0.0, 0.3]        # d_ref: a bend begins
-    P[8], P[9:12], P[12:14] = 0.5, 0.3, [0.02, 0.03]
+    P[8], P[9:12], P[12:16] = 0.5, 0.3, [0.02, 0.03, 0.04, 0.05]   # tighten: la, lo, sum, diff
     return P
 
 
@@ -141,7 +141,8 @@ def test_the_pinned_solve_has_no_path_terms_and_the_margin():
     (P, lb, ub, _), = m.calls                          # kept: within margin + swerve_slack
     assert m.pinned and m.swerve_steps == 0
     assert P[8] == 0.0 and np.all(P[9:12] >= 1e2)      # w_path 0, corridor open
-    assert P[12:14] == pytest.approx([0.07, 0.08])     # tightening + pin_margin
+    # tightening + pin_margin (the diagonal rows: + twice it, both axes', as before decision 85)
+    assert P[12:16] == pytest.approx([0.07, 0.08, 0.14, 0.15])
     assert np.array_equal(lb[:3], ub[:3]) and ub[2] < 0.3   # pinned, rate-feasible
 
 

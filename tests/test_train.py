@@ -140,8 +140,9 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     policy drives on at 2 m/s (it stops by itself from 25 %) — decision 73's shield, without
     the allowance and the roughness term. With the bank allowance 0.05 (default since
     decision 76) the straight's steady LTR, the bank's, is within the target: it drives on
-    as the bare one does; the roughness term (default since decision 76) slows it to a
-    crawl on ground not yet measured. On a flat straight the default shield never binds:
+    as the bare one does; the roughness term (default since decision 76) slows it on ground
+    not yet measured (its prior fades over the first 4 m since decision 85: ~1.0 m/s at 6 s;
+    over 12 m it was below 1.0). On a flat straight the default shield never binds:
     the actions are the bare policy's, bit for bit."""
     import yaml
     from test_controllers import STEEP_TRAVERSE
@@ -168,7 +169,7 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
         speeds[name] = abs(info["speed_mps"])
         if name == "stop":
             assert ctl.speed_shield.last_v_adm == 0.0 and abs(info["y_m"]) < 1.0
-    assert speeds["stop"] < 0.05 < 0.3 < speeds["rough"] < 1.0 < 1.5 < speeds["bare"]
+    assert speeds["stop"] < 0.05 < 0.3 < speeds["rough"] < 1.5 < speeds["bare"]
     assert speeds["allowance"] == pytest.approx(speeds["bare"], abs=0.05)
     flat_path = tmp_path / "flat_straight.yaml"
     flat_path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "name": "flat_straight",
