@@ -105,8 +105,8 @@ class OffsetFeedback:
         0 with too few rows. "excess" (magnitudes, >= 0) counts the sum for both."""
         if len(r) <= 4:
             return np.zeros(4)
-        other = r[:, 0] + r[:, 1] if self.spread_mode == "excess" else r[:, 0] - r[:, 1]
-        r4 = np.column_stack([r, r[:, 0] + r[:, 1], other])
+        both = r[:, 0] + r[:, 1]
+        r4 = np.column_stack([r, both, both if self.spread_mode == "excess" else r[:, 0] - r[:, 1]])
         if self.spread_mode == "spread":
             return np.std(r4, axis=0)
         if self.spread_mode == "denoised":

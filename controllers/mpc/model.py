@@ -258,8 +258,8 @@ class MPCModel:
         with a finite curvature there; the diagonal rows take both axes' roughness."""
         speed_term = v * ca.sqrt(v + SPEED_SOFTENING_MPS)
         r_la, r_lo = q["rough"][0] * speed_term, q["rough"][1] * speed_term
-        t = q["tighten"]
-        return t[0] + r_la, t[1] + r_lo, t[2] + r_la + r_lo, t[3] + r_la + r_lo
+        r_diagonal, t = r_la + r_lo, q["tighten"]
+        return t[0] + r_la, t[1] + r_lo, t[2] + r_diagonal, t[3] + r_diagonal
 
     def _path_yaw_rate(self, q, v, d, L):
         """The yaw rate the path geometry is predicted with (psi, e_psi): kinematic, times
