@@ -285,7 +285,9 @@ e1:
 /* ---- the driver's line (controllers.driver_line.line_error_m, decision 84) ------------
  * line_error(xy, s, idx, x, y, psi, r, u, n_max, n_sub, h, rate, scored_m, end_m, window_m,
  *            l_min, k_la, wheelbase, steer_max, C_f, C_r, m, L_f, L_r, I_z, bank_r, bank_p,
- *            yaw_now) -> the line's largest |lateral error| [m]
+ *            yaw_now, mu[, trace]) -> the line's largest |lateral error| [m]; with ``trace`` (a
+ *            writable float64 buffer of n_max x 3, or None) also the control steps' (arc
+ *            length [m], yaw rate [rad/s], heading [rad]) written into it: (worst, rows)
  *   xy: the route's samples (float64, n x 2), s: their arc lengths (float64, n)
  * The Python loop's steps in its order: PurePursuitDriver.steer and .path_errors on
  * Path.nearest / Path.point_at (np.interp's formula), the generated bank_after_yaw and
@@ -396,17 +398,29 @@ static PyObject *line_error(PyObject *self, PyObject *args)
     Py_buffer b_xy, b_s;
     Py_ssize_t idx, n_max, n_sub, i, k;
     double x, y, psi, r, u, h, rate, scored, end, c_f, c_r, m, L_f, L_r, I_z, bank_r, bank_p;
-    double yaw_now;
+    double yaw_now, mu, *rec = NULL;
+    PyObject *o_trace = Py_None;
+    Py_buffer b_trace;
+    Py_ssize_t rows = 0;
     Pursuit d;
-    if (!PyArg_ParseTuple(args, "OOndddddnndddddddddddddddddd", &o_xy, &o_s, &idx, &x, &y,
+    if (!PyArg_ParseTuple(args, "OOndddddnnddddddddddddddddddd|O", &o_xy, &o_s, &idx, &x, &y,
                           &psi, &r, &u, &n_max, &n_sub, &h, &rate, &scored, &end, &d.window,
                           &d.l_min, &d.k_la, &d.wheelbase, &d.steer_max, &c_f, &c_r, &m, &L_f,
-                          &L_r, &I_z, &bank_r, &bank_p, &yaw_now))
+                          &L_r, &I_z, &bank_r, &bank_p, &yaw_now, &mu, &o_trace))
         return NULL;
-    if (get_buffer(o_xy, &b_xy, 0, "xy") < 0) return NULL;
+    if (o_trace != Py_None) {
+        if (get_buffer(o_trace, &b_trace, 1, "trace") < 0) return NULL;
+        if (b_trace.len < 3 * 8 * (n_max > 0 ? n_max : 0)) {
+            PyBuffer_Release(&b_trace);
+            PyErr_SetString(PyExc_ValueError, "line_error: trace must hold n_max x 3 floats");
+            return NULL;
+        }
+        rec = b_trace.buf;
+    }
+    if (get_buffer(o_xy, &b_xy, 0, "xy") < 0) goto e0;
     if (get_buffer(o_s, &b_s, 0, "s") < 0) {
         PyBuffer_Release(&b_xy);
-        return NULL;
+        goto e0;
     }
     Route q = {b_xy.buf, b_s.buf, b_s.len / 8};
     if (q.n < 2 || b_xy.len != 2 * b_s.len || idx < 0 || idx >= q.n) {
@@ -414,27 +428,31 @@ static PyObject *line_error(PyObject *self, PyObject *args)
         PyBuffer_Release(&b_xy);
         PyErr_SetString(PyExc_ValueError, "line_error: xy must be (n, 2) and s (n,), n >= 2, "
                         "and the start index within them");
-        return NULL;
+        goto e0;
     }
     double beta = 0.0, steer = 0.0, worst = 0.0;
     for (i = 0; i < n_max; i++) {
         double xr = x - L_r * cos(psi), yr = y - L_r * sin(psi), s;
         double cmd = pursuit(&q, &d, &idx, xr, yr, psi, u, &s);
+        if (rec != NULL) {
+            rec[3 * rows] = s; rec[3 * rows + 1] = r; rec[3 * rows + 2] = psi;
+            rows++;
+        }
         if (s >= scored) {
             double e = fabs(lateral_error(&q, idx, xr, yr));
             worst = e > worst ? e : worst;
         }
         if (s >= end) break;
         for (k = 0; k < n_sub; k++) {
-            double ds = cmd - steer, in_b[3], in_y[11], out_y[2], a_r;
+            double ds = cmd - steer, in_b[3], in_y[12], out_y[2], a_r;
             ds = ds > -rate ? ds : -rate;
             steer += rate < ds ? rate : ds;
             in_b[0] = bank_r; in_b[1] = bank_p; in_b[2] = psi - yaw_now;
             eval(rgest_bank, in_b, 3, &a_r, 1);
             in_y[0] = u; in_y[1] = r; in_y[2] = beta; in_y[3] = steer; in_y[4] = c_f;
             in_y[5] = c_r; in_y[6] = m; in_y[7] = L_f; in_y[8] = L_r; in_y[9] = I_z;
-            in_y[10] = a_r;
-            eval(rgest_yaw, in_y, 11, out_y, 2);
+            in_y[10] = a_r; in_y[11] = mu;
+            eval(rgest_yaw_sat, in_y, 12, out_y, 2);
             x += u * cos(psi + beta) * h;
             y += u * sin(psi + beta) * h;
             psi += r * h;
@@ -444,7 +462,12 @@ static PyObject *line_error(PyObject *self, PyObject *args)
     }
     PyBuffer_Release(&b_s);
     PyBuffer_Release(&b_xy);
-    return PyFloat_FromDouble(worst);
+    if (rec == NULL) return PyFloat_FromDouble(worst);
+    PyBuffer_Release(&b_trace);
+    return Py_BuildValue("(dn)", worst, rows);
+e0:
+    if (rec != NULL) PyBuffer_Release(&b_trace);
+    return NULL;
 }
 
 static PyMethodDef methods[] = {

@@ -13,17 +13,20 @@ constant speed cap (``gen_acc_s3_021``, an R 6 m bend onto a 16 deg side slope):
 :func:`line_error_m` simulates that driver on the path: his pure pursuit
 (``rollover_gym.envs.driver.PurePursuitDriver`` itself, on a copy), the steering rate
 limited at ``steer_rate_radps`` towards his command every control period, and the seed's
-bicycle model (``estimator.models.yaw_model``, the estimator's cornering stiffness split
-by the axle loads) on the bank the MPC previews (the bank measured now, turned with the
-heading on a planar slope, ``estimator.models.bank_after_yaw``), at a constant speed, from
-on the path a few look-aheads before the bend to beyond its exit. Against the simulator
-with the driver capped at a constant speed (the line's largest error, predicted from the
-measured state 1-2 s before the bend / real; a kinematic bicycle predicts 0.27 m at
-every speed on the first):
-``gen_acc_s3_021`` 2.97 m/s 0.64 / 0.79, 3.15 m/s 1.53 / 3.6; ``acc_boom_raised_turn_
-cross25`` 2.8 m/s 0.86 / 0.60, 3.21 m/s 1.03 / 1.00, 3.6 m/s 1.39 / 1.56;
-``gen_acc_s3_022`` 2.81 m/s 0.60 / 0.90, 3.2 m/s 0.90 / 2.6 (the linear tyres do not
-slide: beyond the threshold it under-predicts, near it it is within ~0.3 m).
+bicycle model with each axle's side force within LINE_FRICTION x its load (decision 86,
+``estimator.models.yaw_model_saturated``; the cornering stiffness split by the axle loads)
+on the bank the MPC previews (the bank measured now, turned with the heading on a planar
+slope, ``estimator.models.bank_after_yaw``), at a constant speed, from on the path a few
+look-aheads before the bend to beyond its exit. Against the simulator with the driver
+capped at a constant speed (the line's largest error, predicted from the measured state
+1.5 s before the bend with the saturated tyres / the linear ones (decision 84's) / real;
+a kinematic bicycle predicts 0.27 m at every speed on the first): ``gen_acc_s3_021``
+2.97 m/s 1.01 / 0.47 / 0.79, 3.15 m/s 2.28 / 0.76 / 3.6, 3.3 m/s 4.02 / 1.40 / 5.5;
+``gen_acc_s3_022`` 2.81 m/s 1.78 / 0.56 / 0.90, 3.2 m/s 3.23 / 0.66 / 2.6;
+``acc_boom_raised_turn_cross25`` (no axle at its limit: the two models alike) 2.8 m/s
+0.99 / 0.60 real, 3.21 m/s 1.16 / 1.00, 3.6 m/s 1.48 / 1.56. The linear tyres never slide,
+so beyond the knee they under-predicted by 2.8-4.1 m; the saturated ones by 0.6-1.5 m, and
+below it they are the cautious ones.
 
 :func:`line_keeping_speed` is the highest speed (bisection) whose line stays within
 ``LINE_ERROR_M``; the MPC's profile takes it as a cap over the bend (``controllers.mpc.
@@ -51,6 +54,12 @@ if not hasattr(_compiled, "line_error"):    # (a build from before decision 84)
 
 COMPILED_LINE = True     # False runs the Python loop of line_error_m, the reference
 
+# the line's tyres' friction: each axle's side force within this x its load (decision 86:
+# the linear tyres never slide, and beyond the knee the line under-predicted by metres, on
+# gen_acc_s3_021 3.15 m/s 0.76 m against the simulator's 3.6). 0.5: dry grass, the lowest
+# of the dry surfaces; on natural soil (0.6) the drive's share up a 32 % grade leaves about
+# as much (sqrt(0.6^2 - 0.31^2) = 0.51)
+LINE_FRICTION = 0.5
 LINE_ERROR_M = 0.8           # the line's budget: the 1.0 m tramline less the model's ~0.2-0.3 m ...
 SPEED_MARGIN_MPS = 0.25      # ... at this much above the speed (the machine overshoots its cap
 #                              downhill; near the knee 0.2 m/s more is 1-3 m more off the line)
@@ -87,7 +96,8 @@ def start_state(route, p, start_m: float, speed_mps: float) -> tuple[int, float,
 
 def line_error_m(driver, p, cornering_stiffness: float, start_m: float, scored_m: float,
                  end_m: float, speed_mps: float, bank_rad: tuple[float, float],
-                 yaw_now_rad: float, steer_rate_radps: float, dt_s: float) -> float:
+                 yaw_now_rad: float, steer_rate_radps: float, dt_s: float,
+                 friction: float | None = None) -> float:
     """The largest lateral error [m] of the pure-pursuit ``driver``'s line (a copy; his
     path, look-ahead and machine) at a constant ``speed_mps`` from on the path at arc length
     ``start_m`` (:func:`start_state`, straight wheels), scored from ``scored_m`` until the
@@ -95,8 +105,28 @@ def line_error_m(driver, p, cornering_stiffness: float, start_m: float, scored_m
     ``cornering_stiffness``: its C [N/rad], split by the axle loads; ``bank_rad``: (roll,
     pitch) of the ground now, at heading ``yaw_now_rad``; the driver's command every
     ``dt_s``, the bicycle in explicit Euler sub-steps (``estimator.prediction.
-    yaw_substeps``). In C where the extension is built (``controllers/_profile.c``, the
-    same numbers, tests/test_driver_line.py); ``COMPILED_LINE = False``: this loop."""
+    yaw_substeps``) with each axle's side force within ``friction`` x its load
+    (``estimator.models.yaw_model_saturated``; None: LINE_FRICTION). In C where the
+    extension is built (``controllers/_profile.c``, the same numbers, tests/
+    test_driver_line.py); ``COMPILED_LINE = False``: this loop."""
+    return _simulate(driver, p, cornering_stiffness, start_m, scored_m, end_m, speed_mps,
+                     bank_rad, yaw_now_rad, steer_rate_radps, dt_s, False, friction)[0]
+
+
+def line_trace(driver, p, cornering_stiffness: float, start_m: float, end_m: float,
+               speed_mps: float, bank_rad: tuple[float, float], yaw_now_rad: float,
+               steer_rate_radps: float, dt_s: float, friction: float | None = None
+               ) -> np.ndarray:
+    """(control steps, 3): the line of :func:`line_error_m` as (the driver's arc length
+    [m], the yaw rate [rad/s], the heading [rad]) at each of his commands."""
+    return _simulate(driver, p, cornering_stiffness, start_m, end_m, end_m, speed_mps,
+                     bank_rad, yaw_now_rad, steer_rate_radps, dt_s, True, friction)[1]
+
+
+def _simulate(driver, p, cornering_stiffness, start_m, scored_m, end_m, speed_mps, bank_rad,
+              yaw_now_rad, steer_rate_radps, dt_s, record: bool, friction):
+    """(the line's largest error [m], its trace or None): :func:`line_error_m`'s loop."""
+    mu = LINE_FRICTION if friction is None else float(friction)
     u = float(speed_mps)
     c_f, c_r = M.axle_stiffness(cornering_stiffness, p.L_f, p.L_r, "load")
     idx, x, y, psi, r = start_state(driver.path, p, start_m, u)
@@ -105,16 +135,22 @@ def line_error_m(driver, p, cornering_stiffness: float, start_m: float, scored_m
     n_max = int(math.ceil((end_m - start_m) / max(u * dt_s, 1e-3))) + 1
     if COMPILED_LINE and _compiled is not None:
         route, m = driver.path, driver.m
-        return _compiled.line_error(
-            route.xy, route.s, idx, x, y, psi, r, u, n_max, n_sub, h, rate, scored_m, end_m,
-            driver.window_m, driver.l_min, driver.k, m.wheelbase_m, m.steer_max_rad, c_f, c_r,
-            p.m, p.L_f, p.L_r, p.I_z, bank_rad[0], bank_rad[1], yaw_now_rad)
+        args = (route.xy, route.s, idx, x, y, psi, r, u, n_max, n_sub, h, rate, scored_m, end_m,
+                driver.window_m, driver.l_min, driver.k, m.wheelbase_m, m.steer_max_rad, c_f,
+                c_r, p.m, p.L_f, p.L_r, p.I_z, bank_rad[0], bank_rad[1], yaw_now_rad, mu)
+        if not record:
+            return _compiled.line_error(*args), None
+        rows = np.empty((n_max, 3))
+        worst, n = _compiled.line_error(*args, rows)
+        return worst, rows[:n]
     drv = copy.copy(driver)
     drv._idx = idx
     beta = steer = worst = 0.0
+    rows = []
     for _ in range(n_max):
         xr, yr = x - p.L_r * math.cos(psi), y - p.L_r * math.sin(psi)
         cmd, s = drv.steer(xr, yr, psi, u)
+        rows.append((s, r, psi))
         if s >= scored_m:
             worst = max(worst, abs(drv.path_errors(xr, yr, psi)[0]))
         if s >= end_m:
@@ -122,14 +158,14 @@ def line_error_m(driver, p, cornering_stiffness: float, start_m: float, scored_m
         for _ in range(n_sub):
             steer += min(rate, max(-rate, cmd - steer))
             a_r = M.bank_after_yaw(math, bank_rad[0], bank_rad[1], psi - yaw_now_rad)[0]
-            psi_dd, beta_d = M.yaw_model(math, u, r, beta, steer, c_f, c_r, p.m, p.L_f, p.L_r,
-                                         p.I_z, a_r)
+            psi_dd, beta_d = M.yaw_model_saturated(math, u, r, beta, steer, c_f, c_r, p.m,
+                                                   p.L_f, p.L_r, p.I_z, a_r, mu)
             x += u * math.cos(psi + beta) * h
             y += u * math.sin(psi + beta) * h
             psi += r * h
             r += psi_dd * h
             beta += beta_d * h
-    return worst
+    return worst, (np.array(rows, dtype=float).reshape(-1, 3) if record else None)
 
 
 def exit_zone(driver, speed_mps: float, steer_max_rad: float, steer_rate_radps: float) -> float:

@@ -90,7 +90,8 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
         flags = ("terrain_preview", "path_preview", "disturbance_feedback", "compiled",
                  "path_keeping", "boom_clearance", "steered_profile")
         try:
-            if k in ("solver", "qpsol", "bias_mode", "spread_mode", "steering", "diagonal_tube"):
+            if k in ("solver", "qpsol", "bias_mode", "spread_mode", "steering", "diagonal_tube",
+                     "exit_model"):
                 val = v.strip()
             elif k in flags:
                 if v.strip().lower() not in ("true", "false"):

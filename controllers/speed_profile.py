@@ -131,8 +131,14 @@ def constraint_margin(p, u, kappa, alpha, target: float, bias: float, rough: flo
                       softening_mps: float, bk=np):
     """The steady turn's room below the MPC's constraint (numpy, broadcast; ``bk=math``
     floats): target - rough u sqrt(u + softening) - |LTR_La(u) + bias|; >= 0 keeps it."""
-    return (target - rough * u * bk.sqrt(u + softening_mps)
-            - abs(M.steady_turn_ltr_la(bk, p, u, kappa, alpha) + bias))
+    return constraint_room(u, M.steady_turn_ltr_la(bk, p, u, kappa, alpha), target, bias,
+                           rough, softening_mps, bk)
+
+
+def constraint_room(u, ltr_la, target: float, bias: float, rough: float,
+                    softening_mps: float, bk=np):
+    """:func:`constraint_margin` of a steady turn whose LTR_La at ``u`` is ``ltr_la``."""
+    return target - rough * u * bk.sqrt(u + softening_mps) - abs(ltr_la + bias)
 
 
 def _speed_grid(v_max: float, grid_mps: float | None) -> np.ndarray:

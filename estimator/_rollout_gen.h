@@ -26,6 +26,7 @@
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
@@ -607,6 +608,174 @@ CASADI_SYMBOL_EXPORT int rgest_bank_work(casadi_int *sz_arg, casadi_int* sz_res,
 CASADI_SYMBOL_EXPORT int rgest_bank_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* rgest_yaw_sat:(i0,i1,i2,i3,i4,i5,i6,i7,i8,i9,i10,i11)->(o0,o1) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16;
+  a00=arg[7]? arg[7][0] : 0;
+  a01=arg[3]? arg[3][0] : 0;
+  a02=cos(a01);
+  a02=(a00*a02);
+  a03=9.8100000000000005e+00;
+  a04=arg[11]? arg[11][0] : 0;
+  a05=arg[6]? arg[6][0] : 0;
+  a06=(a04*a05);
+  a06=(a03*a06);
+  a07=arg[8]? arg[8][0] : 0;
+  a06=(a06*a07);
+  a08=(a00+a07);
+  a06=(a06/a08);
+  a08=arg[10]? arg[10][0] : 0;
+  a09=cos(a08);
+  a06=(a06*a09);
+  a10=(-a06);
+  a11=arg[4]? arg[4][0] : 0;
+  a12=arg[2]? arg[2][0] : 0;
+  a13=(a01-a12);
+  a14=arg[1]? arg[1][0] : 0;
+  a15=(a00*a14);
+  a16=arg[0]? arg[0][0] : 0;
+  a15=(a15/a16);
+  a13=(a13-a15);
+  a11=(a11*a13);
+  a06=casadi_fmin(a06,a11);
+  a10=casadi_fmax(a10,a06);
+  a02=(a02*a10);
+  a04=(a04*a05);
+  a04=(a03*a04);
+  a04=(a04*a00);
+  a00=(a00+a07);
+  a04=(a04/a00);
+  a04=(a04*a09);
+  a00=(-a04);
+  a06=arg[5]? arg[5][0] : 0;
+  a11=(a07*a14);
+  a11=(a11/a16);
+  a11=(a11-a12);
+  a06=(a06*a11);
+  a04=casadi_fmin(a04,a06);
+  a00=casadi_fmax(a00,a04);
+  a07=(a07*a00);
+  a02=(a02-a07);
+  a07=arg[9]? arg[9][0] : 0;
+  a07=(a07*a09);
+  a02=(a02/a07);
+  if (res[0]!=0) res[0][0]=a02;
+  a01=(a01-a12);
+  a01=cos(a01);
+  a10=(a10*a01);
+  a01=cos(a12);
+  a00=(a00*a01);
+  a10=(a10+a00);
+  a05=(a16*a05);
+  a10=(a10/a05);
+  a09=(a09*a14);
+  a10=(a10-a09);
+  a03=(a03/a16);
+  a12=cos(a12);
+  a03=(a03*a12);
+  a08=sin(a08);
+  a03=(a03*a08);
+  a10=(a10-a03);
+  if (res[1]!=0) res[1][0]=a10;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int rgest_yaw_sat(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int rgest_yaw_sat_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void rgest_yaw_sat_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void rgest_yaw_sat_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void rgest_yaw_sat_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int rgest_yaw_sat_n_in(void) { return 12;}
+
+CASADI_SYMBOL_EXPORT casadi_int rgest_yaw_sat_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real rgest_yaw_sat_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rgest_yaw_sat_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "i0";
+    case 1: return "i1";
+    case 2: return "i2";
+    case 3: return "i3";
+    case 4: return "i4";
+    case 5: return "i5";
+    case 6: return "i6";
+    case 7: return "i7";
+    case 8: return "i8";
+    case 9: return "i9";
+    case 10: return "i10";
+    case 11: return "i11";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rgest_yaw_sat_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "o0";
+    case 1: return "o1";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rgest_yaw_sat_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s0;
+    case 9: return casadi_s0;
+    case 10: return casadi_s0;
+    case 11: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rgest_yaw_sat_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int rgest_yaw_sat_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int rgest_yaw_sat_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -5,7 +5,7 @@
 
 The compiled rollout (``estimator/_rollout.c``, the extension ``estimator._rollout``) runs
 the loop of :meth:`estimator.prediction.PredictionMixin._rollout` for the "corrected"
-variant on three generated functions:
+variant on the first three generated functions:
 
 =============  ================================================================  =========
 function       what it evaluates (models.py)                                     outputs
@@ -15,6 +15,8 @@ rgest_yaw      yaw_model(u, r, beta, delta, C_f, C_r, m, L_f, L_r, I_z, a_r)    
 rgest_ltr      roll_forcing (u_d = 0) -> roll_static_phi -> roll_normal_forces     phi,
                (phi_d = phi_dd = 0) -> ltr_lateral                               LTR_La
 rgest_bank     bank_after_yaw(a_r, a_p, yaw), the roll projection                a_r'
+rgest_yaw_sat  yaw_model_saturated(u, r, beta, delta, C_f, C_r, m, L_f, L_r,     psi_dd,
+               I_z, a_r, mu), for the driver's line (controllers/_profile.c)    beta_d
 =============  ================================================================  =========
 
 CasADi records the same floating-point operations as the Python expressions; its only
@@ -44,7 +46,7 @@ def _sym(names):
 
 
 def functions() -> list[ca.Function]:
-    """The three model steps as CasADi functions of scalars."""
+    """The model steps as CasADi functions of scalars."""
     y = _sym(YAW_ARGS)
     psi_dd, beta_d = M.yaw_model(ca, *y)
     yaw = ca.Function("rgest_yaw", y, [psi_dd, beta_d])
@@ -58,7 +60,9 @@ def functions() -> list[ca.Function]:
     b = _sym(BANK_ARGS)
     a_r, _ = M.bank_after_yaw(ca, *b)
     bank = ca.Function("rgest_bank", b, [a_r])
-    return [yaw, ltr, bank]
+    s = _sym(YAW_ARGS + ("mu",))
+    yaw_sat = ca.Function("rgest_yaw_sat", s, list(M.yaw_model_saturated(ca, *s)))
+    return [yaw, ltr, bank, yaw_sat]
 
 
 def source() -> str:

@@ -44,6 +44,34 @@ def yaw_model(bk, u, psi_d, beta, delta, Cf, Cr, m, Lf, Lr, Iz, alpha_r):
     return psi_dd, beta_d
 
 
+def yaw_model_saturated(bk, u, psi_d, beta, delta, Cf, Cr, m, Lf, Lr, Iz, alpha_r, mu):
+    """:func:`yaw_model` with each axle's side force C alpha held within mu N, N its static
+    load on the bank (m g L_other / L cos a_r): the axle's slip angles alpha_f = delta -
+    beta - L_f psi_d / u and alpha_r = L_r psi_d / u - beta, the forces F = clip(C alpha,
+    +-mu N), then (F_f and F_r expanded, this is yaw_model exactly where neither clips)
+        psi_dd = (L_f cos d F_f - L_r F_r) / (I_z cos a_r)
+        beta_d = (F_f cos(d - b) + F_r cos b) / (u m) - cos a_r psi_d - g / u cos b sin a_r.
+    The simulator's tyres (rollover_gym.sim.tyres, T3-T5) are linear in the load per wheel
+    up to mu F_z each, so both wheels of an axle reach the limit at the same slip: the
+    axle's limit is mu N whatever the load transfer (less the drive's share, not modelled
+    here). ``bk``: math, numpy or casadi."""
+    car = bk.cos(alpha_r)
+    cap_f, cap_r = mu * m * G * Lr / (Lf + Lr) * car, mu * m * G * Lf / (Lf + Lr) * car
+    f_f = _clip(bk, Cf * (delta - beta - Lf * psi_d / u), cap_f)
+    f_r = _clip(bk, Cr * (Lr * psi_d / u - beta), cap_r)
+    psi_dd = (Lf * bk.cos(delta) * f_f - Lr * f_r) / (Iz * car)
+    beta_d = ((f_f * bk.cos(delta - beta) + f_r * bk.cos(beta)) / (u * m) - car * psi_d
+              - G / u * bk.cos(beta) * bk.sin(alpha_r))
+    return psi_dd, beta_d
+
+
+def _clip(bk, x, limit):
+    """x within +-limit (math: min/max; numpy and casadi: fmin/fmax)."""
+    if bk is math:
+        return max(-limit, min(limit, x))
+    return bk.fmax(-limit, bk.fmin(limit, x))
+
+
 def axle_cornering_stiffness(coeff_per_rad, m):
     """The seed's cornering stiffness C of an axle [N/rad] from a cornering coefficient
     [1/rad per unit load] and the mass: coeff x the mean axle load m g / 2."""

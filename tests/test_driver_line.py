@@ -222,3 +222,43 @@ def test_a_bends_cap_is_never_raised_while_ahead_and_kept_inside(params, monkeyp
         lk.bounded(e, params, at, free, (0.0, 0.0), 0.0, m.speed_max_mps, 0.01, DT)
     assert next(speeds) == 2.0                      # the third search never ran
     env.close()
+
+
+def test_the_saturated_yaw_model_is_the_linear_one_below_the_limit():
+    """estimator.models.yaw_model_saturated expands the axle forces of yaw_model: where
+    neither axle reaches mu N the two agree to rounding (1e-12 relative), on random states."""
+    from estimator.models import yaw_model, yaw_model_saturated
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        u, r, beta, delta = rng.uniform(0.5, 7), rng.uniform(-0.3, 0.3), rng.uniform(-0.05, 0.05), rng.uniform(-0.5, 0.5)
+        a_r = rng.uniform(-0.3, 0.3)
+        args = (u, r, beta, delta, 3e5, 3.4e5, 17000.0, 1.9, 1.7, 9e4, a_r)
+        lin = yaw_model(math, *args)
+        sat = yaw_model_saturated(math, *args, 1e6)
+        assert np.allclose(sat, lin, rtol=1e-12, atol=1e-12)
+
+
+def test_beyond_the_friction_limit_the_bicycle_turns_at_mu_g_cos_delta():
+    """Independent reference: the bicycle at a fixed steering delta and speed u on flat
+    ground, integrated to its steady state. Where the front axle reaches mu N_f (delta 0.4
+    rad at 8 m/s; its linear demand is > 1.3 mu g) the steady yaw balance L_r F_r = L_f
+    cos(delta) F_f and side balance m u r = F_f cos(delta - beta) + F_r cos(beta) give
+    u r = mu g cos(delta) (beta ~ 0.01: its cosines' error < 1e-3): tolerance 0.5 %. At 0.1
+    rad neither axle clips and the saturated and linear models agree (1e-9)."""
+    from estimator.models import yaw_model, yaw_model_saturated
+    m, l_f, l_r, i_z, mu = 17000.0, 1.9, 1.7, 9e4, DL.LINE_FRICTION
+    c = axle_cornering_stiffness(4.0, m)
+    c_f, c_r = 2 * c * l_r / (l_f + l_r), 2 * c * l_f / (l_f + l_r)
+
+    def steady_lateral(delta, u, model):
+        r = beta = 0.0
+        for _ in range(30000):                      # 30 s in 1 ms steps
+            psi_dd, beta_d = model(u, r, beta, delta, c_f, c_r, m, l_f, l_r, i_z, 0.0)
+            r, beta = r + psi_dd * 1e-3, beta + beta_d * 1e-3
+        return u * r
+    sat = lambda *a: yaw_model_saturated(math, *a, mu)
+    lin = lambda *a: yaw_model(math, *a)
+    assert steady_lateral(0.4, 8.0, sat) == pytest.approx(mu * G * math.cos(0.4), rel=0.005)
+    assert steady_lateral(0.4, 8.0, lin) > 1.3 * mu * G
+    assert steady_lateral(0.1, 4.0, sat) == pytest.approx(steady_lateral(0.1, 4.0, lin),
+                                                          rel=0.0, abs=1e-9)

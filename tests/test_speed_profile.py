@@ -410,9 +410,12 @@ def test_a_passed_bends_exit_keeps_its_correction_over_the_rest_of_its_zone():
 def _exit_caps(until_s: float = 23.6, after_s: float = 22.7) -> list[float]:
     """The MPC's speed cap at the machine [m/s] at each step after ``after_s`` on
     `gen_acc_s3_022` (an R 6 m bend onto a 16 deg side slope, its end at ~22.7 s), without
-    decision 84's line keeping (whose cap over the bend's span also holds the exit)."""
+    decision 84's line keeping (whose cap over the bend's span also holds the exit), with
+    decision 70/83's rule for the exits (``exit_model="rule"``; decision 86's line exit
+    finds the exit's load transfer within the constraint at these speeds: the line's
+    error is the line keeping's to bound)."""
     env = gym.make(ID, scenario="gen_acc_s3_022")
-    ctl = MPCController(env, line_keeping=0.0)
+    ctl = MPCController(env, line_keeping=0.0, exit_model="rule")
     obs, info = env.reset(seed=0)
     ctl.reset(seed=0, env_info=info)
     u, caps = env.unwrapped, []

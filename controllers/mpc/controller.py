@@ -48,7 +48,7 @@ from .options import MARGIN, check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
-from .speed_cap import EXIT_CORRECTION, SPEED_PROFILE, SpeedProfileMixin
+from .speed_cap import EXIT_CORRECTION, EXIT_MODEL, SPEED_PROFILE, SpeedProfileMixin
 from .stagewise import StagewiseMPCModel
 from .steering import (PIN_MAX_ITER, SWERVE_SLACK, SteeringPriorityMixin,
                        anticipated_steering, steering_feedforward)
@@ -89,7 +89,9 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     speed_profile       m/s^2  the speeds bounded by braking at it to the path's bends (0: off)
     profile_margin      -      that profile's LTR target below the constraint (0..0.5)
     steered_profile     -      that profile on the curvature the steering can reach
-    exit_correction     -      that profile: the correction after a bend, x its curvature (0..2)
+    exit_model          -      that profile's bend exits: "line" (the driver's simulated
+                               line, decision 86) or "rule" (the counter-steer below)
+    exit_correction     -      "rule": the correction after a bend, x its curvature (0..2)
     line_keeping        m      that profile: each bend at most the speed whose driver's line
                                stays within this (0: off; 0.2..3; decision 84)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
@@ -113,7 +115,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  speed_profile: float = SPEED_PROFILE, profile_margin: float = 0.0,
                  pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
                  exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0,
-                 line_keeping: float = LINE_ERROR_M, diagonal_tube: str = "row"):
+                 line_keeping: float = LINE_ERROR_M, diagonal_tube: str = "row",
+                 exit_model: str = EXIT_MODEL):
         options = {k: v for k, v in locals().items() if k not in ("self", "env", "wrap",
                                                                  "__class__")}
         super().__init__(env)
@@ -147,8 +150,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self._ub_now = self._ub_plan = self._ubz   # upper (the pin's, the speed caps')
         self.set_steering(steering, swerve_slack, pin_margin, swerve_decel)
         self.set_profile(speed_profile, profile_margin, steered_profile, exit_correction,
-                         line_keeping)
-        self._monitors += (self.line_keeping,) if self.line_keeping is not None else ()
+                         line_keeping, exit_model)
+        self._monitors += tuple(m for m in (self.line_keeping, self.line_exit) if m is not None)
         self._lbg, self._ubg = mdl.lbg, mdl.ubg
         self.predicted_ltr, self._model_ltr_now = mdl.predicted_ltr, mdl.model_ltr_now
         self._make_solvers(max_iter, pin_max_iter)

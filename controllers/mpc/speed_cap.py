@@ -36,6 +36,7 @@ from ..speed_profile import (BEND_CURVATURE, admissible_speeds, braking_envelope
                              exit_zone_m, passed_bend_counter_curvature,
                              steered_admissible_speeds)
 from ..driver_line import LineKeeping
+from ..line_exit import LineExit
 from .roughness import SPEED_SOFTENING_MPS
 
 PROFILE_STEP_M = 1.0          # the profile's points along the path [m]
@@ -54,6 +55,11 @@ PROFILE_BISECTION_ITERATIONS = 10
 # gen_acc_s7_005 (docs/controllers.md "The exit's correction"); on the tuning seeds 1.0
 # gave 22 safe completions of 59, 0.5 and 0.3 none more on the slope family, 0 (off) 18
 EXIT_CORRECTION = 1.0
+# the exit's model (decision 86): "line", the driver's simulated line through the bend at
+# each speed (controllers.line_exit); "rule", decision 70's and 83's counter-steer of
+# exit_correction x the bend's steering
+EXIT_MODELS = ("line", "rule")
+EXIT_MODEL = "line"
 
 
 def profile_points(ahead_m, speed_max_mps: float, decel_mps2: float) -> np.ndarray:
@@ -166,25 +172,38 @@ class SpeedProfileMixin:
     steered_profile = True      # the curvature the steering reaches at speed (else the path's)
     counter_steer = 0.0         # the exit's correction, a share of the bend's (0: off)
     line_keeping = None         # decision 84: the driver's line's speed per bend (None: off)
+    line_exit = None            # decision 86: the exits' speeds from that line (None: the rule)
 
     def set_profile(self, decel_mps2: float, margin: float, steered: bool,
-                    exit_correction: float, line_keeping: float = 0.0) -> None:
+                    exit_correction: float, line_keeping: float = 0.0,
+                    exit_model: str = "rule") -> None:
         """The profile's options (``MPCController``'s speed_profile, profile_margin,
-        steered_profile, exit_correction, line_keeping; checked by ``.options``)."""
+        steered_profile, exit_correction, line_keeping, exit_model; checked by
+        ``.options``)."""
         self.speed_profile, self.profile_margin = float(decel_mps2), float(margin)
         self.steered_profile, self.counter_steer = bool(steered), float(exit_correction)
         self.line_keeping = LineKeeping(line_keeping) if line_keeping > 0.0 else None
+        self.line_exit = (LineExit(SPEED_SOFTENING_MPS, PROFILE_BISECTION_ITERATIONS)
+                          if exit_model == "line" else None)
 
-    def _line_bound(self, env, p, q):
-        """Decision 84's bound of the admissible speeds (None: off); a new episode (a new
-        route) starts its bends afresh."""
-        if self.line_keeping is None:
+    def _line_bound(self, env, p, q, target: float):
+        """Decisions 84's and 86's bounds of the admissible speeds (None: both off); a new
+        episode (a new route) starts its bends afresh."""
+        if self.line_keeping is None and self.line_exit is None:
             return None
         bank = (float(q["bank"][0]), float(q["bank"][1]))
-        yaw = float(env.last_measurement["yaw_rad"])
-        return lambda points, v_adm: self.line_keeping.bounded(
-            env, p, points, v_adm, bank, yaw, self.mp.speed_max_mps, BEND_CURVATURE,
-            self.ctx.dt_s)
+        yaw, v_max = float(env.last_measurement["yaw_rad"]), self.mp.speed_max_mps
+
+        def bound(points, v_adm):
+            if self.line_keeping is not None:
+                v_adm = self.line_keeping.bounded(env, p, points, v_adm, bank, yaw, v_max,
+                                                  BEND_CURVATURE, self.ctx.dt_s)
+            if self.line_exit is not None:
+                v_adm = self.line_exit.bounded(env, p, points, v_adm, bank, yaw, v_max,
+                                               self.ctx.dt_s, target, float(q["bias"][0]),
+                                               float(q["rough"][0]))
+            return v_adm
+        return bound
 
     def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
         """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
@@ -203,7 +222,9 @@ class SpeedProfileMixin:
                           bias=float(q["bias"][0]), rough=float(q["rough"][0]),
                           steer_max_rad=m.steer_max_rad,
                           steer_rate_radps=m.steer_rate_radps if self.steered_profile else None,
-                          counter_steer=self.counter_steer, line=self._line_bound(env, p, q))
+                          counter_steer=self.counter_steer if self.line_exit is None else 0.0,
+                          passed_exit=self.line_exit is None,
+                          line=self._line_bound(env, p, q, target))
         self.speed_caps_mps = caps
         self._ub_plan = capped_speed_bounds(self._ubz, self._X.slices["v"], caps, v0,
                                             self.dt, m.brake_decel_max_mps2)
