@@ -21,16 +21,6 @@ ID = rollover_gym.ENV_ID
 DT = 0.05
 
 
-@pytest.fixture(scope="module")
-def params():
-    env = gym.make(ID, scenario="smoke_uturn")
-    env.reset(seed=0)
-    u = env.unwrapped
-    p = u.vehicle_params(1.0, u.control_context().machine.cylinder_output_m(1.5))
-    env.close()
-    return p
-
-
 def _driver(segments):
     return PurePursuitDriver(MachineParams(), Path([Segment(**s) for s in segments]))
 

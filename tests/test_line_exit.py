@@ -23,16 +23,6 @@ DT = 0.05
 SOFTENING, ITERATIONS = 0.05, 10
 
 
-@pytest.fixture(scope="module")
-def params():
-    env = gym.make(ID, scenario="smoke_uturn")
-    env.reset(seed=0)
-    u = env.unwrapped
-    p = u.vehicle_params(1.0, u.control_context().machine.cylinder_output_m(1.5))
-    env.close()
-    return p
-
-
 class _Env:
     """What LineExit reads of the env: the driver, the route and the progress."""
 

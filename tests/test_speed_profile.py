@@ -24,16 +24,6 @@ from rollover_gym.params import ParameterError
 ID = rollover_gym.ENV_ID
 
 
-@pytest.fixture(scope="module")
-def params():
-    env = gym.make(ID, scenario="smoke_uturn")
-    env.reset(seed=0)
-    u = env.unwrapped
-    p = u.vehicle_params(1.0, u.control_context().machine.cylinder_output_m(1.5))   # full, 1.5 m
-    env.close()
-    return p
-
-
 def test_the_steady_turn_is_the_small_angle_roll_closed_form_at_low_lateral_acceleration(params):
     """Independent reference: with phi small, the quasi-static roll equation (seed §2.1,
     phi_dd = phi_d = 0, flat ground) is k_r phi / (m H) = u psi_d + H psi_d^2 phi, so
