@@ -39,8 +39,8 @@ from .speed_profile import BEND_CURVATURE, admissible_speeds, constraint_room
 
 GRID_MPS = 0.25              # the lines' speeds this far apart [m/s] ...
 FIRST_SPEED_MPS = 0.5        # ... from this one (below it the line is the crawl's)
-REFRESH_STEPS = 20           # each line simulated again after this many calls (1 s), ...
-#                              a share of them each call (no call simulates them all twice)
+REFRESH_STEPS = 20           # each line simulated again after this many calls (1 s), at
+#                              most a REFRESH_STEPS-th of a bend's lines per call
 SPAN_PAD_M = 1.0             # the cap covers the violated metres and this much either side
 POINT_STEP_M = 0.2           # the lines' points scored this far apart at least (the profile's
 #                              points are 1 m apart; a line has one per command: 4 cm at a crawl)

@@ -175,6 +175,10 @@ def test_the_exit_model_option_is_checked():
     env = gym.make(ID, scenario="smoke_uturn")
     with pytest.raises(ParameterError, match="mpc.exit_model"):
         MPCController(env, exit_model="swerve")
+    with pytest.raises(ParameterError, match="mpc.exit_correction .* applies to "
+                                             "exit_model='rule' only"):
+        MPCController(env, exit_correction=0.5)      # (the line's exit has no share)
+    assert MPCController(env, exit_model="rule", exit_correction=0.5).counter_steer == 0.5
     assert MPCController(env).line_exit is not None
     assert MPCController(env, exit_model="rule").line_exit is None
     env.close()

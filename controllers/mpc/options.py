@@ -11,7 +11,7 @@ from ..boom_guard import check_guard_m
 from ..driver_line import LINE_ERROR_M
 from .feedback import BIAS_MODES, DIAGONAL_TUBES, SPREAD_MODES
 from .model import MPCWeights
-from .speed_cap import EXIT_CORRECTION, EXIT_MODELS, SPEED_PROFILE
+from .speed_cap import EXIT_CORRECTION, EXIT_MODEL, EXIT_MODELS, SPEED_PROFILE
 from .solvers import check_linear_solver, check_solver_choice
 from .steering import PIN_MAX_ITER, STEERING_MODES
 
@@ -31,7 +31,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
                   profile_margin=0.0, pin_max_iter=PIN_MAX_ITER, exit_correction=EXIT_CORRECTION,
                   swerve_decel=0.0, line_keeping=LINE_ERROR_M, diagonal_tube="row",
-                  exit_model="line", **_flags) -> MPCWeights:
+                  exit_model=EXIT_MODEL, **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
     check_solver_choice(solver, qpsol, ipopt_options, compiled)
@@ -72,6 +72,9 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     if exit_model not in EXIT_MODELS:
         raise ParameterError(f"mpc.exit_model = {exit_model!r} is unknown; allowed: "
                              f"{list(EXIT_MODELS)}")
+    if exit_model != "rule" and exit_correction != EXIT_CORRECTION:
+        raise ParameterError(f"mpc.exit_correction = {exit_correction!r} applies to "
+                             f"exit_model='rule' only (exit_model = {exit_model!r})")
     if diagonal_tube not in DIAGONAL_TUBES:
         raise ParameterError(f"mpc.diagonal_tube = {diagonal_tube!r} is unknown; allowed: "
                              f"{list(DIAGONAL_TUBES)}")

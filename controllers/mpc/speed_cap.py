@@ -176,7 +176,7 @@ class SpeedProfileMixin:
 
     def set_profile(self, decel_mps2: float, margin: float, steered: bool,
                     exit_correction: float, line_keeping: float = 0.0,
-                    exit_model: str = "rule") -> None:
+                    exit_model: str = EXIT_MODEL) -> None:
         """The profile's options (``MPCController``'s speed_profile, profile_margin,
         steered_profile, exit_correction, line_keeping, exit_model; checked by
         ``.options``)."""
