@@ -66,22 +66,15 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.exit_correction", exit_correction, 0.0, 2.0)
     if line_keeping != 0.0:
         check_range("mpc.line_keeping", line_keeping, 0.2, 3.0)
-    if spread_mode not in SPREAD_MODES:
-        raise ParameterError(f"mpc.spread_mode = {spread_mode!r} is unknown; allowed: "
-                             f"{list(SPREAD_MODES)}")
-    if exit_model not in EXIT_MODELS:
-        raise ParameterError(f"mpc.exit_model = {exit_model!r} is unknown; allowed: "
-                             f"{list(EXIT_MODELS)}")
+    for name, value, allowed in (("spread_mode", spread_mode, SPREAD_MODES),
+                                 ("exit_model", exit_model, EXIT_MODELS),
+                                 ("diagonal_tube", diagonal_tube, DIAGONAL_TUBES),
+                                 ("steering", steering, STEERING_MODES),
+                                 ("bias_mode", bias_mode, BIAS_MODES)):
+        if value not in allowed:
+            raise ParameterError(f"mpc.{name} = {value!r} is unknown; allowed: "
+                                 f"{list(allowed)}")
     if exit_model != "rule" and exit_correction != EXIT_CORRECTION:
         raise ParameterError(f"mpc.exit_correction = {exit_correction!r} applies to "
                              f"exit_model='rule' only (exit_model = {exit_model!r})")
-    if diagonal_tube not in DIAGONAL_TUBES:
-        raise ParameterError(f"mpc.diagonal_tube = {diagonal_tube!r} is unknown; allowed: "
-                             f"{list(DIAGONAL_TUBES)}")
-    if steering not in STEERING_MODES:
-        raise ParameterError(f"mpc.steering = {steering!r} is unknown; allowed: "
-                             f"{list(STEERING_MODES)}")
-    if bias_mode not in BIAS_MODES:
-        raise ParameterError(f"mpc.bias_mode = {bias_mode!r} is unknown; allowed: "
-                             f"{list(BIAS_MODES)}")
     return weights
