@@ -189,7 +189,7 @@ def test_the_lines_exit_completes_a_turn_onto_a_side_slope_sooner_than_the_rule(
     side slope. Decision 70/83's full-lock counter-steer after the bend slowed the machine
     on the exit where the driver's line (at that speed) hardly counter-steers; with the
     line's exit the same safe completion (the end within the tramline, no tip-up, |LTR| <=
-    0.8) at least 5 % sooner (24.7 -> 21.9 s measured)."""
+    0.8) at least 5 % sooner (24.7 -> 22.0 s measured)."""
     env = gym.make(ID, scenario="gen_acc_s3_011")
     out = {}
     for model in ("rule", "line"):
