@@ -91,7 +91,8 @@ class LineExit:
         old, the oldest first, at most a REFRESH_STEPS-th of them per call."""
         u = np.arange(FIRST_SPEED_MPS, speed_max_mps + 1e-9, GRID_MPS)
         w = u + self.margin_mps             # (the machine overshoots its cap, as in the line's)
-        lines, stamps = self._lines.setdefault(i, ([None] * u.size, np.zeros(u.size, int)))
+        lines, stamps, stack = self._lines.setdefault(
+            i, ([None] * u.size, np.zeros(u.size, int), {}))
         age = self._calls - stamps
         stale = [k for k in np.argsort(-age, kind="stable") if age[k] >= REFRESH_STEPS]
         due = [k for k in range(u.size) if lines[k] is None]
@@ -99,10 +100,12 @@ class LineExit:
         for k in due:
             lines[k] = self.exit_line(env, p, b0, b1, float(w[k]), bank_rad, yaw_now_rad, dt_s)
             stamps[k] = self._calls
-        sizes = np.array([len(x) for x in lines], dtype=int)
-        stacked = np.concatenate(lines) if sizes.sum() else np.zeros((0, 4))
-        first = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-        return u, w, stacked, first, sizes
+        if due or not stack:                # (stacked again only when a line changed)
+            sizes = np.array([len(x) for x in lines], dtype=int)
+            stack["pts"] = np.concatenate(lines) if sizes.sum() else np.zeros((0, 4))
+            stack["first"] = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+            stack["sizes"] = sizes
+        return u, w, stack["pts"], stack["first"], stack["sizes"]
 
     def exit_cap(self, env, p, i: int, b0: float, b1: float, bank_rad, yaw_now_rad: float,
                  speed_max_mps: float, dt_s: float, target: float, bias: float,
