@@ -122,11 +122,13 @@ def parse_mpc_spec(spec: str) -> tuple[str, dict]:
 SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                                        "boom_guard_m": float, "bank_allowance": float,
                                        "roughness_scale": float, "lean_correction": float,
-                                       "profile_decel": float, "prediction_feedback": bool},
+                                       "profile_decel": float, "prediction_feedback": bool,
+                                       "line_keeping": float, "exit_model": str},
                      "ppo": {"boom_guard_m": float, "speed_shield_margin": float,
                              "bank_allowance": float, "roughness_scale": float,
                              "lean_correction": float, "profile_decel": float,
-                             "prediction_feedback": bool},
+                             "prediction_feedback": bool, "line_keeping": float,
+                             "exit_model": str},
                      "oracle": {"completion": bool, "tramline_m": float, "min_speed_mps": float,
                                 "tol_mps": float}}
 
@@ -151,6 +153,9 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
                                           "boolean (true or false)")
             kw[k] = v.lower() == "true"
             continue
+        if allowed[k] is str:
+            kw[k] = v
+            continue
         try:
             val = float(v)
             if allowed[k] is int and not val.is_integer():
@@ -159,11 +164,12 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
-    from .speed_limiter import (check_bank_allowance, check_lean_correction, check_profile_decel,
-                                check_roughness_scale)
+    from .speed_limiter import (check_bank_allowance, check_exit_model, check_lean_correction,
+                                check_line_keeping, check_profile_decel, check_roughness_scale)
     checks = {"boom_guard_m": check_guard_m, "speed_shield_margin": check_shield_margin,
               "bank_allowance": check_bank_allowance, "roughness_scale": check_roughness_scale,
-              "lean_correction": check_lean_correction, "profile_decel": check_profile_decel}
+              "lean_correction": check_lean_correction, "profile_decel": check_profile_decel,
+              "line_keeping": check_line_keeping, "exit_model": check_exit_model}
     try:                        # each option's range before any env exists (its own name)
         for key, check in checks.items():
             if key in kw:

@@ -28,8 +28,11 @@ from rollover_gym.params import ParameterError
 
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
-from .mpc.roughness import GAIN, RoughnessMonitor, angle_noise_std
-from .mpc.speed_cap import EXIT_CORRECTION, speed_caps
+from .driver_line import LineKeeping
+from .line_exit import LineExit
+from .mpc.roughness import GAIN, SPEED_SOFTENING_MPS, RoughnessMonitor, angle_noise_std
+from .mpc.speed_cap import (EXIT_CORRECTION, EXIT_MODELS, PROFILE_BISECTION_ITERATIONS,
+                            line_bound, speed_caps)
 from .speed_profile import admissible_speed, steady_turn_ltr
 
 # the bank allowance's ceiling below the cost's LTR limit (0.8 - 0.1 = 0.7): beyond it the
@@ -48,15 +51,21 @@ class SpeedLimiter(TimedController):
     on the accident suite and 20 held-out accidents (2026-12-17) it removed none of the
     speed limiter's boom strikes (each came with a wheel lift on bumps or a slope) and the
     raised boom tipped one held-out accident up (``speed_limiter(boom_guard_m=1)``:
-    docs/controllers.md)."""
+    docs/controllers.md). ``profile_decel`` > 0: the MPC's speed profile at the machine
+    instead of the steady turn at the worst curvature, with decision 84's ``line_keeping``
+    [m] (0: off) and decision 86's ``exit_model="line"`` on request (:func:`profile_lines`;
+    for the shipped policy's shield both measured worse, docs/training.md)."""
 
     def __init__(self, env, margin: float = 0.12, iterations: int = 18,
                  boom_guard_m: float = 0.0, bank_allowance: float = 0.0,
                  roughness_scale: float = 0.0, lean_correction: float = 0.0,
                  profile_decel: float = 0.0, prediction_feedback: bool = True,
+                 line_keeping: float = 0.0, exit_model: str = "rule",
                  margin_name: str = "margin"):
         super().__init__(env)
         self.profile_decel = check_profile_decel(profile_decel)
+        self.line_keeping, self.line_exit = profile_lines(self.profile_decel, line_keeping,
+                                                          exit_model)
         self.prediction_feedback = check_prediction_feedback(prediction_feedback)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.limit = self.ctx.ltr_limit - margin
@@ -83,8 +92,9 @@ class SpeedLimiter(TimedController):
         super().reset(seed=seed, env_info=env_info)
         self.last_v_adm = self.min_v_adm = math.inf
         self.last_rough = 0.0
-        if self.roughness is not None:
-            self.roughness.reset()
+        for monitor in (self.roughness, self.line_keeping, self.line_exit):
+            if monitor is not None:
+                monitor.reset()
 
     def _ltr(self, p, u, kappa, alpha):
         return steady_turn_ltr(math, p, u, kappa, alpha)
@@ -157,14 +167,46 @@ class SpeedLimiter(TimedController):
     def profile_speed(self, obs, p, v_max_mps: float, alpha: float, target: float) -> float:
         """The speed profile's bound at the machine [m/s] (``profile_decel``, the module's
         docstring), at most ``v_max_mps``."""
-        ix, m = self._idx, self.ctx.machine
+        ix, m, env = self._idx, self.ctx.machine, self.env.unwrapped
         v_hi = max(float(obs[ix["speed_mps"]]), v_max_mps)
-        caps = speed_caps(self.env.unwrapped, p, np.zeros(1), v_hi, float(obs[ix["steer_rad"]]),
-                          (alpha, float(obs[ix["pitch_rad"]])), target, self.profile_decel,
-                          max(v_max_mps, 0.0), m.wheelbase_m, rough=self.last_rough,
-                          steer_max_rad=m.steer_max_rad, steer_rate_radps=m.steer_rate_radps,
-                          counter_steer=EXIT_CORRECTION, passed_exit=PASSED_EXIT)
+        bank = (alpha, float(obs[ix["pitch_rad"]]))
+        line = line_bound(env, p, self.line_keeping, self.line_exit, bank, m.speed_max_mps,
+                          self.ctx.dt_s, target, 0.0, self.last_rough)
+        caps = speed_caps(env, p, np.zeros(1), v_hi, float(obs[ix["steer_rad"]]), bank, target,
+                          self.profile_decel, max(v_max_mps, 0.0), m.wheelbase_m,
+                          rough=self.last_rough, steer_max_rad=m.steer_max_rad,
+                          steer_rate_radps=m.steer_rate_radps,
+                          counter_steer=EXIT_CORRECTION if self.line_exit is None else 0.0,
+                          passed_exit=PASSED_EXIT, line=line)
         return min(float(caps[0]), v_max_mps)
+
+
+def profile_lines(profile_decel: float, line_keeping: float, exit_model: str):
+    """(LineKeeping or None, LineExit or None) of the profile at the machine: decision 84's
+    line keeping (``line_keeping`` [m], 0: off) and decision 86's exit (``exit_model``
+    "line"; "rule": decision 70's counter-steer), both on ``profile_decel`` > 0 only."""
+    line_keeping, exit_model = check_line_keeping(line_keeping), check_exit_model(exit_model)
+    if profile_decel == 0.0 and (line_keeping != 0.0 or exit_model != "rule"):
+        raise ParameterError("speed_limiter.line_keeping and exit_model='line' act on the "
+                             "speed profile at the machine: they need profile_decel > 0 "
+                             f"(profile_decel = {profile_decel!r})")
+    return (LineKeeping(line_keeping) if line_keeping != 0.0 else None,
+            LineExit(SPEED_SOFTENING_MPS, PROFILE_BISECTION_ITERATIONS)
+            if exit_model == "line" else None)
+
+
+def check_line_keeping(error_m: float) -> float:
+    """The line keeping's budget [m]: 0 (off) or within the MPC's range."""
+    if error_m != 0.0:
+        check_range("speed_limiter.line_keeping", error_m, 0.2, 3.0)
+    return float(error_m)
+
+
+def check_exit_model(exit_model: str) -> str:
+    if exit_model not in EXIT_MODELS:
+        raise ParameterError(f"speed_limiter.exit_model = {exit_model!r}: allowed "
+                             f"{', '.join(EXIT_MODELS)}")
+    return exit_model
 
 
 def check_profile_decel(decel_mps2: float) -> float:

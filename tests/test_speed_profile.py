@@ -580,3 +580,65 @@ def test_the_prediction_feedback_caps_only_when_it_is_on():
         bank = on.last_bank_ltr
         assert capped == pytest.approx(u_now * math.sqrt((0.6 - bank) / (0.99 - bank)))
     env.close()
+
+
+def test_the_limiters_profile_takes_the_drivers_line_on_request():
+    """``SpeedLimiter(profile_decel=d, line_keeping=e, exit_model="line")``: the profile at
+    the machine bounded by decisions 84's and 86's simulated line, the MPC's own function
+    (:func:`controllers.mpc.speed_cap.line_bound`), recomputed here from the observation;
+    ``gen_acc_s3_011`` (a tuning seed) driven by the driver alone 9 s into its bend off the
+    fall line onto the side slope: there the rule's full-lock counter-steer (decision 70,
+    the default "rule") admits 2.70 m/s, the line's exit 3.10, with the line keeping's
+    0.8 m 2.82 (2026-12-25)."""
+    from controllers.driver_line import LineKeeping
+    from controllers.line_exit import LineExit
+    env = gym.make(ID, scenario="gen_acc_s3_011", action_mode="absolute")
+    shields = {(e, k): SpeedLimiter(env, margin=0.2, profile_decel=0.4, prediction_feedback=False,
+                                    line_keeping=k, exit_model=e)
+               for e, k in (("rule", 0.0), ("line", 0.0), ("line", 0.8))}
+    obs, _ = _driven_to(env, 9.0)
+    ix, m, u = shields["rule", 0.0].ctx.obs_index, shields["rule", 0.0].ctx.machine, env.unwrapped
+    v_max = 6.26
+    got = {key: lim.admissible_speed_now(obs, v_max) for key, lim in shields.items()}
+    p = u.vehicle_params(float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]]))
+    alpha = float(obs[ix["roll_rad"]])
+    bank = (alpha, float(obs[ix["pitch_rad"]]))
+    for (exit_model, keeping), lim in shields.items():
+        target = lim.target_on_bank(steady_turn_ltr(math, p, 0.0, 0.0, alpha))
+        bound = speed_cap.line_bound(u, p, LineKeeping(keeping) if keeping else None,
+                                     LineExit(0.05, 10) if exit_model == "line" else None,
+                                     bank, m.speed_max_mps, 0.05, target, 0.0, lim.last_rough)
+        rule = exit_model == "rule"
+        want = speed_cap.speed_caps(
+            u, p, np.zeros(1), max(float(obs[ix["speed_mps"]]), v_max),
+            float(obs[ix["steer_rad"]]), bank, target, 0.4, v_max, m.wheelbase_m,
+            rough=lim.last_rough, steer_max_rad=m.steer_max_rad,
+            steer_rate_radps=m.steer_rate_radps,
+            counter_steer=speed_cap.EXIT_CORRECTION if rule else 0.0, passed_exit=False,
+            line=bound)[0]
+        assert got[exit_model, keeping] == min(want, v_max)
+    assert got["rule", 0.0] + 0.2 < got["line", 0.0] < v_max
+    assert got["line", 0.8] < got["line", 0.0]
+    assert speed_cap.line_bound(u, p, None, None, bank, 7.0, 0.05, 0.6, 0.0, 0.0) is None
+    env.close()
+
+
+def test_the_limiters_line_options_are_checked():
+    from controllers.registry import ControllerSpecError, parse_simple_spec
+    env = gym.make(ID, scenario="smoke_uturn")
+    with pytest.raises(ValueError, match="need profile_decel > 0"):
+        SpeedLimiter(env, exit_model="line")                  # (the steady turn has no exit)
+    with pytest.raises(ValueError, match="need profile_decel > 0"):
+        SpeedLimiter(env, line_keeping=0.8)
+    with pytest.raises(ValueError, match="exit_model = 'curve': allowed line, rule"):
+        SpeedLimiter(env, profile_decel=0.4, exit_model="curve")
+    with pytest.raises(ValueError, match=r"line_keeping = 5 is outside the allowed range \[0.2, 3"):
+        SpeedLimiter(env, profile_decel=0.4, line_keeping=5)
+    lim = SpeedLimiter(env, profile_decel=0.4, exit_model="line", line_keeping=0.8)
+    assert lim.line_exit is not None and lim.line_keeping.error_m == 0.8
+    assert SpeedLimiter(env, profile_decel=0.4).line_exit is None
+    assert parse_simple_spec("ppo(exit_model=line,line_keeping=0.8)") == (
+        "ppo", {"exit_model": "line", "line_keeping": 0.8})
+    with pytest.raises(ControllerSpecError, match="exit_model = 'swerve': allowed"):
+        parse_simple_spec("ppo(exit_model=swerve)")
+    env.close()

@@ -147,6 +147,28 @@ def passed_exit_speeds(env, p, v_adm, kappa, alpha, early_m: float, v_hi_mps: fl
     return out
 
 
+def line_bound(env, p, line_keeping, line_exit, bank_rad, speed_max_mps: float, dt_s: float,
+               target: float, bias: float, rough: float):
+    """``speed_caps``' ``line``: the admissible speeds at most decision 84's line keeping
+    (:class:`controllers.driver_line.LineKeeping`) and decision 86's exit caps
+    (:class:`controllers.line_exit.LineExit`) to the constraint (``target``, ``bias``,
+    ``rough``), on the measured (roll, pitch) ``bank_rad``; None where both are None. The
+    MPC's and the speed shield's (``SpeedLimiter(line_keeping=..., exit_model="line")``)."""
+    if line_keeping is None and line_exit is None:
+        return None
+    yaw = float(env.last_measurement["yaw_rad"])
+
+    def bound(points, v_adm):
+        if line_keeping is not None:
+            v_adm = line_keeping.bounded(env, p, points, v_adm, bank_rad, yaw, speed_max_mps,
+                                         BEND_CURVATURE, dt_s)
+        if line_exit is not None:
+            v_adm = line_exit.bounded(env, p, points, v_adm, bank_rad, yaw, speed_max_mps,
+                                      dt_s, target, bias, rough)
+        return v_adm
+    return bound
+
+
 def capped_speed_bounds(ubz: np.ndarray, v_index, caps, v0_mps: float, dt_s: float,
                         brake_decel_mps2: float) -> np.ndarray:
     """The upper bounds ``ubz`` with the predicted speeds v_1..v_N (``v_index`` over the
@@ -189,21 +211,9 @@ class SpeedProfileMixin:
     def _line_bound(self, env, p, q, target: float):
         """Decisions 84's and 86's bounds of the admissible speeds (None: both off); a new
         episode (a new route) starts its bends afresh."""
-        if self.line_keeping is None and self.line_exit is None:
-            return None
-        bank = (float(q["bank"][0]), float(q["bank"][1]))
-        yaw, v_max = float(env.last_measurement["yaw_rad"]), self.mp.speed_max_mps
-
-        def bound(points, v_adm):
-            if self.line_keeping is not None:
-                v_adm = self.line_keeping.bounded(env, p, points, v_adm, bank, yaw, v_max,
-                                                  BEND_CURVATURE, self.ctx.dt_s)
-            if self.line_exit is not None:
-                v_adm = self.line_exit.bounded(env, p, points, v_adm, bank, yaw, v_max,
-                                               self.ctx.dt_s, target, float(q["bias"][0]),
-                                               float(q["rough"][0]))
-            return v_adm
-        return bound
+        return line_bound(env, p, self.line_keeping, self.line_exit,
+                          (float(q["bank"][0]), float(q["bank"][1])), self.mp.speed_max_mps,
+                          self.ctx.dt_s, target, float(q["bias"][0]), float(q["rough"][0]))
 
     def _profile_bounds(self, env, p, ahead_m, v_hi_mps: float, P) -> None:
         """This step's ``_ub_plan`` from the parameters ``P`` (the measured state, bank,
