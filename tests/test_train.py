@@ -252,6 +252,21 @@ def test_shipped_policy_loads_and_acts_deterministically():
     assert np.array_equal(runs[0], runs[1])
 
 
+def test_imitation_resume_needs_a_run_and_its_history(tmp_path, capsys):
+    from train.imitation import main as bc_main
+    with pytest.raises(SystemExit):
+        bc_main(["--resume", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert "not an imitation run (missing data.npz" in capsys.readouterr().err
+    for f in ("data.npz", "train_stats.json", "final_model.zip", "obs_norm.npz"):
+        (tmp_path / f).write_text("{}")
+    with pytest.raises(SystemExit):
+        bc_main(["--resume", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert "its train_stats.json has no rounds' history" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bc_main(["--net-arch", "256,x", "--out", str(tmp_path / "o")])
+    assert "--net-arch '256,x': comma-separated layer widths >= 1" in capsys.readouterr().err
+
+
 def test_imitation_then_fine_tuning(tmp_path):
     """Behaviour cloning of the MPC filter (1 episode, one DAgger round) gives a loadable
     PPO policy whose imitation loss falls; PPO fine-tunes from it."""
@@ -267,6 +282,17 @@ def test_imitation_then_fine_tuning(tmp_path):
     assert [h["iteration"] for h in stats["history"]] == [0, 1]
     assert stats["history"][1]["samples"] > stats["history"][0]["samples"]
     assert (out / "iter0" / "final_model.zip").is_file()
+    # one more round on that run (--resume), its learner shielded as deployed: the data
+    # aggregated onto the run's, the round numbered after its rounds (seed 3 + 2)
+    more = tmp_path / "bc_more"
+    assert bc_main(["--episodes", "1", "--workers", "1", "--epochs", "5", "--seed", "3",
+                    "--dagger-iterations", "1", "--resume", str(out), "--learner-shield",
+                    "--out", str(more)]) == 0
+    stats2 = json.loads((more / "train_stats.json").read_text())
+    assert [h["iteration"] for h in stats2["history"]] == [0, 1, 2]
+    assert stats2["history"][2]["samples"] > stats["samples"]
+    assert stats2["resumed_from"] == str(out) and stats2["learner_shield"] is True
+    assert (more / "iter2" / "final_model.zip").is_file() and (more / "final_model.zip").is_file()
     env = gym.make(ID, scenario="smoke_uturn", action_mode="residual")
     ctl = SB3Controller(env, out / "final_model.zip", out / "obs_norm.npz")
     obs, info = env.reset(seed=0)
@@ -420,15 +446,16 @@ def test_the_shield_on_the_speed_profile_keeps_a_lane_change_on_the_tramline():
     22.5 km/h). Decision 76's shield (the steady turn at the worst curvature ahead and the
     estimator's prediction, ``ppo(profile_decel=0,prediction_feedback=true)``) slowed the
     policy to ~3.5 m/s, where the driver's rate-limited pure pursuit overshoots: 2.55 m off
-    (2026-12-24). The default shield (decision 77: the MPC's speed profile, which sees that
+    (2026-12-24, v4; v6 1.05 m, 2026-12-25). The default shield (decision 77: the MPC's speed profile, which sees that
     the steering cannot follow the 3 m arcs at speed) keeps it within the 1 m tramline
-    (0.58 m, 17.4 s), no event, max |LTR| <= 0.6."""
+    (v4 0.58 m, 17.4 s; v6 with the roughness term doubled 19.3 s, |LTR| 0.45), no event,
+    max |LTR| <= 0.6."""
     from rollover_gym.bench.runner import Job, run_job
     new = run_job(Job("ppo", "generated:accident:1:3", "gen_acc_s3_001", 0))
     old = run_job(Job("ppo(profile_decel=0,prediction_feedback=true)", "generated:accident:1:3",
                       "gen_acc_s3_001", 0))
     assert not new.get("error") and not old.get("error")
     assert new["safe_completion"] and new["max_path_error_m"] <= 1.0
-    assert new["max_abs_ltr_la_true"] <= 0.6 and new["completion_time_s"] <= 18.5
+    assert new["max_abs_ltr_la_true"] <= 0.6 and new["completion_time_s"] <= 20.0
     assert not new["tip_up"] and not new["boom_strike"] and new["min_boom_clearance_m"] > 0.0
-    assert old["max_path_error_m"] > 2.0 and not old["safe_completion"]
+    assert old["max_path_error_m"] > 1.0 and not old["safe_completion"]

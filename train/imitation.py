@@ -40,7 +40,8 @@ def _env_obs_names() -> list[str]:
 
 
 def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
-    seed, draw, learner, beta, run_seed, generated_share, keep_calm, road_share = args
+    (seed, draw, learner, beta, run_seed, generated_share, keep_calm, road_share,
+     learner_shield) = args
     import gymnasium as gym
 
     import rollover_gym  # noqa: F401
@@ -56,8 +57,9 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     pol = None
     if learner is not None:           # DAgger: the learner drives (with prob. 1 - beta),
         from controllers.sb3 import SB3Controller          # the expert labels every state
-        pol = SB3Controller(env, Path(learner) / "final_model.zip",   # the bare learner
-                            Path(learner) / "obs_norm.npz", speed_shield_margin=0.0)
+        shield = {} if learner_shield else {"speed_shield_margin": 0.0}   # (else bare)
+        pol = SB3Controller(env, Path(learner) / "final_model.zip",
+                            Path(learner) / "obs_norm.npz", **shield)
         pol.reset(seed=seed, env_info=info)
     mix = np.random.default_rng(seed + 7)
     X, Y = [], []
@@ -86,18 +88,20 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
 
 def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = None,
             beta: float = 0.5, generated_share: float = 0.0, keep_calm: bool = False,
-            road_share: float = 0.0):
+            road_share: float = 0.0, learner_shield: bool = False):
     """(observations, expert residual actions, per-episode info); with ``learner`` (a run
     directory) the states are those the learner visits (DAgger, Ross et al. 2011); a
     ``generated_share`` of the episodes are generated accidents of the generator seed
     ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds);
     ``road_share``: road transport draws; ``keep_calm``: both of the danger draws only
-    (``sample_mixed_scenario``)."""
+    (``sample_mixed_scenario``); ``learner_shield``: the learner drives with its default
+    shields (the speed shield and the boom guard, as deployed), else with the boom guard
+    only."""
     if generated_share > 0.0:
         from .distribution import training_generator_seed
         training_generator_seed(seed)            # (the error before any worker starts)
     jobs = [(seed * 100_000 + i, i, learner, beta, seed, generated_share, keep_calm,
-             road_share)
+             road_share, learner_shield)
             for i in range(episodes)]
     if workers > 1:
         import multiprocessing as mp
@@ -110,8 +114,10 @@ def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = No
     return X, Y, [r[2] for r in res]
 
 
-def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1e-3):
-    """A PPO model whose policy mean imitates Y; returns (model, obs mean, obs var)."""
+def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1e-3,
+        net_arch: list[int] | None = None):
+    """A PPO model whose policy mean imitates Y; returns (model, obs mean, obs var, losses);
+    ``net_arch``: the hidden layers (None: ``hyperparams/ppo.yml``'s)."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
@@ -119,9 +125,10 @@ def fit(X: np.ndarray, Y: np.ndarray, seed: int, epochs: int = 30, lr: float = 1
     import rollover_gym  # noqa: F401
     from .train import load_hyperparams
     hp = load_hyperparams("ppo", ENV_NAME)
+    kwargs = dict(hp["policy_kwargs"], **({} if net_arch is None else {"net_arch": net_arch}))
     env = gym.make(ENV_ID, scenario="smoke_uturn", action_mode="residual")
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                policy_kwargs=hp["policy_kwargs"], learning_rate=hp["learning_rate"],
+                policy_kwargs=kwargs, learning_rate=hp["learning_rate"],
                 n_steps=hp["n_steps"], batch_size=hp["batch_size"])
     mean, var = X.mean(axis=0), X.var(axis=0)
     Xn = np.clip((X - mean) / np.sqrt(var + 1e-8), -10, 10).astype(np.float32)
@@ -180,22 +187,83 @@ def _arguments(argv) -> argparse.Namespace:
                          "15-25 km/h, R 12-40 m: train.distribution.road_scenario_dict)")
     ap.add_argument("--keep-calm", action="store_true",
                     help="generated and road draws replace danger draws only")
+    ap.add_argument("--learner-shield", action="store_true",
+                    help="DAgger's learner drives with its default shields (the speed shield "
+                         "and the boom guard, as deployed); else with the boom guard only")
+    ap.add_argument("--resume", metavar="RUN",
+                    help="more DAgger rounds on an earlier run: its aggregated data "
+                         "(data.npz) and final policy are the start, its rounds' seeds "
+                         "are not drawn again; with --dagger-iterations 0 a new fit of "
+                         "its data (e.g. with another --net-arch)")
+    ap.add_argument("--net-arch", default=None,
+                    help="the policy's hidden layers, e.g. 256,256 (default: "
+                         "hyperparams/ppo.yml's)")
     args = ap.parse_args(argv)
     if (args.episodes < 1 or args.seed < 0 or args.epochs < 1 or args.workers < 1
             or args.dagger_iterations < 0):
         ap.error("--episodes, --epochs, --workers must be >= 1, --seed and "
                  "--dagger-iterations >= 0")
+    check_net_arch(ap, args)
     for flag, share in (("--generated-share", args.generated_share),
                         ("--road-share", args.road_share)):
         if not 0.0 <= share <= 1.0:
             ap.error(f"{flag} = {share}: allowed [0, 1]")
+    check_resume(ap, args)
+    return args
+
+
+def check_net_arch(ap, args) -> None:
+    """``--net-arch 256,256`` -> [256, 256] in ``args``, else the parser's error."""
+    if args.net_arch is not None:
+        raw = args.net_arch
+        try:
+            args.net_arch = [int(x) for x in raw.split(",")]
+        except ValueError:
+            args.net_arch = []
+        if not args.net_arch or min(args.net_arch) < 1:
+            ap.error(f"--net-arch {raw!r}: comma-separated layer widths >= 1")
+
+
+def check_resume(ap, args) -> None:
+    """``--resume RUN``: RUN holds an imitation run; every round's generated accidents
+    (numbered on from RUN's rounds) below the held-out seeds; else the parser's error."""
+    last_round = args.dagger_iterations
+    if args.resume is not None:
+        run = Path(args.resume)
+        missing = [f for f in ("data.npz", "train_stats.json", "final_model.zip", "obs_norm.npz")
+                   if not (run / f).is_file()]
+        if missing:
+            ap.error(f"--resume {run}: not an imitation run (missing {', '.join(missing)})")
+        try:
+            last_round += json.loads((run / "train_stats.json").read_text())["history"][-1][
+                "iteration"]
+        except (ValueError, KeyError, IndexError, TypeError):
+            ap.error(f"--resume {run}: its train_stats.json has no rounds' history")
     if args.generated_share > 0.0:
         from .distribution import training_generator_seed
         try:                        # every round's seed: its accidents never held out
-            training_generator_seed(args.seed + args.dagger_iterations)
+            training_generator_seed(args.seed + last_round)
         except ValueError as e:
             ap.error(str(e))
-    return args
+
+
+def _first_round(args, out: Path, mix: dict):
+    """(X, Y, per-episode info, history, the first DAgger round's number, its learner's
+    directory, the fit (model, mean, var, losses) or None): the expert's own episodes and
+    their fit, or with ``--resume`` the earlier run's aggregated data, history and final
+    policy."""
+    if args.resume is None:
+        X, Y, meta = collect(args.episodes, args.seed, args.workers, **mix)
+        model, mean, var, losses = fit(X, Y, args.seed, args.epochs, net_arch=args.net_arch)
+        _save(out / "iter0", model, mean, var)
+        return (X, Y, meta, [{"iteration": 0, "samples": int(len(X)), "loss_last": losses[-1]}],
+                1, out / "iter0", (model, mean, var, losses))
+    run = Path(args.resume)
+    data = np.load(run / "data.npz")
+    history = json.loads((run / "train_stats.json").read_text())["history"]
+    fitted = None if args.dagger_iterations else fit(data["X"], data["Y"], args.seed, args.epochs,
+                                                      net_arch=args.net_arch)
+    return data["X"], data["Y"], [], history, history[-1]["iteration"] + 1, run, fitted
 
 
 def main(argv=None) -> int:
@@ -205,25 +273,25 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     mix = {"generated_share": args.generated_share, "keep_calm": args.keep_calm,
            "road_share": args.road_share}
-    X, Y, meta = collect(args.episodes, args.seed, args.workers, **mix)
+    X, Y, meta, history, first, learner, fitted = _first_round(args, out, mix)
     diverged = sum(m["diverged"] for m in meta)
-    model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
-    _save(out / "iter0", model, mean, var)
-    history = [{"iteration": 0, "samples": int(len(X)), "loss_last": losses[-1]}]
-    for it in range(args.dagger_iterations):
+    for it in range(first, first + args.dagger_iterations):
         # DAgger: the states the latest learner visits, labelled by the expert, aggregated
-        X2, Y2, meta2 = collect(args.episodes, args.seed + 1 + it, args.workers,
-                                learner=str(out / f"iter{it}"), **mix)
+        X2, Y2, meta2 = collect(args.episodes, args.seed + it, args.workers,
+                                learner=str(learner), learner_shield=args.learner_shield, **mix)
         diverged += sum(m["diverged"] for m in meta2)
         X, Y = np.concatenate([X, X2]), np.concatenate([Y, Y2])
-        model, mean, var, losses = fit(X, Y, args.seed, args.epochs)
-        _save(out / f"iter{it + 1}", model, mean, var)
-        history.append({"iteration": it + 1, "samples": int(len(X)), "loss_last": losses[-1]})
+        fitted = fit(X, Y, args.seed, args.epochs, net_arch=args.net_arch)
+        learner = out / f"iter{it}"
+        _save(learner, *fitted[:3])
+        history.append({"iteration": it, "samples": int(len(X)), "loss_last": fitted[3][-1]})
     t2 = time.perf_counter()
-    _save(out, model, mean, var)
+    _save(out, *fitted[:3])
+    losses = fitted[3]
     np.savez_compressed(out / "data.npz", X=X, Y=Y)
     stats = {"episodes": args.episodes, "samples": int(len(X)),
              "dagger_iterations": args.dagger_iterations, "history": history,
+             "resumed_from": args.resume, "learner_shield": args.learner_shield,
              "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
              **mix, "diverged_episodes_dropped": diverged,
              "generated_episodes_first_collection": sum(
