@@ -25,9 +25,13 @@ SPEED_SHIELD_MARGIN = 0.2
 # on 150 episodes of three generator seeds never tuned on (1000, 4000, 5000) 1 tip-up
 # against 2, 1 boom strike against 2, 3 episodes above 0.85 against 5, 49 safe completions
 # against 51; the campaign unchanged (48/48, x1.000). 0 turns each off (decision 73's
-# shield: ppo(bank_allowance=0,roughness_scale=0))
+# shield: ppo(bank_allowance=0,roughness_scale=0)). The roughness term doubled with the
+# v6 policy (2026-12-25): on the tuning 59 with 1.0 it reached |LTR| 1.00 on gen_acc_s3_003
+# (14 cm bumps on a 27 % side slope; 2.55 s above the limit) and 0.86 on the shipped
+# bumps, 29 of the oracle's 35 completed; with 2.0 worst 0.74, 27 of 35 (v4 with 1.0: 0.80,
+# 26); the campaign 48/48 at x1.009 of the driver's time (docs/training.md)
 SPEED_SHIELD_BANK_ALLOWANCE = 0.05
-SPEED_SHIELD_ROUGHNESS = 1.0
+SPEED_SHIELD_ROUGHNESS = 2.0
 SPEED_SHIELD_LEAN_CORRECTION = 0.0
 # the speed shield on the MPC's speed profile at the machine, braking at 0.4 m/s^2, without
 # the feedback from the estimator's predicted LTR (decision 77; SpeedLimiter's profile_decel
@@ -42,6 +46,10 @@ SPEED_SHIELD_LEAN_CORRECTION = 0.0
 # 76's shield
 SPEED_SHIELD_PROFILE_DECEL = 0.4
 SPEED_SHIELD_PREDICTION_FEEDBACK = False
+# the shield's profile with decision 84's line keeping [m] (0: off) and decision 86's exit
+# ("line"; "rule": decision 70's counter-steer)
+SPEED_SHIELD_LINE_KEEPING = 0.0
+SPEED_SHIELD_EXIT_MODEL = "rule"
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -122,12 +130,14 @@ class SB3Controller(TimedController):
                  roughness_scale: float = SPEED_SHIELD_ROUGHNESS,
                  lean_correction: float = SPEED_SHIELD_LEAN_CORRECTION,
                  profile_decel: float = SPEED_SHIELD_PROFILE_DECEL,
-                 prediction_feedback: bool = SPEED_SHIELD_PREDICTION_FEEDBACK):
+                 prediction_feedback: bool = SPEED_SHIELD_PREDICTION_FEEDBACK,
+                 line_keeping: float = SPEED_SHIELD_LINE_KEEPING,
+                 exit_model: str = SPEED_SHIELD_EXIT_MODEL):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
         self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
                                               roughness_scale, lean_correction, profile_decel,
-                                              prediction_feedback)
+                                              prediction_feedback, line_keeping, exit_model)
         from stable_baselines3 import PPO, SAC
         p = Path(model_path)
         if not p.is_file():
@@ -209,7 +219,8 @@ class SB3Controller(TimedController):
 
 def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
                       roughness_scale: float = 0.0, lean_correction: float = 0.0,
-                      profile_decel: float = 0.0, prediction_feedback: bool = True):
+                      profile_decel: float = 0.0, prediction_feedback: bool = True,
+                      line_keeping: float = 0.0, exit_model: str = "rule"):
     """The speed shield of a learned policy: ``margin`` > 0 caps its speed command at the
     speed limiter's admissible speed with that margin below the cost's LTR limit
     (:meth:`controllers.speed_limiter.SpeedLimiter.admissible_speed_now`: the steady turn
@@ -219,7 +230,8 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
     limiter's ceiling); ``roughness_scale`` > 0 adds the MPC's roughness tightening;
     ``profile_decel`` > 0 takes the MPC's speed profile at the machine instead of the
     steady turn at the worst curvature; ``prediction_feedback`` false drops the cap from
-    the estimator's predicted LTR. ``margin`` 0: none."""
+    the estimator's predicted LTR; ``line_keeping`` [m] > 0 and ``exit_model="line"`` bound
+    that profile by the driver's simulated line (decisions 84, 86). ``margin`` 0: none."""
     margin = float(margin)
     if not (np.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"speed_shield_margin = {margin!r} must be >= 0 (0: no shield)")
@@ -230,4 +242,5 @@ def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,
     return SpeedLimiter(env, margin=margin, bank_allowance=bank_allowance,
                         roughness_scale=roughness_scale, lean_correction=lean_correction,
                         profile_decel=profile_decel, prediction_feedback=prediction_feedback,
+                        line_keeping=line_keeping, exit_model=exit_model,
                         margin_name="speed_shield_margin")

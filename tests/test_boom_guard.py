@@ -116,7 +116,8 @@ def test_specs_with_parameters():
     check_controller("ppo(lean_correction=1)")
     check_controller("speed_limiter(lean_correction=0.5)")
     for bad, needle in [("ppo(margin=0.1)", "allowed: \\['bank_allowance', 'boom_guard_m', "
-                         "'lean_correction', 'prediction_feedback', 'profile_decel', "
+                         "'exit_model', 'lean_correction', 'line_keeping', "
+                         "'prediction_feedback', 'profile_decel', "
                          "'roughness_scale', 'speed_shield_margin'\\]"),
                         ("ppo(lean_correction=2)", "lean_correction = 2 is outside the allowed range \\[0, 1\\]"),
                         ("speed_limiter(roughness_scale=11)", "roughness_scale = 11 is outside the allowed range"),
