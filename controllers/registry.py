@@ -128,7 +128,7 @@ SIMPLE_PARAMETERS = {"speed_limiter": {"margin": float, "iterations": int,
                              "bank_allowance": float, "roughness_scale": float,
                              "lean_correction": float, "profile_decel": float,
                              "prediction_feedback": bool, "line_keeping": float,
-                             "exit_model": str},
+                             "exit_model": str, "speed_floor": float, "speed_floor_ltr": float},
                      "oracle": {"completion": bool, "tramline_m": float, "min_speed_mps": float,
                                 "tol_mps": float}}
 
@@ -164,9 +164,13 @@ def parse_simple_spec(spec: str) -> tuple[str, dict]:
             raise ControllerSpecError(f"controller {spec!r}: {k} = {v!r} is not "
                                       f"{'an integer' if allowed[k] is int else 'a number'}") from None
         kw[k] = int(val) if allowed[k] is int else val
+    from .sb3 import check_speed_floor
     from .speed_limiter import (check_bank_allowance, check_exit_model, check_lean_correction,
                                 check_line_keeping, check_profile_decel, check_roughness_scale)
-    checks = {"boom_guard_m": check_guard_m, "speed_shield_margin": check_shield_margin,
+    checks = {"boom_guard_m": check_guard_m,
+              "speed_floor": check_speed_floor,
+              "speed_floor_ltr": lambda v: check_speed_floor(v, "speed_floor_ltr"),
+              "speed_shield_margin": check_shield_margin,
               "bank_allowance": check_bank_allowance, "roughness_scale": check_roughness_scale,
               "lean_correction": check_lean_correction, "profile_decel": check_profile_decel,
               "line_keeping": check_line_keeping, "exit_model": check_exit_model}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from pathlib import Path
 
@@ -50,6 +51,17 @@ SPEED_SHIELD_PREDICTION_FEEDBACK = False
 # ("line"; "rule": decision 70's counter-steer)
 SPEED_SHIELD_LINE_KEEPING = 0.0
 SPEED_SHIELD_EXIT_MODEL = "rule"
+# the speed floor (decision 88; 0: off): the policy's speed at least this share of the
+# shield's admissible speed at the driver's own speed (the shield's cap stays the ceiling),
+# in full while the estimator's |LTR_La| and its predicted maximum are 0.1 below
+# SPEED_FLOOR_LTR, not at all above it, linearly in between (1: always). The cloned policy
+# crawled where its expert had (0.36-0.46 of |LTR| at x1.25-1.46 of the oracle's time on
+# the tuning seeds); on the tuning 59 (seeds 7, 3 and the shipped suite) 1.0 / 0.4: 26 of
+# the oracle's 35 completed at x1.056 (off: 27 at x1.143), worst |LTR| 0.78 (0.74), the
+# campaign 48/48 at x0.985 of the driver's time (x1.009); ungated 1.0: 27, x1.009, but
+# 1.00 on three; 0.6 ungated 30, x1.111, 0.87 on a 27 % bumpy side slope
+SPEED_FLOOR = 1.0
+SPEED_FLOOR_LTR = 0.4
 
 # the shipped policies are data of the training package (train/policies/, installed beside
 # controllers/); located by path so that controllers/ never imports train/
@@ -106,6 +118,23 @@ def observation_index(model_path: Path, n_model: int, env_names: list[str]) -> n
     return np.array([env_names.index(n) for n in names])
 
 
+def load_sb3_model(p: Path):
+    """The PPO or SAC model in the zip ``p``; a :class:`PolicyFileError` naming it if
+    missing, not a zip or loadable by neither."""
+    from stable_baselines3 import PPO, SAC
+    if not p.is_file():
+        raise PolicyFileError(f"model file {p} does not exist")
+    if not zipfile.is_zipfile(p):
+        raise PolicyFileError(f"model file {p} is not a Stable-Baselines3 zip archive")
+    errors = []
+    for cls in (PPO, SAC):
+        try:
+            return cls.load(p, device="cpu")
+        except Exception as e:  # noqa: BLE001 - try the next algorithm, then report
+            errors.append(f"{cls.__name__}: {type(e).__name__}: {e}")
+    raise PolicyFileError(f"model file {p} cannot be loaded ({'; '.join(errors)})")
+
+
 class SB3Controller(TimedController):
     """``SB3Controller(env, model_path, obs_norm_path=None, trained_action_mode="residual")``.
 
@@ -120,7 +149,10 @@ class SB3Controller(TimedController):
     ``bank_allowance`` and ``roughness_scale``, on since decision 76, on the MPC's speed
     profile without the prediction's feedback since decision 77 (``profile_decel``,
     ``prediction_feedback``), and the opt-in ``lean_correction``: :func:`make_speed_shield`);
-    ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare policy.
+    ``ppo(boom_guard_m=0,speed_shield_margin=0)`` is the bare policy. With the shield, the
+    speed floor (``speed_floor``, a share of the shield's admissible speed, gated by
+    ``speed_floor_ltr``: :meth:`_floor_share`) keeps the policy from crawling where the
+    shield admits more and the machine is calm.
     """
 
     def __init__(self, env, model_path, obs_norm_path=None, trained_action_mode="residual",
@@ -132,28 +164,20 @@ class SB3Controller(TimedController):
                  profile_decel: float = SPEED_SHIELD_PROFILE_DECEL,
                  prediction_feedback: bool = SPEED_SHIELD_PREDICTION_FEEDBACK,
                  line_keeping: float = SPEED_SHIELD_LINE_KEEPING,
-                 exit_model: str = SPEED_SHIELD_EXIT_MODEL):
+                 exit_model: str = SPEED_SHIELD_EXIT_MODEL,
+                 speed_floor: float = SPEED_FLOOR,
+                 speed_floor_ltr: float = SPEED_FLOOR_LTR):
         super().__init__(env)
         self.boom_guard_m = check_guard_m(boom_guard_m)
+        self.speed_floor = check_speed_floor(speed_floor)
+        self.speed_floor_ltr = check_speed_floor(speed_floor_ltr, "speed_floor_ltr")
         self.speed_shield = make_speed_shield(env, speed_shield_margin, bank_allowance,
                                               roughness_scale, lean_correction, profile_decel,
                                               prediction_feedback, line_keeping, exit_model)
-        from stable_baselines3 import PPO, SAC
+        check_floor_inputs(self.speed_floor, self.speed_floor_ltr, self.speed_shield,
+                           self.ctx.obs_index)
         p = Path(model_path)
-        if not p.is_file():
-            raise PolicyFileError(f"model file {p} does not exist")
-        if not zipfile.is_zipfile(p):
-            raise PolicyFileError(f"model file {p} is not a Stable-Baselines3 zip archive")
-        self.model = None
-        errors = []
-        for cls in (PPO, SAC):
-            try:
-                self.model = cls.load(p, device="cpu")
-                break
-            except Exception as e:  # noqa: BLE001 - try the next algorithm, then report
-                errors.append(f"{cls.__name__}: {type(e).__name__}: {e}")
-        if self.model is None:
-            raise PolicyFileError(f"model file {p} cannot be loaded ({'; '.join(errors)})")
+        self.model = load_sb3_model(p)
         n_model = int(np.prod(self.model.observation_space.shape))
         env_names = list(self.ctx.obs_names)
         self.obs_index = None
@@ -188,10 +212,20 @@ class SB3Controller(TimedController):
     def from_pretrained(cls, env, name: str = "ppo", **shields) -> "SB3Controller":
         """The policy shipped in the package (``train/policies/<name>.zip``); ``shields``:
         ``boom_guard_m``, ``speed_shield_margin``, ``bank_allowance``, ``roughness_scale``,
-        ``lean_correction``, ``profile_decel``, ``prediction_feedback``."""
+        ``lean_correction``, ``profile_decel``, ``prediction_feedback``, ``line_keeping``,
+        ``exit_model``, ``speed_floor``, ``speed_floor_ltr``."""
         p = shipped_policy_path(name)
         norm = p.with_name(f"{name}_obs_norm.npz")
         return cls(env, p, norm if norm.is_file() else None, "residual", **shields)
+
+    def _floor_share(self, obs) -> float:
+        """The speed floor's share of the admissible speed in this state: ``speed_floor``
+        while the estimated and predicted |LTR| are 0.1 below ``speed_floor_ltr``, 0 above."""
+        if self.speed_floor_ltr >= 1.0:
+            return self.speed_floor
+        ix = self.ctx.obs_index
+        ltr = max(abs(float(obs[ix["ltr_la_est"]])), float(obs[ix["ltr_pred_max"]]))
+        return self.speed_floor * min(max((self.speed_floor_ltr - ltr) / 0.1, 0.0), 1.0)
 
     def _act(self, obs, info):
         o = np.asarray(obs, dtype=np.float32)
@@ -212,9 +246,35 @@ class SB3Controller(TimedController):
         if self.speed_shield is not None:  # its speed no faster than the limiter admits
             acts = self.ctx.actions
             v_mps = acts.speed_mps(absolute[0])
-            absolute[0] = acts.norm_speed(min(v_mps, self.speed_shield.admissible_speed_now(
-                obs, max(v_mps, 0.0))))
+            if self.speed_floor > 0.0:     # at least a share of the shield's speed
+                v_top = max(v_mps, acts.speed_mps(driver[0]), 0.0)
+                v_adm = self.speed_shield.admissible_speed_now(obs, v_top)
+                v_mps = min(max(v_mps, self._floor_share(obs) * v_adm), v_adm)
+            else:
+                v_mps = min(v_mps, self.speed_shield.admissible_speed_now(obs, max(v_mps, 0.0)))
+            absolute[0] = acts.norm_speed(v_mps)
         return ActionMap.convert(absolute, driver, "absolute", self.ctx.action_mode)
+
+
+def check_speed_floor(value, name: str = "speed_floor") -> float:
+    """``speed_floor`` (a share of the shield's admissible speed) or ``speed_floor_ltr``
+    (an LTR) in [0, 1]; else a ``ValueError`` naming ``name``."""
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value) and 0.0 <= value <= 1.0)
+    if not ok:
+        raise ValueError(f"{name} = {value!r} is outside the allowed range [0, 1]")
+    return float(value)
+
+
+def check_floor_inputs(speed_floor: float, speed_floor_ltr: float, shield, obs_index) -> None:
+    """The speed floor's gate reads the estimator. (The floor is a share of the shield's
+    speed: with the shield off, ``speed_shield_margin=0``, it is off too, as the shield's
+    other parameters.)"""
+    if (shield is not None and speed_floor > 0.0 and speed_floor_ltr < 1.0
+            and "ltr_pred_max" not in obs_index):
+        raise ValueError(f"speed_floor_ltr = {speed_floor_ltr!r} reads the estimator's LTR: "
+                         "it needs an observation with it (obs_mode 'estimator' or "
+                         "'privileged'; or speed_floor_ltr=1)")
 
 
 def make_speed_shield(env, margin: float, bank_allowance: float = 0.0,

@@ -117,8 +117,9 @@ def test_specs_with_parameters():
     check_controller("speed_limiter(lean_correction=0.5)")
     for bad, needle in [("ppo(margin=0.1)", "allowed: \\['bank_allowance', 'boom_guard_m', "
                          "'exit_model', 'lean_correction', 'line_keeping', "
-                         "'prediction_feedback', 'profile_decel', "
-                         "'roughness_scale', 'speed_shield_margin'\\]"),
+                         "'prediction_feedback', 'profile_decel', 'roughness_scale', "
+                         "'speed_floor', 'speed_floor_ltr', 'speed_shield_margin'\\]"),
+                        ("ppo(speed_floor=1.5)", "speed_floor = 1.5 is outside the allowed range \\[0, 1\\]"),
                         ("ppo(lean_correction=2)", "lean_correction = 2 is outside the allowed range \\[0, 1\\]"),
                         ("speed_limiter(roughness_scale=11)", "roughness_scale = 11 is outside the allowed range"),
                         ("ppo(bank_allowance=0.5)", "bank_allowance = 0.5 is outside the allowed range \\[0, 0.3\\]"),

@@ -142,8 +142,8 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     decision 76) the straight's steady LTR, the bank's, is within the target: it drives on
     as the bare one does; the roughness term (default since decision 76) slows it on ground
     not yet measured (its prior fades over the first 4 m since decision 85: ~1.0 m/s at 6 s;
-    over 12 m it was below 1.0). On a flat straight the default shield never binds:
-    the actions are the bare policy's, bit for bit."""
+    over 12 m it was below 1.0). On a flat straight the default shield's cap never binds:
+    without its floor (decision 88) the actions are the bare policy's, bit for bit."""
     import yaml
     from test_controllers import STEEP_TRAVERSE
     if not shipped_policy_path("ppo").is_file():
@@ -177,13 +177,57 @@ def test_the_speed_shield_stops_the_policy_where_the_bank_alone_is_above_its_tar
     flat = gym.make(ID, scenario=str(flat_path), action_mode="residual")
     bare = controller_actions(flat, SB3Controller.from_pretrained(
         flat, "ppo", speed_shield_margin=0.0), 0, 200)
-    shielded = controller_actions(flat, SB3Controller.from_pretrained(flat, "ppo"), 0, 200)
+    shielded = controller_actions(flat, SB3Controller.from_pretrained(
+        flat, "ppo", speed_floor=0.0), 0, 200)
     assert np.array_equal(bare, shielded)
     with pytest.raises(ValueError, match="speed_shield_margin"):
         SB3Controller.from_pretrained(flat, "ppo", speed_shield_margin=float("nan"))
     with pytest.raises(ValueError, match="^bank_allowance = 0.5 is outside the allowed range"):
         SB3Controller.from_pretrained(flat, "ppo", bank_allowance=0.5)   # its own name
     env.close()
+    flat.close()
+
+
+def test_the_speed_floor_keeps_a_stopping_policy_moving_only_where_the_machine_is_calm(tmp_path):
+    """``ppo(speed_floor=f, speed_floor_ltr=L)``: the policy's speed at least f of the
+    shield's admissible speed while the estimated and predicted |LTR| are 0.1 below L. A
+    policy that always brakes (its residual speed -1: 0 m/s) is held at the driver's 8 km/h
+    by f = 1 on a flat straight (the shield admits the driver's speed there); on the 20 %
+    traverse (the machine at rest ~0.39, above L - 0.1 = 0.3) the gate closes and it
+    stops as the bare policy does (decision 88's default: 1.0, 0.4). The gate's ramp is
+    checked on observations made up."""
+    import yaml
+    from test_controllers import STEEP_TRAVERSE
+    if not shipped_policy_path("ppo").is_file():
+        pytest.skip("no shipped policy")
+    scenarios = {"flat": {"kind": "plane", "surface": "asphalt"},
+                 "traverse": {**STEEP_TRAVERSE["terrain"], "cross_slope_pct": 20.0}}
+    speeds = {}
+    for name, terrain in scenarios.items():
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump({**STEEP_TRAVERSE, "name": name, "terrain": terrain}))
+        env = gym.make(ID, scenario=str(path), action_mode="residual")
+        for floor in (0.0, 1.0):
+            ctl = SB3Controller.from_pretrained(env, "ppo", speed_floor=floor,
+                                                speed_floor_ltr=0.4)
+            ctl.model.predict = lambda o, deterministic=True: (np.array([-1.0, 0.0, 0.0]), None)
+            obs, info = env.reset(seed=0)
+            ctl.reset(seed=0, env_info=info)
+            for _ in range(200):                                   # 10 s
+                obs, _, term, trunc, info = env.step(ctl.act(obs, info))
+                assert not (term or trunc)
+            speeds[name, floor] = abs(info["speed_mps"])
+        ix, o = ctl.ctx.obs_index, np.zeros(len(ctl.ctx.obs_names))
+        for est, pred, share in [(0.1, 0.2, 1.0), (-0.35, 0.2, 0.5), (0.1, 0.45, 0.0)]:
+            o[ix["ltr_la_est"]], o[ix["ltr_pred_max"]] = est, pred
+            assert ctl._floor_share(o) == pytest.approx(share, abs=1e-9)
+        env.close()
+    assert speeds["flat", 0.0] < 0.05 and speeds["traverse", 0.0] < 0.05
+    assert speeds["flat", 1.0] == pytest.approx(8.0 / 3.6, abs=0.15)
+    assert speeds["traverse", 1.0] < 0.3
+    flat = gym.make(ID, scenario=str(tmp_path / "flat.yaml"), action_mode="residual")
+    with pytest.raises(ValueError, match="^speed_floor_ltr = 2 is outside the allowed range"):
+        SB3Controller.from_pretrained(flat, "ppo", speed_floor_ltr=2)
     flat.close()
 
 
