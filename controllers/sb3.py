@@ -57,9 +57,9 @@ SPEED_SHIELD_EXIT_MODEL = "rule"
 # SPEED_FLOOR_LTR, not at all above it, linearly in between (1: always). The cloned policy
 # crawled where its expert had (0.36-0.46 of |LTR| at x1.25-1.46 of the oracle's time on
 # the tuning seeds); on the tuning 59 (seeds 7, 3 and the shipped suite) 1.0 / 0.4: 26 of
-# the oracle's 35 completed at x1.056 (off: 27 at x1.143), worst |LTR| 0.78 (0.74), the
-# campaign 48/48 at x0.985 of the driver's time (x1.009); ungated 1.0: 27, x1.009, but
-# 1.00 on three; 0.6 ungated 30, x1.111, 0.87 on a 27 % bumpy side slope
+# the oracle's 35 completed at x1.054 of its time (off: 27 at x1.137), worst |LTR| 0.78
+# (0.74), the campaign 48/48 at x0.985 of the driver's time (x1.009); ungated 1.0: 27,
+# x1.010, but 1.00 on three; 0.6 ungated 30, x1.111, 0.87 on a 27 % bumpy side slope
 SPEED_FLOOR = 1.0
 SPEED_FLOOR_LTR = 0.4
 

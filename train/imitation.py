@@ -57,7 +57,9 @@ def _collect_one(args) -> tuple[np.ndarray, np.ndarray, dict]:
     pol = None
     if learner is not None:           # DAgger: the learner drives (with prob. 1 - beta),
         from controllers.sb3 import SB3Controller          # the expert labels every state
-        shield = {} if learner_shield else {"speed_shield_margin": 0.0}   # (else bare)
+        # the deployed shields as v6's rounds had them (decision 87: before decision 88's
+        # speed floor, kept out so that the shipped recipe repeats bit for bit); else bare
+        shield = {"speed_floor": 0.0} if learner_shield else {"speed_shield_margin": 0.0}
         pol = SB3Controller(env, Path(learner) / "final_model.zip",
                             Path(learner) / "obs_norm.npz", **shield)
         pol.reset(seed=seed, env_info=info)
@@ -95,8 +97,8 @@ def collect(episodes: int, seed: int, workers: int = 2, learner: str | None = No
     ``train.distribution.training_generator_seed(seed)`` (below the held-out seeds);
     ``road_share``: road transport draws; ``keep_calm``: both of the danger draws only
     (``sample_mixed_scenario``); ``learner_shield``: the learner drives with its default
-    shields (the speed shield and the boom guard, as deployed), else with the boom guard
-    only."""
+    shields (the speed shield and the boom guard, as deployed, without decision 88's speed
+    floor), else with the boom guard only."""
     if generated_share > 0.0:
         from .distribution import training_generator_seed
         training_generator_seed(seed)            # (the error before any worker starts)
@@ -189,7 +191,8 @@ def _arguments(argv) -> argparse.Namespace:
                     help="generated and road draws replace danger draws only")
     ap.add_argument("--learner-shield", action="store_true",
                     help="DAgger's learner drives with its default shields (the speed shield "
-                         "and the boom guard, as deployed); else with the boom guard only")
+                         "and the boom guard, as deployed, without decision 88's speed "
+                         "floor); else with the boom guard only")
     ap.add_argument("--resume", metavar="RUN",
                     help="more DAgger rounds on an earlier run: its aggregated data "
                          "(data.npz) and final policy are the start, its rounds' seeds "
