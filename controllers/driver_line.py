@@ -64,6 +64,7 @@ LINE_ERROR_M = 0.8           # the line's budget: the 1.0 m tramline less the mo
 SPEED_MARGIN_MPS = 0.25      # ... at this much above the speed (the machine overshoots its cap
 #                              downhill; near the knee 0.2 m/s more is 1-3 m more off the line)
 LINE_EXCESS_M = 0.15         # ... or the crawl's own line plus this, where that is larger
+LINE_KEEPING_RANGE_M = (0.2, 3.0)   # the budgets accepted (0: off), the MPC's and the shield's
 CRAWL_SPEED_MPS = 1.0        # the crawl whose line is the driver's own (pure pursuit cuts a
 #                              bend near the minimum radius by 0.3-0.8 m at any speed)
 LEAD_LOOKAHEADS = 3.0        # the simulation starts this many look-aheads before the bend ...

@@ -28,7 +28,7 @@ from rollover_gym.params import ParameterError
 
 from .base import TimedController
 from .boom_guard import check_guard_m, guarded_boom_action
-from .driver_line import LineKeeping
+from .driver_line import LINE_KEEPING_RANGE_M, LineKeeping
 from .line_exit import LineExit
 from .mpc.roughness import GAIN, SPEED_SOFTENING_MPS, RoughnessMonitor, angle_noise_std
 from .mpc.speed_cap import (EXIT_CORRECTION, EXIT_MODELS, PROFILE_BISECTION_ITERATIONS,
@@ -198,7 +198,7 @@ def profile_lines(profile_decel: float, line_keeping: float, exit_model: str):
 def check_line_keeping(error_m: float) -> float:
     """The line keeping's budget [m]: 0 (off) or within the MPC's range."""
     if error_m != 0.0:
-        check_range("speed_limiter.line_keeping", error_m, 0.2, 3.0)
+        check_range("speed_limiter.line_keeping", error_m, *LINE_KEEPING_RANGE_M)
     return float(error_m)
 
 

@@ -8,7 +8,7 @@ from dataclasses import asdict
 from rollover_gym.params import ParameterError, check_range
 
 from ..boom_guard import check_guard_m
-from ..driver_line import LINE_ERROR_M
+from ..driver_line import LINE_ERROR_M, LINE_KEEPING_RANGE_M
 from .feedback import BIAS_MODES, DIAGONAL_TUBES, SPREAD_MODES
 from .model import MPCWeights
 from .speed_cap import EXIT_CORRECTION, EXIT_MODEL, EXIT_MODELS, SPEED_PROFILE
@@ -65,7 +65,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.profile_margin", profile_margin, 0.0, 0.5)
     check_range("mpc.exit_correction", exit_correction, 0.0, 2.0)
     if line_keeping != 0.0:
-        check_range("mpc.line_keeping", line_keeping, 0.2, 3.0)
+        check_range("mpc.line_keeping", line_keeping, *LINE_KEEPING_RANGE_M)
     for name, value, allowed in (("spread_mode", spread_mode, SPREAD_MODES),
                                  ("exit_model", exit_model, EXIT_MODELS),
                                  ("diagonal_tube", diagonal_tube, DIAGONAL_TUBES),
