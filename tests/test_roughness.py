@@ -110,6 +110,31 @@ def test_unmeasured_ground_is_rough_until_the_first_metres_are_measured():
     assert min(seen[10:]) >= PRIOR_RADPM        # from 2.75 m on
 
 
+def test_the_prior_fades_with_the_travel_at_a_crawl_too():
+    """Decision 89: below MIN_SPEED_MPS no rate is measured; the prior still fades over
+    PRIOR_FADE_M of travel, so a machine the prior holds at a crawl (0.32 m/s on a 30 %
+    side slope) is not held there for good. Held instead (the design before), it stayed
+    at the full prior after 3 x that travel."""
+    fading = RoughnessMonitor(DT, angle_noise_std=0.0)
+    r, s = _drive(fading, 0.3, 0.5 * PRIOR_FADE_M / 0.3)
+    assert np.all(r == pytest.approx(0.5 * PRIOR_RADPM, rel=0.02))
+    r, s = _drive(fading, 0.3, PRIOR_FADE_M / 0.3, s0_m=s)
+    assert np.all(r == 0.0)
+    held = RoughnessMonitor(DT, angle_noise_std=0.0)
+    held.prior_fades_unmeasured = False
+    r, _ = _drive(held, 0.3, 3.0 * PRIOR_FADE_M / 0.3)
+    assert np.all(r == PRIOR_RADPM)
+    # what was measured at speed is held at a crawl as before (only the prior fades)
+    for crawl_s in (10.0, 60.0):
+        now, before = RoughnessMonitor(DT), RoughnessMonitor(DT)
+        before.prior_fades_unmeasured = False
+        for mon in (now, before):
+            r_moving, s = _drive(mon, 2.0, 20.0, 0.05)
+            assert r_moving[0] > 0.02
+            _drive(mon, 0.3, crawl_s, 0.05, s0_m=s)
+        np.testing.assert_array_equal(now.roughness_radpm, before.roughness_radpm)
+
+
 def test_rough_ground_stays_remembered_while_stopped():
     mon = RoughnessMonitor(DT, angle_noise_std=0.0)
     r_moving, s = _drive(mon, 2.0, 20.0, 0.05)

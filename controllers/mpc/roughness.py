@@ -96,6 +96,8 @@ class RoughnessMonitor:
     subtracted (the INS angles' 0.002 rad alone would read as 0.014 rad/s of roll rate,
     more than the campaign's 3 cm bumps give at 12 km/h)."""
 
+    prior_fades_unmeasured = True   # False: the design before decision 89 (held at a crawl)
+
     def __init__(self, ctrl_dt_s: float, gain=GAIN, angle_noise_std: float = 0.0):
         self.dt = float(ctrl_dt_s)
         self.gain = np.asarray(gain, dtype=float)
@@ -112,6 +114,7 @@ class RoughnessMonitor:
         # ground not yet measured is taken as rough: PRIOR_RADPM, fading out over the first
         # PRIOR_FADE_M of travel as the window fills (the first metres are driven with care)
         self.roughness_radpm = np.full(2, PRIOR_RADPM)
+        self._measured_radpm = np.zeros(2)    # the last R measured (0: none yet)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
 
     def _push(self, roll_rad: float, pitch_rad: float, speed_mps: float,
@@ -135,26 +138,40 @@ class RoughnessMonitor:
     def update(self, roll_rad: float, pitch_rad: float, speed_mps: float,
                yaw_rate_radps: float = 0.0) -> np.ndarray:
         self._push(roll_rad, pitch_rad, speed_mps, yaw_rate_radps)
-        if len(self._angles) > LAG_STEPS + MIN_SAMPLES:
-            a, v = np.asarray(self._angles), np.asarray(self._speeds)
-            rates = (a[LAG_STEPS:] - a[:-LAG_STEPS]) / (LAG_STEPS * self.dt)
-            # each rate over the mean speed of its own span: a window that brakes from
-            # 2 m/s to a crawl does not divide the fast part's rates by the slow speed
-            v_span = 0.5 * (v[LAG_STEPS:] + v[:-LAG_STEPS])
-            ok = v_span >= MIN_SPEED_MPS
-            if ok.sum() >= MIN_SAMPLES:
-                per_m, v_ok = rates[ok] / v_span[ok, None], v_span[ok]
-                # the whole window, and its last RECENT_M: rougher ground ahead is seen
-                # within a few metres, not diluted by the smoother 12 m behind
-                recent = np.cumsum(v_ok[::-1] * self.dt)[::-1] <= RECENT_M
-                spread = self._spread(per_m, v_ok)
-                if recent.sum() >= MIN_SAMPLES:
-                    spread = np.maximum(spread, self._spread(per_m[recent], v_ok[recent]))
-                prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / PRIOR_FADE_M)
-                rough = np.maximum(spread - DEADBAND_RADPM, 0.0)
-                self.roughness_radpm = np.maximum(rough, prior)
+        measured = self._measured()
+        if measured is not None:
+            self._measured_radpm = measured
+        # the prior fades with the travel whether or not rates were measured (decision 89):
+        # held while fewer than MIN_SAMPLES rates were taken at >= MIN_SPEED_MPS, it kept a
+        # machine that it held below that speed at a crawl for good (a 30 % side slope,
+        # 0.55 of LTR_La at rest: 0.32 m/s for 25 s, acc_field_uturn_downhill_cross30)
+        prior = PRIOR_RADPM * max(0.0, 1.0 - self._travel_m / PRIOR_FADE_M)
+        if measured is not None or self.prior_fades_unmeasured:
+            self.roughness_radpm = np.maximum(self._measured_radpm, prior)
         self.gain_r = np.minimum(self.gain * self.roughness_radpm, MAX_GAIN_R)
         return self.gain_r
+
+    def _measured(self) -> np.ndarray | None:
+        """R [rad/m] (roll, pitch) of the window's rates at speed less the dead band; None
+        with fewer than MIN_SAMPLES of them (R is then held, its prior still fading)."""
+        if len(self._angles) <= LAG_STEPS + MIN_SAMPLES:
+            return None
+        a, v = np.asarray(self._angles), np.asarray(self._speeds)
+        rates = (a[LAG_STEPS:] - a[:-LAG_STEPS]) / (LAG_STEPS * self.dt)
+        # each rate over the mean speed of its own span: a window that brakes from
+        # 2 m/s to a crawl does not divide the fast part's rates by the slow speed
+        v_span = 0.5 * (v[LAG_STEPS:] + v[:-LAG_STEPS])
+        ok = v_span >= MIN_SPEED_MPS
+        if ok.sum() < MIN_SAMPLES:
+            return None
+        per_m, v_ok = rates[ok] / v_span[ok, None], v_span[ok]
+        # the whole window, and its last RECENT_M: rougher ground ahead is seen
+        # within a few metres, not diluted by the smoother 12 m behind
+        recent = np.cumsum(v_ok[::-1] * self.dt)[::-1] <= RECENT_M
+        spread = self._spread(per_m, v_ok)
+        if recent.sum() >= MIN_SAMPLES:
+            spread = np.maximum(spread, self._spread(per_m[recent], v_ok[recent]))
+        return np.maximum(spread - DEADBAND_RADPM, 0.0)
 
     def _spread(self, per_m: np.ndarray, v_mps: np.ndarray) -> np.ndarray:
         """std of the per-metre rates (roll, pitch), less the sensor noise's share."""
