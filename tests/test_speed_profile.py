@@ -155,7 +155,11 @@ def test_the_roughness_tightening_slows_the_limiter_until_the_ground_reads_smoot
     for ctl in (plain, rough):
         ctl.reset(seed=0, env_info=info)
     v_plain, v_rough = plain.admissible_speed_now(obs, 7.0), rough.admissible_speed_now(obs, 7.0)
-    assert rough.last_rough == pytest.approx(3.9 * 0.03) and v_rough < v_plain
+    # (the prior fades with the first step's travel too, decision 89: the settle's creep)
+    speed_ix = env.unwrapped.control_context().obs_index["speed_mps"]   # (the measured)
+    creep_m = abs(float(obs[speed_ix])) / env.unwrapped.cfg.sim.ctrl_hz
+    assert rough.last_rough == pytest.approx(3.9 * 0.03 * (1.0 - creep_m / 4.0))
+    assert creep_m < 0.01 and v_rough < v_plain
     travelled_m = 0.0
     while travelled_m < 20.0:
         obs, _, term, trunc, info = env.step(plain.act(obs, info))
