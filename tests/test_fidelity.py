@@ -213,3 +213,52 @@ def test_a_geometry_override_reaches_the_multibody():
     assert info[14][2] == pytest.approx(boom_slant_pivot_z_m(mp), abs=1e-9)   # parentFramePos z
     assert boom_slant_pivot_z_m(mp) == pytest.approx(0.5, abs=1e-9)
     sim.close()
+
+
+def _boom_contact_distances(sim) -> list[float]:
+    """PyBullet's reported contact distances [m] of the boom links with the ground now."""
+    p = sim._client
+    return [c[8] for k in sim.boom_links for c in p.getContactPoints(sim.robot, sim.ground, k)]
+
+
+def test_a_wing_inside_the_contact_threshold_but_apart_is_not_a_strike():
+    """PyBullet reports a pair's contact points from within its contact threshold, still
+    apart (contact distance > 0). Parked on a 25 % cross slope with the boom passive at its
+    0.5 m minimum, the downhill wing hangs 21-90 mm above the ground: points are reported,
+    none touching, so no strike (before 2026-12-25 any reported point was one:
+    gen_acc_s7_019's MPC "strike", a wing 2-80 mm above the ground). A point at or below
+    0 m is touching."""
+    from rollover_gym.sim.truth import touching
+    assert not touching([]) and not touching([(0,) * 8 + (0.02,)])
+    assert touching([(0,) * 8 + (0.02,), (0,) * 8 + (-0.001,)])
+    assert touching([(0,) * 8 + (0.0,)])
+    sim = SprayerSim(SimConfig(terrain=TerrainConfig(
+        kind="field", cross_slope_pct=25, bump_amplitude_m=0.05, surface="natural_soil",
+        seed=1), tank_fill=0.5, boom_folded=False, boom_height_m=1.0, settle_s=2.0,
+        boom_levelling="passive", tank_model="closed"))
+    seen = []
+    for _ in range(80):
+        tr = sim.step(Command(0.0, 0.0, 0.5))
+        seen += _boom_contact_distances(sim)
+    assert seen and min(seen) > 0.0, seen[:5]
+    assert not tr.boom_strike, tr.events
+    sim.close()
+
+
+def test_a_boom_on_the_ground_is_a_strike():
+    """The driver alone on `acc_cross_slope_bumps_20pct` tips up and puts the boom on the
+    ground: the strike is declared at a step with a contact point at or below 0 m, and the
+    lower tip's clearance has reached 0.05 m or less by then."""
+    import gymnasium as gym
+
+    import rollover_gym
+    env = gym.make(rollover_gym.ENV_ID, scenario="acc_cross_slope_bumps_20pct")
+    obs, info = env.reset(seed=0)
+    sim, lowest_tip = env.unwrapped.sim, np.inf
+    while not info["boom_strike"]:
+        obs, _, term, trunc, info = env.step(np.asarray(info["driver_action"]))
+        lowest_tip = min(lowest_tip, info["boom_clearance_m"])
+        assert not trunc, "no strike in the episode"
+    assert min(_boom_contact_distances(sim)) <= 0.0
+    assert lowest_tip <= 0.05
+    env.close()

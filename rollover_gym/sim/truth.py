@@ -15,6 +15,11 @@ from .frames import euler_zyx, rotmat
 
 TIP_UP_LIFT_M = 0.05       # NHTSA two-wheel-lift criterion: 2 in (50.8 mm), rounded (DESIGN §3)
 ROLLOVER_TILT_RAD = math.radians(45.0)   # rollover: tilt relative to the terrain > 45 deg
+# a contact point counts as touching at a distance <= this [m]: PyBullet also reports the
+# points of a pair within its contact threshold, still apart (contactDistance > 0, up to
+# ~0.08 m between a wing and the heightfield: gen_acc_s7_019's MPC "strike", a wing 2-80 mm
+# above the ground that never touched it)
+TOUCH_DISTANCE_M = 0.0
 FIELD_EDGE_MARGIN_M = 1.5   # left_field: a wheel this close to the edge of the field's square
                             # (0.55 m per 20 Hz step at 40 km/h: latched before it drops off)
 DIVERGED_SPEED_MPS = 50.0    # 4x the machine's top speed; a tumbling chassis stays < 15
@@ -70,6 +75,13 @@ class Truth:
     #: or rollover is latched after it: falling off the edge is not a rollover)
 
 
+def touching(contact_points) -> bool:
+    """Whether any of PyBullet's contact points (``getContactPoints`` tuples, [8] the
+    contact distance, < 0 penetrating) is at or within TOUCH_DISTANCE_M: a body or boom
+    on the ground, not one still apart inside the pair's contact threshold."""
+    return any(c[8] <= TOUCH_DISTANCE_M for c in contact_points)
+
+
 class TruthMixin:
     """Chassis kinematics, divergence bounds and the ground truth of :class:`SprayerSim`."""
 
@@ -117,8 +129,8 @@ class TruthMixin:
         n_t = self.terrain.normal(origin[0], origin[1])
         tilt = math.acos(max(-1.0, min(1.0, float(R[:, 2] @ np.asarray(n_t)))))
         # a pair whose collision is gated off cannot be in contact (see the gating)
-        body = self._gate_on[-1] and bool(p.getContactPoints(self.robot, self.ground, -1))
-        boom = any(self._gate_on[k] and p.getContactPoints(self.robot, self.ground, k)
+        body = self._gate_on[-1] and touching(p.getContactPoints(self.robot, self.ground, -1))
+        boom = any(self._gate_on[k] and touching(p.getContactPoints(self.robot, self.ground, k))
                    for k in self.boom_links)
         if not self._left_field and self._off_field(origin, R):
             self._left_field = True
