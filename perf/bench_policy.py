@@ -33,7 +33,7 @@ def episode_inputs(env, ctl, n_steps: int, seed: int = 0) -> list:
     return inputs
 
 
-def step_times_ms(env, ctl, inputs, seed: int = 0) -> np.ndarray:
+def step_times_ms(ctl, inputs, seed: int = 0) -> np.ndarray:
     """The time of each ``ctl.act`` call on the recorded inputs [ms] (its state reset)."""
     ctl.reset(seed=seed, env_info=inputs[0][1])
     out = np.empty(len(inputs))
@@ -56,8 +56,8 @@ def main() -> None:
     inputs = episode_inputs(env, floor, args.steps)
     ratios = []
     for r in range(args.rounds):
-        t_floor = step_times_ms(env, floor, inputs)
-        t_bare = step_times_ms(env, bare, inputs)
+        t_floor = step_times_ms(floor, inputs)
+        t_bare = step_times_ms(bare, inputs)
         ratios.append(np.median(t_floor) / np.median(t_bare))
         print(f"round {r}: floor p50 {np.median(t_floor):.3f} p95 "
               f"{np.percentile(t_floor, 95):.3f} ms, no floor p50 {np.median(t_bare):.3f} p95 "
