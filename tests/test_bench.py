@@ -523,6 +523,20 @@ def test_the_tramline_decides_on_path_and_safe_completion():
     assert not narrow["on_path"] and not narrow["safe_completion"]
 
 
+def test_the_whole_boom_gap_column_agrees_with_the_strike():
+    """``min_boom_gap_m``: the least distance of any boom link to the ground among PyBullet's
+    contact points (the tips' ``min_boom_clearance_m`` is the nozzle line only). A strike is
+    a gap <= 0; the U-turn on flat ground never brings the boom within the threshold
+    (blank); the driver alone on the bumpy 20 % slope strikes, and its gap says so."""
+    from rollover_gym.bench import Job, run_job
+    clear = run_job(Job("driver", "smoke", "smoke_uturn", 0))
+    struck = run_job(Job("driver", "accident", "acc_cross_slope_bumps_20pct", 0))
+    assert clear["error"] == struck["error"] == ""
+    assert not clear["boom_strike"] and math.isnan(clear["min_boom_gap_m"])
+    assert clear["min_boom_clearance_m"] > 0.3
+    assert struck["boom_strike"] and struck["min_boom_gap_m"] <= 0.0
+
+
 def test_an_env_config_reaches_every_episode_and_is_checked_first(tmp_path, capsys):
     """`bench --env-config YAML`: a partial EnvConfig for every episode, recorded in the
     manifest and part of what --resume must match. A lower cost limit makes the same

@@ -236,12 +236,15 @@ def test_a_wing_inside_the_contact_threshold_but_apart_is_not_a_strike():
         kind="field", cross_slope_pct=25, bump_amplitude_m=0.05, surface="natural_soil",
         seed=1), tank_fill=0.5, boom_folded=False, boom_height_m=1.0, settle_s=2.0,
         boom_levelling="passive", tank_model="closed"))
-    seen = []
+    seen, gaps = [], []
     for _ in range(80):
         tr = sim.step(Command(0.0, 0.0, 0.5))
         seen += _boom_contact_distances(sim)
+        gaps.append(tr.boom_gap_m)
     assert seen and min(seen) > 0.0, seen[:5]
     assert not tr.boom_strike, tr.events
+    # the truth's whole-boom gap is the least of those points (inf at a step with none)
+    assert min(gaps) == min(seen) and 0.0 < min(gaps) < 0.1
     sim.close()
 
 
@@ -255,10 +258,14 @@ def test_a_boom_on_the_ground_is_a_strike():
     env = gym.make(rollover_gym.ENV_ID, scenario="acc_cross_slope_bumps_20pct")
     obs, info = env.reset(seed=0)
     sim, lowest_tip = env.unwrapped.sim, np.inf
+    assert info["boom_gap_m"] == np.inf          # at reset the boom is well clear
     while not info["boom_strike"]:
+        # before the strike no part of the boom touches
+        assert info["boom_gap_m"] > 0.0, info["t_s"]
         obs, _, term, trunc, info = env.step(np.asarray(info["driver_action"]))
         lowest_tip = min(lowest_tip, info["boom_clearance_m"])
         assert not trunc, "no strike in the episode"
     assert min(_boom_contact_distances(sim)) <= 0.0
+    assert info["boom_gap_m"] == min(_boom_contact_distances(sim)) <= 0.0
     assert lowest_tip <= 0.05
     env.close()

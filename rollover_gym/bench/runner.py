@@ -27,7 +27,8 @@ COLUMNS = ("controller", "suite", "scenario", "seed", "tip_up", "rollover", "boo
            "left_field",
            "max_abs_ltr_la_true", "max_abs_ltr_lo_true", "time_above_limit_s",
            "completion_time_s", "reached_end", "truncated", "episode_time_s", "path_rms_m",
-           "max_path_error_m", "on_path", "min_boom_clearance_m", "mean_speed_mps",
+           "max_path_error_m", "on_path", "min_boom_clearance_m", "min_boom_gap_m",
+           "mean_speed_mps",
            "est_rmse_la", "est_rmse_lo", "user_est_rmse_la", "user_est_rmse_lo",
            "user_est_invalid",
            "step_ms_p50", "step_ms_p95", "step_ms_max", "fallbacks", "infeasible_steps",
@@ -198,6 +199,12 @@ def count_total(values) -> int:
     return int(sum(v for v in (float(x) for x in values) if math.isfinite(v)))
 
 
+def _nanmin(values) -> float:
+    """The least finite value; NaN for none (inf: nothing within reach, NaN: unknown)."""
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmin(v)) if np.isfinite(v).any() else float("nan")
+
+
 def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[str, Any]:
     la = np.array([t["ltr_la_true"] for t in trace])
     lo = np.array([t["ltr_lo_true"] for t in trace])
@@ -220,8 +227,9 @@ def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[st
            "episode_time_s": float(last["t_s"]),
            "path_rms_m": float(np.sqrt(np.mean(path_d ** 2))),
            "max_path_error_m": float(path_d.max()),
-           "min_boom_clearance_m": float(np.nanmin(clearance)) if np.isfinite(clearance).any()
-           else float("nan"),
+           "min_boom_clearance_m": _nanmin(clearance),
+           # the whole boom's (any link within PyBullet's contact threshold; blank: never)
+           "min_boom_gap_m": _nanmin([t.get("boom_gap_m", math.inf) for t in trace]),
            "mean_speed_mps": float(np.mean([t["speed_mps"] for t in trace])),
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),

@@ -133,7 +133,10 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
       (the estimator's entries moved by two; a policy trained on the older layout is
       fed its own entries by name, see ``train.sb3_controller``), optional active boom
       levelling (``config.sim.boom_levelling``) and a closed tank
-      (``config.sim.tank_model``); ``info["boom_clearance_m"]`` added.
+      (``config.sim.tank_model``); ``info["boom_clearance_m"]`` added. 2026-12-25:
+      ``info["boom_gap_m"]``, the whole boom's least distance to the ground among
+      PyBullet's contact points (inf beyond their ~0.08 m threshold; <= 0 is a strike),
+      where ``boom_clearance_m`` is the two tips' nozzle line only.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -344,6 +347,7 @@ class SprayerRolloverEnv(PlanPreview, gym.Env):
                 "boom_strike": t.boom_strike, "left_field": t.left_field,
                 "is_success": bool(success),
                 "boom_clearance_m": float(np.min(t.boom_tip_clearance_m)),
+                "boom_gap_m": float(t.boom_gap_m),
                 "speed_mps": t.speed_mps, "boom_height_m": t.boom_height_m,
                 "tank_fill": t.tank_fill, "t_s": t.t_s,
                 "driver_action": self._driver_action.astype(np.float32),

@@ -71,8 +71,18 @@ class Truth:
     boom_tip_clearance_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
     #: (2,) left, right wing tip (nozzle line) height above the terrain below it
     boom_slant_rad: float = 0.0        # slant joint angle, boom relative to the chassis
+    boom_gap_m: float = math.inf       # the least distance between any boom link's collision
+    #: shape and the ground among PyBullet's contact points (<= 0: touching, a strike; inf:
+    #: no part of the boom within the pairs' contact threshold, ~0.08 m, of the ground).
+    #: The tips' clearance above is the nozzle line's only: a link between them can be lower
     left_field: bool = False           # latched: a wheel reached the field's edge (no tip-up
     #: or rollover is latched after it: falling off the edge is not a rollover)
+
+
+def least_distance(contact_points) -> float:
+    """The least contact distance [m] of PyBullet's ``getContactPoints`` tuples ([8]); inf
+    for none."""
+    return min((c[8] for c in contact_points), default=math.inf)
 
 
 def touching(contact_points) -> bool:
@@ -130,8 +140,9 @@ class TruthMixin:
         tilt = math.acos(max(-1.0, min(1.0, float(R[:, 2] @ np.asarray(n_t)))))
         # a pair whose collision is gated off cannot be in contact (see the gating)
         body = self._gate_on[-1] and touching(p.getContactPoints(self.robot, self.ground, -1))
-        boom = any(self._gate_on[k] and touching(p.getContactPoints(self.robot, self.ground, k))
-                   for k in self.boom_links)
+        gap = min((least_distance(p.getContactPoints(self.robot, self.ground, k))
+                   for k in self.boom_links if self._gate_on[k]), default=math.inf)
+        boom = gap <= TOUCH_DISTANCE_M                  # touching(), over the boom's links
         if not self._left_field and self._off_field(origin, R):
             self._left_field = True
             self.events.append(("left_field", self.t_s))
@@ -160,7 +171,7 @@ class TruthMixin:
             cylinder_output_m=m.cylinder_output_m(self.boom_height_m), tank_fill=self.tank_fill,
             total_mass_kg=m.total_mass_kg(self.tank_fill), events=list(self.events),
             boom_tip_clearance_m=self.boom_tip_clearance_m(), boom_slant_rad=self._spring_q[4],
-            left_field=self._left_field)
+            left_field=self._left_field, boom_gap_m=gap)
 
     def _off_field(self, origin: np.ndarray, R: np.ndarray) -> bool:
         """A wheel (rear-axle pose + wheelbase/track) within the margin of the field's edge;
