@@ -322,6 +322,7 @@ def test_imitation_then_fine_tuning(tmp_path):
                     "--dagger-iterations", "1", "--out", str(out)]) == 0
     stats = json.loads((out / "train_stats.json").read_text())
     assert stats["loss_last"] < stats["loss_first"]
+    assert len(stats["expert_tip_up_scenarios"]) == stats["expert_tip_ups_first_collection"]
     # one DAgger round: the learner's states added to the expert's
     assert [h["iteration"] for h in stats["history"]] == [0, 1]
     assert stats["history"][1]["samples"] > stats["history"][0]["samples"]

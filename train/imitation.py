@@ -296,6 +296,8 @@ def main(argv=None) -> int:
              "dagger_iterations": args.dagger_iterations, "history": history,
              "resumed_from": args.resume, "learner_shield": args.learner_shield,
              "expert_tip_ups_first_collection": int(sum(m["tip_up"] for m in meta)),
+             # which draws (the distribution's names: its seed and kind), to rerun them
+             "expert_tip_up_scenarios": [m["scenario"] for m in meta if m["tip_up"]],
              **mix, "diverged_episodes_dropped": diverged,
              "generated_episodes_first_collection": sum(
                  m["scenario"].startswith("gen_acc_") for m in meta),
