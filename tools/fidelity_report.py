@@ -6,7 +6,9 @@ cross-slope at 12 km/h over 10 cm bumps (with the levelling lag), the closed tan
 free-surface effect on a 30 % cross-slope, tilt lift angles, roll release modes and a
 steady turn. ``locked`` levelling and the ``open`` tank are the models before issue 12
 (the "before" columns); ``passive-0.6`` is the pendulum with its pivot raised to 0.6 m
-(a machine with its own generated URDF).
+(a machine with its own generated URDF). Every run is seeded (terrain and sensor noise):
+two runs print the same tables (before 2026-12-25 the sensors' noise was not, and the
+active levelling's clearances differed in the third decimal).
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ def parked(levelling: str, seed: int) -> tuple[list, float, float]:
     kw = levelling_kw(levelling)
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(
         kind="field", cross_slope_pct=20, bump_amplitude_m=0.05, surface="natural_soil",
-        seed=seed), tank_fill=0.5, boom_folded=False, boom_height_m=1.0, settle_s=2.0, **kw))
+        seed=seed), tank_fill=0.5, boom_folded=False, boom_height_m=1.0, settle_s=2.0, **kw),
+        seed=seed)      # the sensors' noise seeded too (the active levelling reads them)
     for _ in range(60):
         tr = sim.step(Command(0.0, 0.0, 1.0))
     c = clearance(sim)
@@ -68,7 +71,7 @@ def driving(levelling: str) -> dict:
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(
         kind="field", cross_slope_pct=15, bump_amplitude_m=0.10, surface="natural_soil",
         seed=4), x_m=-80.0, tank_fill=0.5, boom_folded=False, boom_height_m=1.0,
-        settle_s=2.0, **kw))
+        settle_s=2.0, **kw), seed=4)
     boom, ground, mins = [], [], []
     for _ in range(int(40 * 20)):
         tr = sim.step(Command(12 / 3.6, 0.0, 1.0))
