@@ -200,7 +200,7 @@ def count_total(values) -> int:
 
 
 def _nanmin(values) -> float:
-    """The least finite value; NaN for none (inf: nothing within reach, NaN: unknown)."""
+    """The least finite value of ``values`` (inf and NaN skipped); NaN when there is none."""
     v = np.asarray(values, dtype=float)
     return float(np.nanmin(v)) if np.isfinite(v).any() else float("nan")
 

@@ -74,7 +74,9 @@ class Truth:
     boom_gap_m: float = math.inf       # the least distance between any boom link's collision
     #: shape and the ground among PyBullet's contact points (<= 0: touching, a strike; inf:
     #: no part of the boom within the pairs' contact threshold, ~0.08 m, of the ground).
-    #: The tips' clearance above is the nozzle line's only: a link between them can be lower
+    #: The tips' clearance above is the nozzle line's only: a link between the tips can be
+    #: lower, and the default machine's nozzles hang 0.04 m below the wings' collision
+    #: boxes (decision 91)
     left_field: bool = False           # latched: a wheel reached the field's edge (no tip-up
     #: or rollover is latched after it: falling off the edge is not a rollover)
 
