@@ -229,7 +229,7 @@ def _metrics(env, trace, user, stats, tramline_m: float = TRAMLINE_M) -> dict[st
            "max_path_error_m": float(path_d.max()),
            "min_boom_clearance_m": _nanmin(clearance),
            # the whole boom's (any link within PyBullet's contact threshold; blank: never)
-           "min_boom_gap_m": _nanmin([t.get("boom_gap_m", math.inf) for t in trace]),
+           "min_boom_gap_m": _nanmin([t["boom_gap_m"] for t in trace]),
            "mean_speed_mps": float(np.mean([t["speed_mps"] for t in trace])),
            "est_rmse_la": float(np.sqrt(np.mean((est_la - la) ** 2))),
            "est_rmse_lo": float(np.sqrt(np.mean((est_lo - lo) ** 2))),

@@ -91,7 +91,7 @@ def touching(contact_points) -> bool:
     """Whether any of PyBullet's contact points (``getContactPoints`` tuples, [8] the
     contact distance, < 0 penetrating) is at or within TOUCH_DISTANCE_M: a body or boom
     on the ground, not one still apart inside the pair's contact threshold."""
-    return any(c[8] <= TOUCH_DISTANCE_M for c in contact_points)
+    return least_distance(contact_points) <= TOUCH_DISTANCE_M
 
 
 class TruthMixin:
@@ -144,7 +144,7 @@ class TruthMixin:
         body = self._gate_on[-1] and touching(p.getContactPoints(self.robot, self.ground, -1))
         gap = min((least_distance(p.getContactPoints(self.robot, self.ground, k))
                    for k in self.boom_links if self._gate_on[k]), default=math.inf)
-        boom = gap <= TOUCH_DISTANCE_M                  # touching(), over the boom's links
+        boom = gap <= TOUCH_DISTANCE_M         # touching()'s rule, on all the boom's links
         if not self._left_field and self._off_field(origin, R):
             self._left_field = True
             self.events.append(("left_field", self.t_s))
