@@ -18,10 +18,12 @@ BUILTIN_CONTROLLERS = ("driver", "speed_limiter", "mpc", "mpc_filter", "ppo", "o
 # path keeping (docs/controllers.md: measured, not yet the default, decision 56)
 OPT_IN_CONTROLLERS = ("oracle", "mpc_keep")
 # mpc_keep = mpc(path_keeping=true,path=2,boom_clearance=true,spread_mode=excess,
-# steering=free,speed_profile=0): the variant as measured (before the MPC's default took the
-# steering priority and the speed profile, decision 64)
+# steering=free,speed_profile=0,lean_correction=0): the variant as measured (before the
+# MPC's default took the steering priority and the speed profile, decision 64, and the
+# estimator's bank, decision 92: with it the road U-turn's true |LTR| reached 0.82)
 MPC_KEEP_OPTIONS = dict(path_keeping=True, boom_clearance=True, spread_mode="excess",
-                        weights={"path": 2.0}, steering="free", speed_profile=0.0)
+                        weights={"path": 2.0}, steering="free", speed_profile=0.0,
+                        lean_correction=0.0)
 
 
 class ControllerSpecError(ValueError):

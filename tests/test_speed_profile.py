@@ -401,9 +401,12 @@ def test_a_passed_bends_exit_keeps_its_correction_over_the_rest_of_its_zone():
         behind, -0.1, u, 40, 1.0, **{**kw, "share": 0.0}).any()
 
 
-def _exit_caps(until_s: float = 23.6, after_s: float = 22.7) -> list[float]:
-    """The MPC's speed cap at the machine [m/s] at each step after ``after_s`` on
-    `gen_acc_s3_022` (an R 6 m bend onto a 16 deg side slope, its end at ~22.7 s), without
+def _exit_caps(after_m: float = 48.5, until_m: float = 51.6) -> list[float]:
+    """The MPC's speed cap at the machine [m/s] at each step from ``after_m`` to
+    ``until_m`` of the path on `gen_acc_s3_022` (an R 6 m U-turn onto a 16 deg side slope,
+    its end at 43.85 m; the span 4.6-7.8 m past it, where the passed bend's correction
+    holds; a span of travel, not of time: decision 92's faster approach reaches it ~1 s
+    earlier than the 22.7-23.6 s it took before), without
     decision 84's line keeping (whose cap over the bend's span also holds the exit), with
     decision 70/83's rule for the exits (``exit_model="rule"``; decision 86's line exit
     finds the exit's load transfer within the constraint at these speeds: the line's
@@ -412,11 +415,11 @@ def _exit_caps(until_s: float = 23.6, after_s: float = 22.7) -> list[float]:
     ctl = MPCController(env, line_keeping=0.0, exit_model="rule")
     obs, info = env.reset(seed=0)
     ctl.reset(seed=0, env_info=info)
-    u, caps = env.unwrapped, []
-    while u.sim.t_s < until_s:
+    caps = []
+    while info["progress_m"] < until_m:
         obs, _, term, trunc, info = env.step(ctl.act(obs, info))
         assert not (term or trunc)
-        if u.sim.t_s > after_s:
+        if info["progress_m"] > after_m:
             caps.append(float(ctl.speed_caps_mps[0]))
     env.close()
     return caps
@@ -464,17 +467,9 @@ def test_the_lean_correction_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
     quasi-static model at rest on a 30 % cross slope reads the simulator's true LTR_La
     within 0.03 (the static tilts' estimator tolerance, test_estimator.py; measured 0.516
     against 0.526); the IMU roll as bank counts the body's lean twice and over-reads by
-    more than 0.04 (measured 0.590; 0.06-0.09 on the 30 % U-turn, +0.034 on 15 %). 0 (default) and 1 bound the knob; outside [0, 1] is an error."""
-    from pathlib import Path
-    import yaml
-    data = Path(rollover_gym.__file__).parent / "scenarios" / "data"
-    spec = yaml.safe_load((data / "smoke" / "smoke_static.yaml").read_text())
-    spec.update(name="bank30_rest", duration_s=6.0)
-    spec["configuration"].update(tank_fill=1.0)
-    spec["terrain"]["cross_slope_pct"] = 30.0
-    path = tmp_path / "bank30_rest.yaml"
-    path.write_text(yaml.safe_dump(spec))
-    env = gym.make(ID, scenario=str(path), action_mode="residual")
+    more than 0.04 (measured 0.590; 0.06-0.09 on the 30 % U-turn, +0.034 on 15 %).
+    0 (default) and 1 bound the knob; outside [0, 1] is an error."""
+    env = _bank30_rest_env(tmp_path)
     plain, corrected = SpeedLimiter(env), SpeedLimiter(env, lean_correction=1.0)
     obs, info = env.reset(seed=0)
     ltr_true, reads = [], {"plain": [], "corrected": []}
@@ -491,6 +486,53 @@ def test_the_lean_correction_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
     assert np.mean(reads["plain"]) - truth > 0.04
     with pytest.raises(ValueError, match="lean_correction = 1.5 is outside the allowed range"):
         SpeedLimiter(env, lean_correction=1.5)
+    env.close()
+
+
+def _bank30_rest_env(tmp_path):
+    """The smoke scenario parked on a 30 % cross slope, tank full (residual actions)."""
+    from pathlib import Path
+    import yaml
+    data = Path(rollover_gym.__file__).parent / "scenarios" / "data"
+    spec = yaml.safe_load((data / "smoke" / "smoke_static.yaml").read_text())
+    spec.update(name="bank30_rest", duration_s=6.0)
+    spec["configuration"].update(tank_fill=1.0)
+    spec["terrain"]["cross_slope_pct"] = 30.0
+    path = tmp_path / "bank30_rest.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return gym.make(ID, scenario=str(path), action_mode="residual")
+
+
+def test_the_mpcs_model_reads_the_banks_ltr_at_rest_as_the_truth(tmp_path):
+    """The MPC predicts on the terrain's bank as the estimator does (decision 92,
+    ``lean_correction=1``, the default): its quasi-static model at rest on a 30 % cross
+    slope reads the true LTR_La within 0.04 (the static tilts' estimator tolerance 0.03,
+    as the limiter's test above, plus the MPC's small-angle statics, which read 0.02 below
+    the full solution at phi ~0.29 rad; measured 0.494 against 0.526). On the IMU roll
+    (``lean_correction=0``, the design before) it counts the body's lean twice: lean_body
+    0.076 rad per unit LTR_La x 0.5 is 0.04 rad more bank, measured 0.062 more LTR_La
+    (0.556), so more than 0.05 above the corrected read. Outside [0, 1] is an error
+    naming the option."""
+    env = _bank30_rest_env(tmp_path)
+    ctls = {"corrected": MPCController(env), "plain": MPCController(env, lean_correction=0.0)}
+    obs, info = env.reset(seed=0)
+    for ctl in ctls.values():
+        ctl.reset(seed=0, env_info=info)
+    ltr_true, reads = [], {name: [] for name in ctls}
+    for k in range(80):
+        obs, _, _, _, info = env.step(np.zeros(3, np.float32))     # the driver: at rest
+        if k >= 40:                       # 2 s to settle, then 2 s averaged (sensor noise)
+            for name, ctl in ctls.items():
+                P, _ = ctl._params(obs, info)
+                h_m = P[ctl._P.slices["x0"]][2]
+                reads[name].append(abs(float(ctl._model_ltr_now(0.0, 0.0, h_m, 0.0, P)[0])))
+            ltr_true.append(abs(info["ltr_la_true"]))
+    truth = float(np.mean(ltr_true))
+    assert 0.4 < truth < 0.75
+    assert abs(np.mean(reads["corrected"]) - truth) <= 0.04
+    assert np.mean(reads["plain"]) - np.mean(reads["corrected"]) > 0.05
+    with pytest.raises(ParameterError, match="mpc.lean_correction = 1.5 is outside"):
+        MPCController(env, lean_correction=1.5)
     env.close()
 
 

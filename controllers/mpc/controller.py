@@ -32,19 +32,20 @@ Inputs are sanitised before CasADi (a non-finite entry: its last finite value, c
 
 import numpy as np
 
+from estimator.models import terrain_bank_roll
 from rollover_gym.envs.actions import ActionMap
 
 from ..base import TimedController
 from ..boom_guard import BOOM_GUARD_M, stop_boom_height_m
 from ..driver_line import LINE_ERROR_M
-from .inputs import SanitiseMixin
+from .inputs import SanitiseMixin, cog_height_slope
 from .boom_clearance import BoomLagObserver, clearance_parameters, guard_bounds
 from .feedback import OffsetFeedback
 from .model import MPCModel, MPCWeights
 from .recovery import (RECOVERY_DECEL_MPS2, InfeasibleRecovery, cap_tightening,
                        rest_floor_excess)
 from .roughness import GAIN, RoughnessMonitor, angle_noise_std
-from .options import MARGIN, check_options
+from .options import LEAN_CORRECTION, MARGIN, check_options
 from .path_keeping import (StallGuard, YawGainObserver, path_term_parameters,
                            plan_ltr_room, positions_ahead, sharpest_bend_beyond)
 from .solvers import make_solvers
@@ -94,6 +95,8 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
     exit_correction     -      "rule": the correction after a bend, x its curvature (0..2)
     line_keeping        m      that profile: each bend at most the speed whose driver's line
                                stays within this (0: off; 0.2..3; decision 84)
+    lean_correction     -      the bank without the body's lean: 0 (the IMU roll) .. 1 (the
+                               estimator's bank, ``terrain_bank_roll``; decision 92)
     safe_boom_height_m  m      boom height the safe stop lowers to (machine's range)
     max_plan_reuse      -      failed solves in a row served by the shifted plan (0..20)
     wrap                -      a Controller to filter (safety-filter mode)
@@ -116,7 +119,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
                  pin_max_iter: int = PIN_MAX_ITER, steered_profile: bool = True,
                  exit_correction: float = EXIT_CORRECTION, swerve_decel: float = 0.0,
                  line_keeping: float = LINE_ERROR_M, diagonal_tube: str = "row",
-                 exit_model: str = EXIT_MODEL):
+                 exit_model: str = EXIT_MODEL, lean_correction: float = LEAN_CORRECTION):
         options = {k: v for k, v in locals().items() if k not in ("self", "env", "wrap",
                                                                  "__class__")}
         super().__init__(env)
@@ -124,6 +127,7 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         self.weights = self.check_options(ctx.ltr_limit, self.mp, **options)   # (the table)
         self.wrap, self.safe_boom_height_m, self.max_plan_reuse = (
             wrap, float(safe_boom_height_m), int(max_plan_reuse))
+        self.lean_correction = float(lean_correction)
         self.corridor_m, self.path_keeping, self.boom_clearance, self.boom_guard_m = (
             float(corridor_m), bool(path_keeping), bool(boom_clearance), float(boom_guard_m))
         self.boom_lag, self.stall = BoomLagObserver(ctx.dt_s), StallGuard(ctx.dt_s)
@@ -237,21 +241,19 @@ class MPCController(SpeedProfileMixin, SteeringPriorityMixin, SanitiseMixin, Tim
         fill, x = float(obs[ix["tank_fill"]]), float(obs[ix["cylinder_output_m"]])
         p = env.vehicle_params(fill, x)
         h_now = m.boom_height_from_cylinder_m(x)
-        # dH/dh by a finite difference of 0.2 m on the calibrated maps (one-sided at the ends)
-        h_a = min(max(h_now - 0.1, h_lo), h_hi - 0.2)
-        pa = env.vehicle_params(fill, m.cylinder_output_m(h_a))
-        pb = env.vehicle_params(fill, m.cylinder_output_m(h_a + 0.2))
-        dHdh = (pb.H - pa.H) / 0.2
+        dHdh = cog_height_slope(env, m, fill, h_now)
         # measured initial state, inside the bounds (sensor noise can put it a hair outside)
         d0 = min(max(float(obs[ix["steer_rad"]]), -m.steer_max_rad), m.steer_max_rad)
         h_now = min(max(h_now, h_lo), h_hi)
         P = np.empty(self._P.size)
-        rough = self.roughness.update(obs[ix["roll_rad"]], obs[ix["pitch_rad"]], v0,
+        bank_roll = float(terrain_bank_roll(float(obs[ix["roll_rad"]]), self.lean_correction
+                                            * p.lean_body, float(info["ltr_la"])))
+        rough = self.roughness.update(bank_roll, obs[ix["pitch_rad"]], v0,
                                       obs[ix["yaw_rate_radps"]])
         vals = dict(bias=[0.0, 0.0], tighten=[0.0] * 4, rough=rough, x0=[v0, d0, h_now, float(obs[ix["lateral_error_m"]]),
                         float(obs[ix["heading_error_rad"]])],
                     v_ref=v_ref, d_ref=d_ref, h_ref=h_ref, kappa=kappa,
-                    bank=[float(obs[ix["roll_rad"]]), float(obs[ix["pitch_rad"]])],
+                    bank=[bank_roll, float(obs[ix["pitch_rad"]])],
                     veh=[p.m, p.H, dHdh, p.k_r, p.k_p, p.L_f, p.L_r, h_now, p.T_l + p.T_r],
                     yaw_gain=[self.yaw_gain.update(v0, d0, obs[ix["yaw_rate_radps"]])],
                     kappa_term=[kappa_term], boom=clearance_parameters(

@@ -1,6 +1,6 @@
 """The MPC's inputs made finite: every non-finite observation or info value replaced by its
 last finite one, counted in ``stats()["sanitised_steps"]`` (a sensor dropout must not
-reach CasADi)."""
+reach CasADi); and the centre of gravity's slope with the boom height (``cog_height_slope``)."""
 
 from __future__ import annotations
 
@@ -41,3 +41,14 @@ class SanitiseMixin:
         if bad:
             self.sanitised_steps += 1
         return (self._last_good["obs"].copy() if bad else obs), clean
+
+
+def cog_height_slope(env, machine, tank_fill: float, boom_height_m: float) -> float:
+    """dH/dh: the centre of gravity's height per metre of boom height at ``boom_height_m``,
+    by a finite difference of 0.2 m on the calibrated maps (``env.vehicle_params``;
+    one-sided at the ends of the boom's range): the MPC's H(h) is linear around it."""
+    lo, hi = machine.boom_height_min_m, machine.boom_height_max_m
+    h_a = min(max(boom_height_m - 0.1, lo), hi - 0.2)
+    pa = env.vehicle_params(tank_fill, machine.cylinder_output_m(h_a))
+    pb = env.vehicle_params(tank_fill, machine.cylinder_output_m(h_a + 0.2))
+    return (pb.H - pa.H) / 0.2

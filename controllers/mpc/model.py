@@ -288,8 +288,10 @@ class MPCModel:
         r = M.kinematic_yaw_rate(ca, v, d, Lf + Lr)
         forcing = M.roll_forcing(ca, v, 0.0, r, 0.0, 0.0, a_r)
         # small-angle statics (iterations=0): the estimator's Newton steps can leave the
-        # domain while the optimiser explores large v*delta; where |phi| < 0.3 rad the
-        # difference to the full solution is < 1 % of LTR
+        # domain while the optimiser explores large v*delta. It reads low where phi is
+        # large: at rest on a 30 % cross slope (phi 0.29 rad) 0.494 against the full
+        # solution's 0.517 of LTR_La (-4 %; tests/test_speed_profile.py), which the
+        # one-sided offset (.feedback) makes up from the estimator at the current state
         phi = M.roll_static_phi(ca, forcing, r, a_r, H, mass, k_r, iterations=0)
         tot, diff = M.roll_normal_forces(ca, phi, 0, 0, v, r, a_r, H, mass, k_r, 0.0,
                                          1.0, 1.0, 1.0, 0.5 * T, 0.5 * T)

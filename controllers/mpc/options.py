@@ -20,6 +20,13 @@ from .steering import PIN_MAX_ITER, STEERING_MODES
 # the tuning seeds (accident + generated:accident:20:7 + :30:3, 59 episodes) 0.10 gave 18
 # safe completions against 16 for the MPC and for the filter, 0 events, max |LTR| <= 0.81
 MARGIN = 0.10
+# the share of the body's lean taken out of the IMU roll to give the terrain's bank (decision
+# 92, 2026-12-25; 0 before): the estimator's own bank (``estimator.models.terrain_bank_roll``),
+# so that the lean is counted once, through k_r. With the IMU roll the model read +0.04-0.06
+# of LTR_La on a 27-33 % side slope more than the truth and the estimator (a margin that
+# grew with the slope); on the 59 tuning episodes 1.0 completes 33 of the oracle's 35
+# safely against 31, x1.072 of its time against x1.088, 0 events (docs/controllers.md)
+LEAN_CORRECTION = 1.0
 
 
 def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin=MARGIN,
@@ -31,7 +38,8 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
                   steering="speed_first", swerve_slack=0.01, pin_margin=0.0, speed_profile=SPEED_PROFILE,
                   profile_margin=0.0, pin_max_iter=PIN_MAX_ITER, exit_correction=EXIT_CORRECTION,
                   swerve_decel=0.0, line_keeping=LINE_ERROR_M, diagonal_tube="row",
-                  exit_model=EXIT_MODEL, **_flags) -> MPCWeights:
+                  exit_model=EXIT_MODEL, lean_correction=LEAN_CORRECTION,
+                  **_flags) -> MPCWeights:
     """Every option's range (``MPCController``'s table); returns the weights."""
     check_linear_solver(ipopt_options)
     check_solver_choice(solver, qpsol, ipopt_options, compiled)
@@ -60,6 +68,7 @@ def check_options(ltr_limit: float, machine, *, horizon_s=3.0, dt_s=0.15, margin
     check_range("mpc.pin_margin", pin_margin, 0.0, 0.3)
     check_range("mpc.pin_max_iter", pin_max_iter, 1, 1000)
     check_range("mpc.swerve_decel", swerve_decel, 0.0, 3.0)
+    check_range("mpc.lean_correction", lean_correction, 0.0, 1.0)
     if speed_profile != 0.0:
         check_range("mpc.speed_profile", speed_profile, 0.2, 3.0)
     check_range("mpc.profile_margin", profile_margin, 0.0, 0.5)
