@@ -252,7 +252,7 @@ def terrain_bank_roll(roll_rad, lean_body, ltr_la):
     the body's own lean on its tyres and suspension, which the calibrated ``lean_body`` [rad
     per unit LTR_La] times the LTR_La gives (issue 13.1: k_r already holds this compliance,
     so a model fed the IMU roll as bank counts the lean twice). Shared by the estimator
-    (no bellows) and the speed limiter."""
+    (no bellows), the MPC (decision 92) and the speed limiter (opt-in)."""
     return roll_rad + lean_body * ltr_la
 
 

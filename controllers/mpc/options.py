@@ -22,10 +22,11 @@ from .steering import PIN_MAX_ITER, STEERING_MODES
 MARGIN = 0.10
 # the share of the body's lean taken out of the IMU roll to give the terrain's bank (decision
 # 92, 2026-12-25; 0 before): the estimator's own bank (``estimator.models.terrain_bank_roll``),
-# so that the lean is counted once, through k_r. With the IMU roll the model read +0.04-0.06
-# of LTR_La on a 27-33 % side slope more than the truth and the estimator (a margin that
-# grew with the slope); on the 59 tuning episodes 1.0 completes 33 of the oracle's 35
-# safely against 31, x1.072 of its time against x1.088, 0 events (docs/controllers.md)
+# so that the lean is counted once, through k_r. With the IMU roll the model read 0.05-0.08
+# of LTR_La above the truth and the estimator through the 30 % U-turn (0.556 against the
+# truth's 0.526 at rest on 30 %, less its small-angle statics' -0.02: a margin that grew with
+# the slope); on the 59 tuning episodes 1.0 completes 33 of the oracle's 35 safely against
+# 31, x1.072 of its time against x1.088, 0 tip-ups, 0 strikes (docs/controllers.md)
 LEAN_CORRECTION = 1.0
 
 
