@@ -21,7 +21,6 @@ import numpy as np
 from rollover_gym import Command, SimConfig, SprayerSim, TerrainConfig
 from rollover_gym.params import MachineParams
 from rollover_gym.sim import SensorConfig
-from rollover_gym.sim.urdf import wing_sections
 from rollover_gym.lab.validation import lift_angle_deg, roll_release_modes, steady_turn, tilt_test
 
 QUIET = SensorConfig(noise=False)
@@ -35,23 +34,6 @@ def levelling_kw(levelling: str) -> dict:
     return {"boom_levelling": levelling}
 
 
-def tip_points(sim: SprayerSim) -> np.ndarray:
-    """(2, 3) world positions of the left and right wing tips (nozzle line)."""
-    m = sim.mp
-    (_, _), (lo, _) = wing_sections(m)
-    out = []
-    for name, s in (("wing_outer_l", 1.0), ("wing_outer_r", -1.0)):
-        st = sim.client.getLinkState(sim.robot, sim.link[name], computeForwardKinematics=1)
-        R = np.array(sim.client.getMatrixFromQuaternion(st[5])).reshape(3, 3)
-        out.append(np.array(st[4]) + R @ np.array([0.0, s * lo, -m.boom_nozzle_drop_m]))
-    return np.array(out)
-
-
-def clearance(sim: SprayerSim) -> np.ndarray:
-    p = tip_points(sim)
-    return p[:, 2] - sim.terrain.height_m(p[:, 0], p[:, 1])
-
-
 def parked(levelling: str, seed: int) -> tuple[list, float, float]:
     kw = levelling_kw(levelling)
     sim = SprayerSim(SimConfig(terrain=TerrainConfig(
@@ -60,7 +42,7 @@ def parked(levelling: str, seed: int) -> tuple[list, float, float]:
         seed=seed)      # the sensors' noise seeded too (the active levelling reads them)
     for _ in range(60):
         tr = sim.step(Command(0.0, 0.0, 1.0))
-    c = clearance(sim)
+    c = sim.boom_tip_clearance_m()
     sim.close()
     return tr.events, float(c[0]), float(c[1])
 
@@ -75,7 +57,7 @@ def driving(levelling: str) -> dict:
     boom, ground, mins = [], [], []
     for _ in range(int(40 * 20)):
         tr = sim.step(Command(12 / 3.6, 0.0, 1.0))
-        p = tip_points(sim)
+        p = sim.boom_tip_points_m()
         zg = sim.terrain.height_m(p[:, 0], p[:, 1])
         span = float(np.hypot(*(p[0, :2] - p[1, :2])))
         boom.append(math.atan2(p[0, 2] - p[1, 2], span))

@@ -167,12 +167,17 @@ class BoomMixin:
                 f"{self._slant_mode} (range {math.degrees(m.boom_slant_range_rad):.0f} deg); "
                 f"raise boom_height_m, fold the boom or start elsewhere")
 
+    def boom_tip_points_m(self) -> np.ndarray:
+        """(2, 3) world positions [m] of the left and right wing tip on the nozzle line (the
+        outer wings' frames as the last physics step left them)."""
+        st = self._pb_link_states(self.robot, self._boom_tip_links)
+        return np.array([np.asarray(s_[4]) + rotmat(s_[5]) @ pt
+                         for s_, pt in zip(st, self._boom_tip_pts)])
+
     def boom_tip_clearance_m(self) -> np.ndarray:
         """(2,) exact height of the left and right wing tip (nozzle line) above the terrain
         straight below it [m] (negative: the tip is in the ground)."""
-        st = self._pb_link_states(self.robot, self._boom_tip_links)
-        tips = np.array([np.asarray(s_[4]) + rotmat(s_[5]) @ pt
-                         for s_, pt in zip(st, self._boom_tip_pts)])
+        tips = self.boom_tip_points_m()
         return tips[:, 2] - self.terrain.height_m(tips[:, 0], tips[:, 1])  # (both at once)
 
 
