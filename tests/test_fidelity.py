@@ -42,6 +42,23 @@ def test_active_levelling_keeps_the_boom_parallel_to_a_bumpy_cross_slope(seed):
     sim.close()
 
 
+def test_the_tips_lie_on_the_nozzle_line_one_boom_width_apart():
+    """``SprayerSim.boom_tip_points_m()`` (the truth's and the fidelity report's reading):
+    on flat ground with the boom unfolded and levelled the two tips are the boom's width
+    apart in plan (36 m; the URDF's nozzle line within 1 mm), and their heights over the
+    terrain straight below are ``boom_tip_clearance_m()`` exactly, near the commanded
+    1.0 m (the nozzle drop below the wings' frames included; within 0.1 m of settling)."""
+    sim = SprayerSim(SimConfig(tank_fill=0.5, boom_folded=False, boom_height_m=1.0,
+                               settle_s=1.0))
+    p, clear = sim.boom_tip_points_m(), sim.boom_tip_clearance_m()
+    assert p.shape == (2, 3)
+    assert abs(float(np.hypot(*(p[0, :2] - p[1, :2]))) - sim.mp.boom_width_m) < 1e-3
+    assert p[0, 1] > 0 > p[1, 1]                                  # left, then right
+    assert np.array_equal(clear, p[:, 2] - sim.terrain.height_m(p[:, 0], p[:, 1]))
+    assert np.all(np.abs(clear - 1.0) < 0.1)
+    sim.close()
+
+
 def test_locked_boom_keeps_todays_behaviour():
     # 'locked' is the slant held to the chassis (the behaviour before levelling): the
     # chassis leans ~3 deg on its bellows and the bumps under the wheels, and the 17 m
