@@ -1,6 +1,6 @@
 """Boom levelling and closed-tank slosh: the numbers of docs/simulator.md (issue 12).
 
-Run: ``python tools/fidelity_report.py`` (about 2 min on 2 cores). Prints markdown
+Run: ``python tools/fidelity_report.py`` (29 s on this 2-vCPU VM, 2026-12-25). Prints markdown
 tables: the boom's clearance parked on a bumpy 20 % cross-slope and driving a 15 %
 cross-slope at 12 km/h over 10 cm bumps (with the levelling lag), the closed tank's
 free-surface effect on a 30 % cross-slope, tilt lift angles, roll release modes and a
